@@ -1,0 +1,53 @@
+"""The interface shared by the preference model and its baselines."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Predictions at ``n`` inputs for ``d`` outputs, in the outputs' own units.
+
+    Attributes:
+        mean: ``(n, d)`` predictive mean.
+        var_f: ``(n, d)`` epistemic variance (of the latent function f).
+        var_y: ``(n, d)`` predictive variance (var_f plus output noise).
+    """
+
+    mean: NDArray[np.float64]
+    var_f: NDArray[np.float64]
+    var_y: NDArray[np.float64]
+
+
+class PreferenceModel(Protocol):
+    """What the console needs of any preference learner.
+
+    ``X`` is ``(n, D)`` raw features, ``Y`` is ``(n, d)`` raw outputs and
+    ``mask`` an optional ``(n, d)`` boolean array, True where ``Y`` is observed.
+    """
+
+    def fit(
+        self, X: NDArray[np.float64], Y: NDArray[np.float64], mask: NDArray[np.bool_] | None = None
+    ) -> None: ...
+
+    def update(
+        self,
+        X_new: NDArray[np.float64],
+        Y_new: NDArray[np.float64],
+        mask: NDArray[np.bool_] | None = None,
+    ) -> None: ...
+
+    def predict(self, X: NDArray[np.float64]) -> Prediction: ...
+
+    @property
+    def prior_var(self) -> NDArray[np.float64]:
+        """``(d,)`` prior variance of f per output, in output units squared."""
+        ...
+
+    def save(self, path: Path) -> None: ...
