@@ -1,0 +1,143 @@
+"""The codebook of the exported dataset: every column's meaning, unit and range."""
+
+from __future__ import annotations
+
+from typing import Final, TypedDict
+
+
+class Column(TypedDict):
+    meaning: str
+    unit: str
+    range: str
+
+
+def _c(meaning: str, unit: str = "-", range_: str = "-") -> Column:
+    return {"meaning": meaning, "unit": unit, "range": range_}
+
+
+_BEHAVIOUR: Final[dict[str, tuple[str, str, str]]] = {
+    "inner": ("minimal distance between drones", "m", "2-25"),
+    "height": ("flying height above ground", "m", "5-80"),
+    "speed": ("flying-speed cap", "m/s", "0.5-12"),
+    "safety": ("minimal distance between drones and obstacles", "m", "1-15"),
+    "formation": ("formation code, 0 column ... 1 line abreast", "code", "0-1"),
+}
+
+
+def _behaviour(prefix: str, what: str, squared: bool = False) -> dict[str, Column]:
+    return {
+        f"{prefix}_{name}": _c(
+            f"{what}: {meaning}", f"({unit})^2" if squared else unit, ">=0" if squared else rng
+        )
+        for name, (meaning, unit, rng) in _BEHAVIOUR.items()
+    }
+
+
+_ISO = "ISO 8601 UTC"
+_COMMON: Final[dict[str, Column]] = {
+    "id": _c("row identifier"),
+    "study_id": _c("study identifier"),
+    "session_id": _c("session identifier"),
+    "participant_id": _c("participant identifier (pseudonymous)"),
+    "participant_label": _c("pseudonymous participant label given at join (e.g. Prolific id)"),
+    "created_at": _c("when the row was created", _ISO),
+    "sim_time_s": _c("simulated mission time", "s", ">=0"),
+    "scene": _c("scene type under the swarm", "-", "narrow_street|city_block|bridge|river|"
+                "lake|park|forest|county"),
+    "condition": _c("study condition of the session"),
+}
+
+TABLES: Final[dict[str, dict[str, Column]]] = {
+    "studies": {
+        "name": _c("study name"),
+        "config": _c("study configuration (JSON)"),
+    },
+    "participants": {
+        "label": _c("pseudonymous participant label"),
+        "consent_at": _c("when consent was given", _ISO),
+        "declined_at": _c("when consent was declined", _ISO),
+        "withdrawn": _c("participant withdrawn", "bool", "0|1"),
+    },
+    "sessions": {
+        "seed": _c("site and mission seed", "-", "integer"),
+        "state": _c("session state", "-", "created|running|mission_complete|finished|aborted"),
+        "completion_code": _c("completion code shown at debrief"),
+        "started_at": _c("when the mission started", _ISO),
+        "finished_at": _c("when the session finished", _ISO),
+    },
+    "decisions": {
+        "idx": _c("decision point number within the session", "-", ">=0"),
+        "features": _c("environment features x (JSON list, sim feature order)"),
+        **_behaviour("pred", "predicted preference H"),
+        **_behaviour("var", "epistemic variance of the prediction", squared=True),
+        "var_norm_max": _c("largest normalised epistemic variance over behaviours", "-", ">=0"),
+        "asked": _c("whether a query was raised", "bool", "0|1"),
+        **_behaviour("adj", "behaviour flown after safe adjustment H''"),
+        "formation": _c("formation prototype flown", "-", "column|diamond|wedge|ring|line"),
+        "loss": _c("behaviour-adjustment loss of the chosen prototype", "-", ">=0 or empty"),
+        "region_area_m2": _c("area of the obstacle-free convex region", "m^2", ">=0"),
+    },
+    "queries": {
+        "decision_idx": _c("decision point that raised the query", "-", ">=0"),
+        "state": _c("query state", "-", "pending|answered|expired"),
+        "features": _c("environment features at the query (JSON list)"),
+        **_behaviour("cur", "behaviour flown when asked"),
+        **_behaviour("pred", "predicted preference when asked"),
+        **_behaviour("var", "epistemic variance when asked", squared=True),
+        "asked_at": _c("when the query was raised", _ISO),
+        "deadline_at": _c("when the query expires unanswered", _ISO),
+        "answered_at": _c("when the query was answered", _ISO),
+        "expired_at": _c("when the query expired", _ISO),
+    },
+    "feedback": {
+        "query_id": _c("query answered"),
+        "quality": _c("rating of task quality", "Likert", "1-7"),
+        "progress": _c("rating of task progress", "Likert", "1-7"),
+        "safety": _c("rating of robot safety", "Likert", "1-7"),
+        **_behaviour("pref", "preferred behaviour H' given by the participant"),
+        "response_time_s": _c("time from the query being raised to the answer", "s", ">=0"),
+        "source": _c("where the answer came from", "-", "rest|viewer"),
+    },
+    "trajectories": {
+        "drone": _c("drone index", "-", ">=0"),
+        "x_m": _c("drone position east", "m", "site"),
+        "y_m": _c("drone position north", "m", "site"),
+        "z_m": _c("drone position up", "m", ">=0"),
+        "vx_mps": _c("drone velocity east", "m/s", "-"),
+        "vy_mps": _c("drone velocity north", "m/s", "-"),
+        "vz_mps": _c("drone velocity up", "m/s", "-"),
+    },
+    "model_versions": {
+        "version": _c("model version number within the study", "-", ">=1"),
+        "kind": _c("how the version was made", "-", "fit|update"),
+        "num_data": _c("feedback rows the model was trained on", "-", ">=0"),
+        "metrics": _c("model metrics (JSON)"),
+    },
+    "events": {
+        "at": _c("when the event happened", _ISO),
+        "kind": _c("event kind"),
+        "payload": _c("event details (JSON)"),
+    },
+}
+
+
+def column_info(table: str, column: str) -> Column | None:
+    """The codebook entry of ``table.column``, or None when undocumented."""
+    return TABLES.get(table, {}).get(column) or _COMMON.get(column)
+
+
+def codebook_for(columns_by_table: dict[str, list[str]]) -> dict[str, dict[str, Column]]:
+    """The codebook restricted to the exported columns.
+
+    Raises:
+        ValueError: an exported column has no codebook entry.
+    """
+    out: dict[str, dict[str, Column]] = {}
+    for table, columns in columns_by_table.items():
+        out[table] = {}
+        for column in columns:
+            info = column_info(table, column)
+            if info is None:
+                raise ValueError(f"column {table}.{column} has no codebook entry")
+            out[table][column] = info
+    return out

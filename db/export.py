@@ -1,0 +1,85 @@
+"""Export a study's data: every table as readable rows, zipped with a codebook."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import zipfile
+from typing import Any, Literal
+
+from db.codebook import codebook_for
+from db.database import Database
+from db.records import NotFound
+
+ExportFormat = Literal["csv", "jsonl"]
+
+# Each export table: the SQL selecting the study's rows. Secrets (token hashes) and
+# binary model parameters are never exported.
+_QUERIES: dict[str, str] = {
+    "studies": "SELECT id, name, config, created_at FROM studies WHERE id = :study",
+    "participants": "SELECT id, study_id, label, consent_at, declined_at, withdrawn, created_at "
+    "FROM participants WHERE study_id = :study ORDER BY created_at",
+    "sessions": "SELECT s.id, s.study_id, s.participant_id, p.label AS participant_label, "
+    "s.condition, s.seed, s.state, s.sim_time_s, s.completion_code, s.created_at, "
+    "s.started_at, s.finished_at FROM sessions s JOIN participants p ON p.id = s.participant_id "
+    "WHERE s.study_id = :study ORDER BY s.created_at",
+    "decisions": "SELECT d.* FROM decisions d JOIN sessions s ON s.id = d.session_id "
+    "WHERE s.study_id = :study ORDER BY d.session_id, d.idx",
+    "queries": "SELECT q.* FROM queries q JOIN sessions s ON s.id = q.session_id "
+    "WHERE s.study_id = :study ORDER BY q.asked_at",
+    "feedback": "SELECT f.*, s.participant_id, p.label AS participant_label, s.condition, "
+    "q.scene, q.sim_time_s FROM feedback f JOIN queries q ON q.id = f.query_id "
+    "JOIN sessions s ON s.id = f.session_id JOIN participants p ON p.id = s.participant_id "
+    "WHERE s.study_id = :study ORDER BY f.id",
+    "trajectories": "SELECT t.* FROM trajectories t JOIN sessions s ON s.id = t.session_id "
+    "WHERE s.study_id = :study ORDER BY t.session_id, t.sim_time_s, t.drone",
+    "model_versions": "SELECT id, study_id, version, kind, num_data, metrics, created_at "
+    "FROM model_versions WHERE study_id = :study ORDER BY version",
+    "events": "SELECT * FROM events WHERE study_id = :study OR session_id IN "
+    "(SELECT id FROM sessions WHERE study_id = :study) ORDER BY id",
+}
+
+
+def _columns(database: Database, sql: str) -> list[str]:
+    with database.reading() as db:
+        cursor = db.execute(f"SELECT * FROM ({sql}) LIMIT 0", {"study": ""})
+        return [c[0] for c in cursor.description]
+
+
+def _csv(columns: list[str], rows: list[dict[str, Any]]) -> str:
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buffer.getvalue()
+
+
+def _jsonl(rows: list[dict[str, Any]]) -> str:
+    return "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows)
+
+
+def export_study(database: Database, study_id: str, fmt: ExportFormat) -> bytes:
+    """A zip of every table of the study in ``fmt`` plus ``codebook.json``.
+
+    Raises:
+        NotFound: no such study.
+        ValueError: ``fmt`` is not csv or jsonl.
+    """
+    if fmt not in ("csv", "jsonl"):
+        raise ValueError(f"fmt must be 'csv' or 'jsonl', got {fmt!r}")
+    if not database.query("SELECT id FROM studies WHERE id = ?", (study_id,)):
+        raise NotFound(f"study {study_id!r} not found")
+    columns = {table: _columns(database, sql) for table, sql in _QUERIES.items()}
+    codebook = codebook_for(columns)
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        for table, sql in _QUERIES.items():
+            rows = database.query(sql, {"study": study_id})
+            text = _csv(columns[table], rows) if fmt == "csv" else _jsonl(rows)
+            archive.writestr(f"{table}.{fmt}", text)
+        archive.writestr(
+            "codebook.json",
+            json.dumps({"study_id": study_id, "format": fmt, "tables": codebook}, indent=2),
+        )
+    return buffer.getvalue()

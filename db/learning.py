@@ -1,0 +1,234 @@
+"""Decision points, queries, feedback, trajectories and model versions."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from typing import Any, Literal
+
+from db.database import Database, utc_now
+from db.records import NotFound, add_event, behaviour_columns
+
+
+class QueryConflict(RuntimeError):
+    """The query cannot be answered: it is expired, answered, or not this session's."""
+
+
+def add_decision(database: Database, session_id: str, decision: dict[str, Any]) -> None:
+    """Store one decision point.
+
+    ``decision`` has ``idx``, ``sim_time_s``, ``scene``, ``features`` (list),
+    ``pred``, ``var``, ``adj`` (five values each), ``var_norm_max``, ``asked``,
+    ``formation``, ``loss`` and ``region_area_m2``.
+    """
+    row = {
+        "session_id": session_id,
+        "idx": int(decision["idx"]),
+        "sim_time_s": float(decision["sim_time_s"]),
+        "scene": str(decision["scene"]),
+        "features": json.dumps([float(v) for v in decision["features"]]),
+        **behaviour_columns("pred", decision["pred"]),
+        **behaviour_columns("var", decision["var"]),
+        "var_norm_max": float(decision["var_norm_max"]),
+        "asked": int(bool(decision["asked"])),
+        **behaviour_columns("adj", decision["adj"]),
+        "formation": str(decision["formation"]),
+        "loss": None if decision["loss"] is None else float(decision["loss"]),
+        "region_area_m2": float(decision["region_area_m2"]),
+        "created_at": utc_now(),
+    }
+    with database.transaction() as tx:
+        tx["decisions"].insert(row)
+
+
+def open_query(
+    database: Database,
+    *,
+    query_id: str,
+    session_id: str,
+    study_id: str,
+    decision_idx: int,
+    sim_time_s: float,
+    scene: str,
+    features: Sequence[float],
+    current: Sequence[float],
+    predicted: Sequence[float],
+    variance: Sequence[float],
+    deadline_at: str,
+) -> None:
+    """Record a newly raised query as pending."""
+    with database.transaction() as tx:
+        tx["queries"].insert(
+            {
+                "id": query_id,
+                "session_id": session_id,
+                "decision_idx": int(decision_idx),
+                "state": "pending",
+                "scene": scene,
+                "features": json.dumps([float(v) for v in features]),
+                **behaviour_columns("cur", list(current)),
+                **behaviour_columns("pred", list(predicted)),
+                **behaviour_columns("var", list(variance)),
+                "asked_at": utc_now(),
+                "deadline_at": deadline_at,
+                "answered_at": None,
+                "expired_at": None,
+                "sim_time_s": float(sim_time_s),
+            }
+        )
+        add_event(tx, "query_raised", {"query_id": query_id}, study_id=study_id,
+                  session_id=session_id)
+
+
+def get_query(database: Database, query_id: str) -> dict[str, Any]:
+    rows = database.query("SELECT * FROM queries WHERE id = ?", (query_id,))
+    if not rows:
+        raise NotFound(f"query {query_id!r} not found")
+    return {**rows[0], "features": json.loads(rows[0]["features"])}
+
+
+def pending_query(database: Database, session_id: str) -> dict[str, Any] | None:
+    rows = database.query(
+        "SELECT * FROM queries WHERE session_id = ? AND state = 'pending' "
+        "ORDER BY asked_at DESC LIMIT 1",
+        (session_id,),
+    )
+    return {**rows[0], "features": json.loads(rows[0]["features"])} if rows else None
+
+
+def answer_query(
+    database: Database,
+    *,
+    session_id: str,
+    query_id: str,
+    ratings: dict[str, int],
+    preferred: Sequence[float],
+    source: Literal["rest", "viewer"],
+    response_time_s: float,
+) -> None:
+    """Store feedback and mark the query answered, atomically.
+
+    Raises:
+        QueryConflict: the query is not pending or belongs to another session.
+    """
+    with database.transaction() as tx:
+        rows = list(
+            tx.query("SELECT session_id, state FROM queries WHERE id = ?", (query_id,))
+        )
+        if not rows or rows[0]["session_id"] != session_id:
+            raise QueryConflict(f"query {query_id!r} is not a query of this session")
+        if rows[0]["state"] != "pending":
+            raise QueryConflict(f"query {query_id!r} is {rows[0]['state']}, not pending")
+        now = utc_now()
+        tx.execute(
+            "UPDATE queries SET state = 'answered', answered_at = ? WHERE id = ?",
+            (now, query_id),
+        )
+        tx["feedback"].insert(
+            {
+                "query_id": query_id,
+                "session_id": session_id,
+                "quality": int(ratings["quality"]),
+                "progress": int(ratings["progress"]),
+                "safety": int(ratings["safety"]),
+                **behaviour_columns("pref", list(preferred)),
+                "response_time_s": float(response_time_s),
+                "source": source,
+                "created_at": now,
+            }
+        )
+        study = list(tx.query("SELECT study_id FROM sessions WHERE id = ?", (session_id,)))
+        add_event(
+            tx,
+            "query_answered",
+            {"query_id": query_id, "source": source},
+            study_id=study[0]["study_id"] if study else None,
+            session_id=session_id,
+        )
+
+
+def expire_query(database: Database, session_id: str, query_id: str) -> bool:
+    """Mark a pending query expired; False when it was answered first."""
+    with database.transaction() as tx:
+        cursor = tx.execute(
+            "UPDATE queries SET state = 'expired', expired_at = ? "
+            "WHERE id = ? AND session_id = ? AND state = 'pending'",
+            (utc_now(), query_id, session_id),
+        )
+        if cursor.rowcount == 0:
+            return False
+        add_event(tx, "query_expired", {"query_id": query_id}, session_id=session_id)
+        return True
+
+
+def get_feedback(database: Database, query_id: str) -> dict[str, Any]:
+    rows = database.query("SELECT * FROM feedback WHERE query_id = ?", (query_id,))
+    if not rows:
+        raise NotFound(f"no feedback for query {query_id!r}")
+    return rows[0]
+
+
+def study_training_rows(database: Database, study_id: str) -> list[dict[str, Any]]:
+    """Every answered query of a study's non-withdrawn participants, with its features."""
+    rows = database.query(
+        "SELECT q.features, f.* FROM feedback f "
+        "JOIN queries q ON q.id = f.query_id "
+        "JOIN sessions s ON s.id = f.session_id "
+        "JOIN participants p ON p.id = s.participant_id "
+        "WHERE s.study_id = ? AND p.withdrawn = 0 ORDER BY f.id",
+        (study_id,),
+    )
+    return [{**r, "features": json.loads(r["features"])} for r in rows]
+
+
+def add_trajectory(
+    database: Database, session_id: str, samples: Sequence[dict[str, float | int]]
+) -> None:
+    """Store down-sampled drone states (``sim_time_s, drone, x_m … vz_mps`` per sample)."""
+    if not samples:
+        return
+    with database.transaction() as tx:
+        tx["trajectories"].insert_all([{"session_id": session_id, **s} for s in samples])
+
+
+def add_model_version(
+    database: Database,
+    *,
+    study_id: str,
+    kind: Literal["fit", "update"],
+    num_data: int,
+    metrics: dict[str, float],
+    params: bytes | None,
+) -> int:
+    """Store a new model version of a study; returns its version number."""
+    with database.transaction() as tx:
+        rows = list(
+            tx.query(
+                "SELECT COALESCE(MAX(version), 0) AS v FROM model_versions WHERE study_id = ?",
+                (study_id,),
+            )
+        )
+        version = int(rows[0]["v"]) + 1
+        tx["model_versions"].insert(
+            {
+                "study_id": study_id,
+                "version": version,
+                "kind": kind,
+                "num_data": int(num_data),
+                "metrics": json.dumps(metrics, sort_keys=True),
+                "params": params,
+                "created_at": utc_now(),
+            }
+        )
+        add_event(tx, "model_version", {"version": version, "kind": kind}, study_id=study_id)
+        return version
+
+
+def latest_model_params(database: Database, study_id: str) -> tuple[int, bytes] | None:
+    """The newest stored model of a study that has parameters, as ``(num_data, bytes)``."""
+    rows = database.query(
+        "SELECT num_data, params FROM model_versions WHERE study_id = ? AND params IS NOT NULL "
+        "ORDER BY version DESC LIMIT 1",
+        (study_id,),
+    )
+    return (int(rows[0]["num_data"]), bytes(rows[0]["params"])) if rows else None

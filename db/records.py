@@ -1,0 +1,202 @@
+"""Reading and writing the study records: studies, participants, sessions, events.
+
+Every function takes the :class:`~db.database.Database` (or an open transaction
+handle) explicitly; nothing here holds state.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import sqlite_utils
+
+from db.database import Database, utc_now
+
+BEHAVIOUR_COLUMNS = ("inner", "height", "speed", "safety", "formation")
+"""Suffixes of the per-behaviour columns (``pred_inner``, ``pref_height`` …)."""
+
+
+class NotFound(LookupError):
+    """The requested row does not exist."""
+
+
+def add_event(
+    tx: sqlite_utils.Database,
+    kind: str,
+    payload: dict[str, Any] | None = None,
+    *,
+    study_id: str | None = None,
+    session_id: str | None = None,
+) -> None:
+    """Append an audit-trail event inside an open transaction."""
+    tx["events"].insert(
+        {
+            "at": utc_now(),
+            "study_id": study_id,
+            "session_id": session_id,
+            "kind": kind,
+            "payload": json.dumps(payload or {}, sort_keys=True),
+        }
+    )
+
+
+def behaviour_columns(prefix: str, values: list[float] | tuple[float, ...]) -> dict[str, float]:
+    """``{prefix_inner: v0, prefix_height: v1, …}`` from five behaviour values."""
+    if len(values) != len(BEHAVIOUR_COLUMNS):
+        raise ValueError(f"values must have {len(BEHAVIOUR_COLUMNS)} entries, got {len(values)}")
+    return {f"{prefix}_{n}": float(v) for n, v in zip(BEHAVIOUR_COLUMNS, values, strict=True)}
+
+
+def behaviour_values(row: dict[str, Any], prefix: str) -> list[float]:
+    """The five behaviour values stored under ``prefix`` in ``row``."""
+    return [float(row[f"{prefix}_{n}"]) for n in BEHAVIOUR_COLUMNS]
+
+
+# --- studies -------------------------------------------------------------------------------
+
+
+def create_study(database: Database, study_id: str, name: str, config: dict[str, Any]) -> None:
+    with database.transaction() as tx:
+        tx["studies"].insert(
+            {
+                "id": study_id,
+                "name": name,
+                "config": json.dumps(config, sort_keys=True),
+                "created_at": utc_now(),
+            }
+        )
+        add_event(tx, "study_created", {"name": name}, study_id=study_id)
+
+
+def _study_row(row: dict[str, Any]) -> dict[str, Any]:
+    return {**row, "config": json.loads(row["config"])}
+
+
+def get_study(database: Database, study_id: str) -> dict[str, Any]:
+    rows = database.query("SELECT * FROM studies WHERE id = ?", (study_id,))
+    if not rows:
+        raise NotFound(f"study {study_id!r} not found")
+    return _study_row(rows[0])
+
+
+def list_studies(database: Database) -> list[dict[str, Any]]:
+    return [_study_row(r) for r in database.query("SELECT * FROM studies ORDER BY created_at")]
+
+
+def find_study_by_name(database: Database, name: str) -> dict[str, Any] | None:
+    rows = database.query("SELECT * FROM studies WHERE name = ? ORDER BY created_at", (name,))
+    return _study_row(rows[0]) if rows else None
+
+
+# --- participants and sessions ------------------------------------------------------------
+
+
+def create_session(
+    database: Database,
+    *,
+    session_id: str,
+    participant_id: str,
+    study_id: str,
+    participant_label: str | None,
+    condition: str,
+    seed: int,
+    token_hash: str,
+) -> None:
+    """Create a participant (unless it exists) and a session for it, atomically."""
+    now = utc_now()
+    with database.transaction() as tx:
+        if not list(tx.query("SELECT id FROM participants WHERE id = ?", (participant_id,))):
+            tx["participants"].insert(
+                {
+                    "id": participant_id,
+                    "study_id": study_id,
+                    "label": participant_label,
+                    "consent_at": None,
+                    "declined_at": None,
+                    "withdrawn": 0,
+                    "created_at": now,
+                }
+            )
+        tx["sessions"].insert(
+            {
+                "id": session_id,
+                "study_id": study_id,
+                "participant_id": participant_id,
+                "condition": condition,
+                "seed": seed,
+                "token_hash": token_hash,
+                "state": "created",
+                "sim_time_s": 0.0,
+                "completion_code": None,
+                "created_at": now,
+                "started_at": None,
+                "finished_at": None,
+            }
+        )
+        add_event(
+            tx,
+            "session_created",
+            {"participant_id": participant_id, "condition": condition, "seed": seed},
+            study_id=study_id,
+            session_id=session_id,
+        )
+
+
+def get_session(database: Database, session_id: str) -> dict[str, Any]:
+    rows = database.query("SELECT * FROM sessions WHERE id = ?", (session_id,))
+    if not rows:
+        raise NotFound(f"session {session_id!r} not found")
+    return rows[0]
+
+
+def find_session_by_token_hash(database: Database, token_hash: str) -> dict[str, Any] | None:
+    rows = database.query("SELECT * FROM sessions WHERE token_hash = ?", (token_hash,))
+    return rows[0] if rows else None
+
+
+def list_sessions(database: Database, study_id: str | None = None) -> list[dict[str, Any]]:
+    if study_id is None:
+        return database.query("SELECT * FROM sessions ORDER BY created_at")
+    return database.query(
+        "SELECT * FROM sessions WHERE study_id = ? ORDER BY created_at", (study_id,)
+    )
+
+
+def set_session_state(
+    database: Database,
+    session_id: str,
+    state: str,
+    *,
+    sim_time_s: float | None = None,
+    completion_code: str | None = None,
+) -> None:
+    """Move a session to ``state`` and record the transition as an event."""
+    now = utc_now()
+    changes: dict[str, Any] = {"state": state}
+    if state == "running":
+        changes["started_at"] = now
+    if state in ("finished", "aborted"):
+        changes["finished_at"] = now
+    if sim_time_s is not None:
+        changes["sim_time_s"] = float(sim_time_s)
+    if completion_code is not None:
+        changes["completion_code"] = completion_code
+    with database.transaction() as tx:
+        row = list(tx.query("SELECT study_id FROM sessions WHERE id = ?", (session_id,)))
+        if not row:
+            raise NotFound(f"session {session_id!r} not found")
+        tx["sessions"].update(session_id, changes)
+        add_event(
+            tx,
+            f"session_{state}",
+            {k: v for k, v in changes.items() if k != "state"},
+            study_id=row[0]["study_id"],
+            session_id=session_id,
+        )
+
+
+def update_sim_time(database: Database, session_id: str, sim_time_s: float) -> None:
+    """Record how far a running session's mission has come (no event: it is progress)."""
+    with database.transaction() as tx:
+        tx["sessions"].update(session_id, {"sim_time_s": float(sim_time_s)})
