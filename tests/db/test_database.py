@@ -1,0 +1,137 @@
+"""The database: migrations, atomic writes, query state changes, export."""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from db import Database, NotFound
+from db import learning as store
+from db import records
+from db.export import export_study
+
+PREF = (8.0, 20.0, 4.0, 5.0, 0.5)
+
+
+@pytest.fixture
+def database() -> Database:
+    db = Database(":memory:")
+    db.migrate()
+    records.create_study(db, "st1", "study", {"query_budget": 3})
+    records.create_session(
+        db, session_id="s1", participant_id="p1", study_id="st1", participant_label="P-1",
+        condition="plba", seed=3, token_hash="hash1",
+    )
+    return db
+
+
+def _open(db: Database, query_id: str = "q1", session_id: str = "s1") -> None:
+    store.open_query(
+        db, query_id=query_id, session_id=session_id, study_id="st1", decision_idx=0,
+        sim_time_s=1.0, scene="park", features=[0.1, 0.2], current=PREF, predicted=PREF,
+        variance=(1, 1, 1, 1, 1), deadline_at="2099-01-01T00:00:00+00:00",
+    )
+
+
+def test_migrate_is_idempotent_and_versioned(tmp_path: Path) -> None:
+    db = Database(tmp_path / "x.sqlite")
+    assert db.migrate() == 1
+    assert db.migrate() == 1
+    assert db.query("PRAGMA journal_mode")[0]["journal_mode"] == "wal"
+    assert {"studies", "sessions", "feedback", "events"} <= set(db.table_names())
+
+
+def test_answer_then_second_answer_conflicts(database: Database) -> None:
+    _open(database)
+    store.answer_query(database, session_id="s1", query_id="q1",
+                       ratings={"quality": 5, "progress": 4, "safety": 6}, preferred=PREF,
+                       source="rest", response_time_s=2.0)
+    assert store.get_query(database, "q1")["state"] == "answered"
+    with pytest.raises(store.QueryConflict, match="answered"):
+        store.answer_query(database, session_id="s1", query_id="q1",
+                           ratings={"quality": 5, "progress": 4, "safety": 6}, preferred=PREF,
+                           source="rest", response_time_s=2.0)
+    assert len(database.query("SELECT * FROM feedback")) == 1
+
+
+def test_expired_query_cannot_be_answered(database: Database) -> None:
+    _open(database)
+    assert store.expire_query(database, "s1", "q1")
+    assert not store.expire_query(database, "s1", "q1")
+    with pytest.raises(store.QueryConflict, match="expired"):
+        store.answer_query(database, session_id="s1", query_id="q1",
+                           ratings={"quality": 5, "progress": 4, "safety": 6}, preferred=PREF,
+                           source="rest", response_time_s=1.0)
+
+
+def test_other_sessions_query_conflicts(database: Database) -> None:
+    records.create_session(
+        database, session_id="s2", participant_id="p2", study_id="st1", participant_label=None,
+        condition="plba", seed=3, token_hash="hash2",
+    )
+    _open(database, "q2", "s2")
+    with pytest.raises(store.QueryConflict, match="not a query of this session"):
+        store.answer_query(database, session_id="s1", query_id="q2",
+                           ratings={"quality": 5, "progress": 4, "safety": 6}, preferred=PREF,
+                           source="rest", response_time_s=1.0)
+
+
+def test_failed_write_leaves_nothing_half_written(database: Database) -> None:
+    """A rating outside 1-7 violates the CHECK after the query update: both roll back."""
+    _open(database)
+    with pytest.raises(Exception, match="CHECK"):
+        store.answer_query(database, session_id="s1", query_id="q1",
+                           ratings={"quality": 9, "progress": 4, "safety": 6}, preferred=PREF,
+                           source="rest", response_time_s=1.0)
+    assert store.get_query(database, "q1")["state"] == "pending"
+    assert database.query("SELECT * FROM feedback") == []
+
+
+def test_session_state_changes_are_events(database: Database) -> None:
+    records.set_session_state(database, "s1", "running")
+    records.set_session_state(database, "s1", "finished", completion_code="ABC")
+    kinds = [e["kind"] for e in database.query("SELECT kind FROM events ORDER BY id")]
+    assert kinds[-2:] == ["session_running", "session_finished"]
+    assert records.get_session(database, "s1")["completion_code"] == "ABC"
+    with pytest.raises(NotFound):
+        records.set_session_state(database, "nope", "running")
+
+
+def test_model_versions_count_up(database: Database) -> None:
+    v1 = store.add_model_version(database, study_id="st1", kind="fit", num_data=2,
+                                 metrics={}, params=b"one")
+    v2 = store.add_model_version(database, study_id="st1", kind="update", num_data=3,
+                                 metrics={"error_before": 0.1}, params=b"two")
+    assert (v1, v2) == (1, 2)
+    assert store.latest_model_params(database, "st1") == (3, b"two")
+
+
+@pytest.mark.parametrize("fmt", ["csv", "jsonl"])
+def test_export_has_every_table_and_a_complete_codebook(database: Database, fmt: str) -> None:
+    _open(database)
+    store.answer_query(database, session_id="s1", query_id="q1",
+                       ratings={"quality": 5, "progress": 4, "safety": 6}, preferred=PREF,
+                       source="rest", response_time_s=2.0)
+    archive = zipfile.ZipFile(io.BytesIO(export_study(database, "st1", fmt)))  # type: ignore[arg-type]
+    names = set(archive.namelist())
+    assert "codebook.json" in names and f"feedback.{fmt}" in names
+    codebook = json.loads(archive.read("codebook.json"))["tables"]
+    feedback = archive.read(f"feedback.{fmt}").decode()
+    if fmt == "csv":
+        header = feedback.splitlines()[0].split(",")
+        assert len(feedback.splitlines()) == 2
+    else:
+        header = list(json.loads(feedback.splitlines()[0]))
+    assert set(header) == set(codebook["feedback"])
+    assert "token_hash" not in archive.read(f"sessions.{fmt}").decode()
+
+
+def test_export_rejects_unknown_format_and_study(database: Database) -> None:
+    with pytest.raises(ValueError, match="fmt"):
+        export_study(database, "st1", "xml")  # type: ignore[arg-type]
+    with pytest.raises(NotFound):
+        export_study(database, "nope", "csv")
