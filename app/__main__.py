@@ -1,0 +1,54 @@
+"""``python -m app``: start the console (what ``make run`` does)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+
+import uvicorn
+
+from app.core.config import Settings
+from app.core.security import load_admin_token
+from app.main import create_app
+from app.services.demo import ensure_demo_study
+from db import Database
+from db.records import get_study
+
+
+def _participant_link(settings: Settings, database: Database, study_id: str) -> str:
+    """A fresh session of the demo study, so the first link printed just works."""
+    from app.services.manager import SessionManager
+
+    manager = SessionManager(database, settings, with_viewer=False)
+    _, token = manager.create_session(study_id, "demo", None)
+    return f"{settings.base_url}/s/{token}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description="Start the PLBA Console.")
+    parser.add_argument("--log-level", default="info")
+    args = parser.parse_args()
+    logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
+    settings = Settings()
+    database = Database(settings.db_path)
+    database.migrate()
+    study_id = ensure_demo_study(database)
+    admin_token, _ = load_admin_token(settings.admin_token, settings.admin_token_path)
+    link = _participant_link(settings, database, study_id)
+    study = get_study(database, study_id)
+    database.close()
+    print(f"PLBA Console on {settings.base_url}  (API docs: {settings.base_url}/docs)")
+    print(f"Demo study: {study['name']} ({study_id})")
+    print(f"Participant link: {link}")
+    print(f"Admin token: {admin_token}")
+    uvicorn.run(
+        create_app(settings),
+        host=settings.host,
+        port=settings.port,
+        workers=1,
+        log_level=args.log_level.lower(),
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,124 @@
+"""Sessions: create (experimenter), and everything a participant does over REST."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, HTTPException, Response, status
+
+from app.deps import AdminDep, SessionDep, StateDep
+from app.schemas import (
+    AnswerCreate,
+    AnswerPublic,
+    BehaviourOut,
+    FinishPublic,
+    QueryPublic,
+    SessionCreate,
+    SessionCreated,
+    SessionPublic,
+)
+from app.services.manager import SessionGone
+from db import NotFound
+from db import learning as store
+from db.records import BEHAVIOUR_COLUMNS, behaviour_values
+from sim.behaviour import BEHAVIOUR_UNITS, Behaviour
+from sim.features import FEATURE_NAMES, FEATURE_UNITS
+
+router = APIRouter(prefix="/api/sessions", tags=["sessions"])
+
+
+def _behaviour(values: list[float]) -> BehaviourOut:
+    return BehaviourOut(**dict(zip(BEHAVIOUR_COLUMNS, values, strict=True)))
+
+
+@router.post("", status_code=status.HTTP_201_CREATED)
+def create_session(body: SessionCreate, state: StateDep, _: AdminDep) -> SessionCreated:
+    """Create a session; its token goes in the participant's link and nowhere else."""
+    try:
+        session_id, token = state.manager.create_session(
+            body.study_id, body.participant_label, body.speed
+        )
+    except NotFound as exc:
+        raise HTTPException(status_code=404, detail=str(exc)) from exc
+    return SessionCreated(
+        session_id=session_id,
+        token=token,
+        participant_url=f"{state.settings.base_url}/s/{token}",
+    )
+
+
+@router.get("/{session_id}")
+def get_session(access: SessionDep, state: StateDep) -> SessionPublic:
+    """The session's state; a participant's first call starts the mission."""
+    session_id = access.session["id"]
+    if not access.is_admin:
+        state.manager.ensure_running(session_id)
+    status_ = state.manager.status(session_id)
+    return SessionPublic(
+        session_id=session_id,
+        study_id=status_.row["study_id"],
+        condition=status_.row["condition"],
+        state=status_.row["state"],
+        sim_time_s=status_.sim_time_s,
+        progress=status_.progress,
+        scene=status_.scene,
+        behaviour=None if status_.behaviour is None else _behaviour(
+            list(status_.behaviour.as_tuple())
+        ),
+        pending_query_id=status_.pending_query_id,
+        queries_answered=status_.answered,
+        queries_expired=status_.expired,
+    )
+
+
+@router.get(
+    "/{session_id}/queries/pending",
+    responses={204: {"description": "no query is open"}},
+)
+def pending_query(access: SessionDep, state: StateDep) -> QueryPublic | Response:
+    """The open query, or 204 when there is none."""
+    session_id = access.session["id"]
+    if not access.is_admin:
+        state.manager.ensure_running(session_id)
+    row = store.pending_query(state.database, session_id)
+    if row is None:
+        return Response(status_code=status.HTTP_204_NO_CONTENT)
+    features = row["features"]
+    return QueryPublic(
+        query_id=row["id"],
+        session_id=session_id,
+        decision_idx=row["decision_idx"],
+        scene=row["scene"],
+        sim_time_s=row["sim_time_s"],
+        asked_at=row["asked_at"],
+        deadline_at=row["deadline_at"],
+        current=_behaviour(behaviour_values(row, "cur")),
+        predicted_mean=_behaviour(behaviour_values(row, "pred")),
+        predicted_variance=_behaviour(behaviour_values(row, "var")),
+        features=dict(zip(FEATURE_NAMES, features, strict=False)),
+        units={**{f"behaviour.{k}": v for k, v in BEHAVIOUR_UNITS.items()},
+               **{f"feature.{k}": v for k, v in FEATURE_UNITS.items()}},
+    )
+
+
+@router.post("/{session_id}/queries/{query_id}/answer", status_code=status.HTTP_201_CREATED)
+def answer_query(
+    query_id: str, body: AnswerCreate, access: SessionDep, state: StateDep
+) -> AnswerPublic:
+    """Answer an open query: three 1–7 ratings and the preferred behaviour H'."""
+    preferred = Behaviour.from_dict(body.preferred.model_dump())
+    try:
+        state.manager.answer(
+            access.session["id"], query_id, body.ratings.model_dump(), preferred, "rest"
+        )
+    except store.QueryConflict as exc:
+        raise HTTPException(status_code=409, detail=str(exc)) from exc
+    return AnswerPublic(query_id=query_id, state="answered")
+
+
+@router.post("/{session_id}/finish")
+def finish_session(access: SessionDep, state: StateDep) -> FinishPublic:
+    """End the session; the completion code comes only after its data is saved."""
+    try:
+        code = state.manager.finish(access.session["id"])
+    except SessionGone as exc:
+        raise HTTPException(status_code=409, detail=str(exc)) from exc
+    return FinishPublic(completion_code=code)

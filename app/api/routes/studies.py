@@ -1,0 +1,64 @@
+"""Studies (experimenter only): create, list, read, export."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from fastapi import APIRouter, HTTPException, Query, Response, status
+
+from app.deps import AdminDep, StateDep
+from app.schemas import StudyCreate, StudyPublic
+from app.services.runner import new_id
+from db import NotFound, records
+from db.export import export_study
+
+router = APIRouter(prefix="/api/studies", tags=["studies"])
+
+
+def _public(row: dict[str, object]) -> StudyPublic:
+    return StudyPublic.model_validate(row, strict=False)
+
+
+@router.post("", status_code=status.HTTP_201_CREATED)
+def create_study(body: StudyCreate, state: StateDep, _: AdminDep) -> StudyPublic:
+    """Create a study from its configuration."""
+    study_id = new_id("st")
+    records.create_study(state.database, study_id, body.name, body.config.model_dump())
+    return _public(records.get_study(state.database, study_id))
+
+
+@router.get("")
+def list_studies(state: StateDep, _: AdminDep) -> list[StudyPublic]:
+    """Every study, oldest first."""
+    return [_public(r) for r in records.list_studies(state.database)]
+
+
+@router.get("/{study_id}")
+def get_study(study_id: str, state: StateDep, _: AdminDep) -> StudyPublic:
+    try:
+        return _public(records.get_study(state.database, study_id))
+    except NotFound as exc:
+        raise HTTPException(status_code=404, detail=str(exc)) from exc
+
+
+@router.get(
+    "/{study_id}/export",
+    response_class=Response,
+    responses={200: {"content": {"application/zip": {}}, "description": "zip of every table"}},
+)
+def export(
+    study_id: str,
+    state: StateDep,
+    _: AdminDep,
+    format: Literal["csv", "jsonl"] = Query(default="csv"),  # noqa: A002 - the API's name
+) -> Response:
+    """Every table of the study as CSV or JSONL, zipped with ``codebook.json``."""
+    try:
+        payload = export_study(state.database, study_id, format)
+    except NotFound as exc:
+        raise HTTPException(status_code=404, detail=str(exc)) from exc
+    return Response(
+        content=payload,
+        media_type="application/zip",
+        headers={"Content-Disposition": f'attachment; filename="{study_id}-{format}.zip"'},
+    )

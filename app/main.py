@@ -1,0 +1,89 @@
+"""The FastAPI application factory."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+import torch
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+
+from app import __version__
+from app.api.routes import health, sessions, studies, viewer
+from app.core.config import Settings
+from app.core.security import load_admin_token
+from app.deps import AppState
+from app.services.demo import ensure_demo_study
+from app.services.manager import SessionManager
+from db import Database
+
+logger = logging.getLogger(__name__)
+
+FRONTEND = Path(__file__).resolve().parent.parent / "frontend"
+
+
+def create_app(settings: Settings | None = None, *, with_viewer: bool = True) -> FastAPI:
+    """Build the console. Nothing is opened until the app's lifespan starts.
+
+    Args:
+        settings: the console's settings; read from the environment when None.
+        with_viewer: give each session its viser server (tests of REST alone turn it off).
+    """
+    settings = settings or Settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # Sessions run in threads of one process; one intra-op thread each keeps
+        # many concurrent models from oversubscribing the cores.
+        torch.set_num_threads(settings.torch_threads)
+        database = Database(settings.db_path)
+        database.migrate()
+        admin_token, generated = load_admin_token(settings.admin_token, settings.admin_token_path)
+        if generated:
+            logger.warning("generated admin token stored in %s", settings.admin_token_path)
+        if settings.seed_demo:
+            ensure_demo_study(database)
+        manager = SessionManager(database, settings, with_viewer=with_viewer)
+        app.state.plba = AppState(
+            settings=settings, database=database, manager=manager, admin_token=admin_token
+        )
+        try:
+            yield
+        finally:
+            manager.shutdown()
+            database.close()
+
+    app = FastAPI(
+        title="PLBA Console",
+        version=__version__,
+        description="Human-in-the-loop console for learning where people want a drone "
+        "swarm to behave how (PLBA). Experimenter routes take the admin token, "
+        "participant routes the session token, both as `Authorization: Bearer <token>`.",
+        lifespan=lifespan,
+    )
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
+        # Name every offending field plainly; never echo a stack trace.
+        errors = [
+            {
+                "field": ".".join(str(p) for p in e["loc"] if p != "body"),
+                "message": e["msg"],
+                "type": e["type"],
+            }
+            for e in exc.errors()
+        ]
+        fields = ", ".join(e["field"] for e in errors)
+        return JSONResponse(
+            status_code=422, content={"detail": f"invalid input: {fields}", "errors": errors}
+        )
+
+    for module in (health, studies, sessions, viewer):
+        app.include_router(module.router)
+    app.mount("/static", StaticFiles(directory=FRONTEND / "static"), name="static")
+    return app

@@ -1,0 +1,154 @@
+"""The HTTP wire format: one pydantic schema family per entity.
+
+Every request schema forbids unknown fields and rejects non-finite numbers, so
+bad input is answered with a 422 that names the field.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from sim.behaviour import BEHAVIOUR_RANGES
+
+SceneType = Literal[
+    "narrow_street", "city_block", "bridge", "river", "lake", "park", "forest", "county"
+]
+Condition = Literal["plba", "fixed", "linear"]
+
+
+class _Request(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+
+
+def _range(name: str, unit: str) -> object:
+    low, high = BEHAVIOUR_RANGES[name]
+    return Field(ge=low, le=high, description=f"{name} in {unit}, {low} to {high}")
+
+
+class BehaviourIn(_Request):
+    """A preferred behaviour H' (DESIGN §2.1), each value within its range."""
+
+    inner: Annotated[float, _range("inner", "m")]
+    height: Annotated[float, _range("height", "m")]
+    speed: Annotated[float, _range("speed", "m/s")]
+    safety: Annotated[float, _range("safety", "m")]
+    formation: Annotated[float, _range("formation", "code")]
+
+
+class BehaviourOut(BaseModel):
+    inner: float
+    height: float
+    speed: float
+    safety: float
+    formation: float
+
+
+Rating = Annotated[int, Field(ge=1, le=7)]
+
+
+class Ratings(_Request):
+    """Ratings on a 1–7 scale (1 very poor … 7 excellent)."""
+
+    quality: Rating
+    progress: Rating
+    safety: Rating
+
+
+class AnswerCreate(_Request):
+    ratings: Ratings
+    preferred: BehaviourIn
+
+
+class AnswerPublic(BaseModel):
+    query_id: str
+    state: Literal["answered"]
+
+
+class StudyConfig(_Request):
+    """A study's configuration. Times of the query policy are simulated seconds,
+    except ``query_timeout_s``, which is wall-clock time a person has to answer."""
+
+    site_seed: int = Field(default=0, ge=0, le=2**31 - 1)
+    num_drones: int = Field(default=5, ge=1, le=50)
+    scene_types: list[SceneType] | None = None
+    conditions: list[Condition] = Field(default_factory=lambda: ["plba"], min_length=1)
+    query_threshold: float = Field(default=0.5, gt=0.0, le=10.0)
+    query_budget: int = Field(default=12, ge=0, le=1000)
+    query_interval_s: float = Field(default=10.0, ge=0.0, le=3600.0)
+    query_timeout_s: float = Field(default=90.0, gt=0.0, le=3600.0)
+    mission_duration_s: float = Field(default=600.0, gt=0.0, le=7200.0)
+    speed: float = Field(default=1.0, gt=0.0, le=500.0)
+    consent_text: str = Field(
+        default="You will watch a drone swarm search a flooded town and tell it how you "
+        "would like it to behave. Your answers are stored under a pseudonym.",
+        max_length=20000,
+    )
+    prolific_return_url: str | None = Field(default=None, max_length=2000)
+
+
+class StudyCreate(_Request):
+    name: str = Field(min_length=1, max_length=200)
+    config: StudyConfig = Field(default_factory=StudyConfig)
+
+
+class StudyPublic(BaseModel):
+    id: str
+    name: str
+    config: StudyConfig
+    created_at: str
+
+
+class SessionCreate(_Request):
+    study_id: str = Field(min_length=1, max_length=64)
+    participant_label: str | None = Field(default=None, min_length=1, max_length=200)
+    speed: float | None = Field(default=None, gt=0.0, le=500.0)
+
+
+class SessionCreated(BaseModel):
+    session_id: str
+    token: str
+    participant_url: str
+
+
+SessionState = Literal["created", "running", "mission_complete", "finished", "aborted"]
+
+
+class SessionPublic(BaseModel):
+    session_id: str
+    study_id: str
+    condition: str
+    state: SessionState
+    sim_time_s: float
+    progress: float
+    scene: str | None
+    behaviour: BehaviourOut | None
+    pending_query_id: str | None
+    queries_answered: int
+    queries_expired: int
+
+
+class QueryPublic(BaseModel):
+    query_id: str
+    session_id: str
+    decision_idx: int
+    scene: str
+    sim_time_s: float
+    asked_at: str
+    deadline_at: str
+    current: BehaviourOut
+    predicted_mean: BehaviourOut
+    predicted_variance: BehaviourOut
+    features: dict[str, float]
+    units: dict[str, str]
+
+
+class FinishPublic(BaseModel):
+    completion_code: str
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+    version: str
+    sessions_running: int

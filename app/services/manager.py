@@ -1,0 +1,302 @@
+"""The session manager: creates sessions, runs their missions, routes answers.
+
+One manager lives in the process (DESIGN §3: one uvicorn worker). It owns each
+running session's :class:`~app.services.runner.SessionRunner` and viser server,
+and each study's learner.
+"""
+
+from __future__ import annotations
+
+import logging
+import secrets
+import threading
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import Any, Literal
+
+from app.core.config import Settings
+from app.core.security import hash_token, new_token
+from app.schemas import StudyConfig
+from app.services.learner import ModelKind, StudyLearner
+from app.services.runner import RunnerConfig, SessionRunner, new_id
+from db import Database, NotFound
+from db import learning as store
+from db import records
+from models import QueryPolicy
+from sim.behaviour import Behaviour
+from sim.mission import MissionConfig
+from sim.site import generate_site
+
+logger = logging.getLogger(__name__)
+
+ACTIVE_STATES = ("created", "running")
+_CODE_ALPHABET = "ABCDEFGHJKLMNPQRSTUVWXYZ23456789"
+
+
+class SessionGone(RuntimeError):
+    """The session has ended and cannot take this action."""
+
+
+@dataclass(frozen=True)
+class SessionStatus:
+    """A session as the API reports it."""
+
+    row: dict[str, Any]
+    sim_time_s: float
+    progress: float
+    scene: str | None
+    behaviour: Behaviour | None
+    pending_query_id: str | None
+    answered: int
+    expired: int
+
+
+def completion_code() -> str:
+    return "".join(secrets.choice(_CODE_ALPHABET) for _ in range(10))
+
+
+def study_config(study: dict[str, Any]) -> StudyConfig:
+    return StudyConfig.model_validate(study["config"], strict=False)
+
+
+class SessionManager:
+    """Owns the running sessions of the process.
+
+    Args:
+        database: the console's database.
+        settings: the console's settings.
+        with_viewer: start a viser server per session (off in tests of REST alone).
+    """
+
+    def __init__(self, database: Database, settings: Settings, *, with_viewer: bool = True):
+        self._database = database
+        self._settings = settings
+        self._with_viewer = with_viewer
+        self._lock = threading.RLock()
+        self._runners: dict[str, SessionRunner] = {}
+        self._viewers: dict[str, Any] = {}
+        self._learners: dict[tuple[str, str], StudyLearner] = {}
+        self._speeds: dict[str, float] = {}
+
+    # --- sessions ------------------------------------------------------------------------
+
+    def create_session(
+        self, study_id: str, participant_label: str | None, speed: float | None
+    ) -> tuple[str, str]:
+        """Create a session of ``study_id``; returns ``(session_id, token)``.
+
+        Raises:
+            db.NotFound: no such study.
+        """
+        study = records.get_study(self._database, study_id)
+        config = study_config(study)
+        existing = len(records.list_sessions(self._database, study_id))
+        # Counterbalanced assignment: conditions in turn, in order of arrival.
+        condition = config.conditions[existing % len(config.conditions)]
+        session_id = new_id("s")
+        token = new_token()
+        participant_id = new_id("p")
+        records.create_session(
+            self._database,
+            session_id=session_id,
+            participant_id=participant_id,
+            study_id=study_id,
+            participant_label=participant_label,
+            condition=condition,
+            seed=config.site_seed,
+            token_hash=hash_token(token),
+        )
+        if speed is not None:
+            with self._lock:
+                self._speeds[session_id] = speed
+        return session_id, token
+
+    def session_for_token(self, token: str) -> dict[str, Any] | None:
+        return records.find_session_by_token_hash(self._database, hash_token(token))
+
+    def ensure_running(self, session_id: str) -> None:
+        """Start the session's mission unless it runs or has ended."""
+        with self._lock:
+            runner = self._runners.get(session_id)
+            if runner is not None and runner.alive:
+                return
+            row = records.get_session(self._database, session_id)
+            if row["state"] not in ACTIVE_STATES:
+                return
+            self._start_locked(row)
+
+    def _learner_locked(self, study_id: str, condition: str) -> StudyLearner:
+        key = (study_id, condition)
+        learner = self._learners.get(key)
+        if learner is None:
+            kind: ModelKind = condition if condition in ("plba", "linear", "fixed") else "plba"  # type: ignore[assignment]
+            learner = StudyLearner(self._database, study_id, kind)
+            learner.load()
+            self._learners[key] = learner
+        return learner
+
+    def _start_locked(self, row: dict[str, Any]) -> None:
+        session_id = row["id"]
+        study = records.get_study(self._database, row["study_id"])
+        config = study_config(study)
+        scene_types = tuple(config.scene_types) if config.scene_types else None
+        mission_config = MissionConfig(
+            seed=int(row["seed"]),
+            num_drones=config.num_drones,
+            scene_types=scene_types,
+            max_duration_s=config.mission_duration_s,
+        )
+        learner = self._learner_locked(row["study_id"], row["condition"])
+        view = None
+        if self._with_viewer:
+            from app.viewer.scene import SessionViewer
+
+            site = generate_site(mission_config.seed, scene_types=scene_types)
+            view = SessionViewer(
+                site,
+                config.num_drones,
+                lambda qid, ratings, pref: self._answer_from_viewer(
+                    session_id, qid, ratings, pref
+                ),
+                host=self._settings.viser_host,
+                title=study["name"],
+            )
+            self._viewers[session_id] = view
+        runner = SessionRunner(
+            database=self._database,
+            session_id=session_id,
+            study_id=row["study_id"],
+            mission_config=mission_config,
+            runner_config=RunnerConfig(
+                speed=self._speeds.get(session_id, config.speed),
+                query_timeout_s=config.query_timeout_s,
+            ),
+            learner=learner,
+            policy=QueryPolicy(
+                threshold=config.query_threshold,
+                min_interval_s=config.query_interval_s,
+                budget=config.query_budget,
+            ),
+            view=view,
+            on_end=self._on_mission_end,
+        )
+        self._runners[session_id] = runner
+        if row["state"] != "running":
+            records.set_session_state(self._database, session_id, "running")
+        runner.start()
+
+    def _on_mission_end(
+        self, session_id: str, state: Literal["mission_complete", "aborted"]
+    ) -> None:
+        row = records.get_session(self._database, session_id)
+        if row["state"] == "running":
+            records.set_session_state(self._database, session_id, state)
+
+    def viewer_port(self, session_id: str) -> int | None:
+        view = self._viewers.get(session_id)
+        return None if view is None else int(view.port)
+
+    def status(self, session_id: str) -> SessionStatus:
+        row = records.get_session(self._database, session_id)
+        runner = self._runners.get(session_id)
+        counts = self._database.query(
+            "SELECT state, COUNT(*) AS n FROM queries WHERE session_id = ? GROUP BY state",
+            (session_id,),
+        )
+        by_state = {r["state"]: int(r["n"]) for r in counts}
+        pending = store.pending_query(self._database, session_id)
+        return SessionStatus(
+            row=row,
+            sim_time_s=runner.sim_time_s if runner is not None else float(row["sim_time_s"]),
+            progress=runner.progress if runner is not None else 0.0,
+            scene=runner.scene if runner is not None else None,
+            behaviour=runner.behaviour if runner is not None else None,
+            pending_query_id=None if pending is None else pending["id"],
+            answered=by_state.get("answered", 0),
+            expired=by_state.get("expired", 0),
+        )
+
+    # --- answers -------------------------------------------------------------------------
+
+    def answer(
+        self,
+        session_id: str,
+        query_id: str,
+        ratings: dict[str, int],
+        preferred: Behaviour,
+        source: Literal["rest", "viewer"],
+    ) -> None:
+        """Store an answer and hand it to the waiting mission.
+
+        Raises:
+            db.learning.QueryConflict: the query is not pending in this session.
+        """
+        runner = self._runners.get(session_id)
+        if runner is not None and runner.alive:
+            runner.submit_answer(query_id, ratings, preferred, source)
+            return
+        query = store.get_query(self._database, query_id) if query_id else None
+        asked = datetime.fromisoformat(query["asked_at"]) if query else datetime.now(UTC)
+        store.answer_query(
+            self._database,
+            session_id=session_id,
+            query_id=query_id,
+            ratings=ratings,
+            preferred=preferred.as_tuple(),
+            source=source,
+            response_time_s=(datetime.now(UTC) - asked).total_seconds(),
+        )
+
+    def _answer_from_viewer(
+        self, session_id: str, query_id: str, ratings: dict[str, int], preferred: Behaviour
+    ) -> str | None:
+        try:
+            self.answer(session_id, query_id, ratings, preferred, "viewer")
+        except store.QueryConflict:
+            return "This question is no longer open."
+        except (NotFound, ValueError) as exc:
+            return str(exc)
+        return None
+
+    # --- ending --------------------------------------------------------------------------
+
+    def finish(self, session_id: str) -> str:
+        """Stop the mission, save its data, and return the completion code.
+
+        Raises:
+            SessionGone: the session was aborted.
+        """
+        row = records.get_session(self._database, session_id)
+        if row["state"] == "finished":
+            return str(row["completion_code"])
+        if row["state"] == "aborted":
+            raise SessionGone(f"session {session_id!r} was aborted")
+        self._stop_session(session_id)
+        code = completion_code()
+        runner = self._runners.get(session_id)
+        records.set_session_state(
+            self._database,
+            session_id,
+            "finished",
+            sim_time_s=None if runner is None else runner.sim_time_s,
+            completion_code=code,
+        )
+        return code
+
+    def _stop_session(self, session_id: str) -> None:
+        with self._lock:
+            runner = self._runners.get(session_id)
+            view = self._viewers.pop(session_id, None)
+        if runner is not None:
+            runner.stop()
+        if view is not None:
+            view.close()
+
+    @property
+    def running_count(self) -> int:
+        return sum(1 for r in self._runners.values() if r.alive)
+
+    def shutdown(self) -> None:
+        """Stop every mission (their data is flushed) and every viewer."""
+        for session_id in list(self._runners):
+            self._stop_session(session_id)

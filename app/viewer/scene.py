@@ -1,0 +1,241 @@
+"""A session's 3D view: its own viser server on 127.0.0.1, drawn from the sim's site.
+
+The server is never public: FastAPI serves the viser client page under the
+session's URL and proxies the websocket here (:mod:`app.viewer.proxy`).
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import viser
+from numpy.typing import NDArray
+
+from app.services.runner import PendingQuery
+from sim.behaviour import BEHAVIOUR_NAMES, BEHAVIOUR_RANGES, BEHAVIOUR_UNITS, Behaviour
+from sim.mission import SwarmSnapshot
+from sim.site import Site
+
+logger = logging.getLogger(__name__)
+
+AnswerHandler = Callable[[str, dict[str, int], Behaviour], str | None]
+"""Called with (query_id, ratings, preferred); returns an error message or None."""
+
+_COLOURS: dict[str, tuple[int, int, int]] = {
+    "building": (176, 164, 150),
+    "bridge": (120, 110, 100),
+    "debris": (110, 85, 60),
+    "trunk": (100, 70, 40),
+    "canopy": (50, 130, 60),
+}
+_RATING_ANCHORS = "1 = very poor … 4 = acceptable … 7 = excellent"
+_STEPS = {"inner": 0.5, "height": 1.0, "speed": 0.1, "safety": 0.5, "formation": 0.05}
+_LABELS = {
+    "inner": "Spacing between drones",
+    "height": "Flying height",
+    "speed": "Speed limit",
+    "safety": "Distance to obstacles",
+    "formation": "Formation (0 column … 1 line)",
+}
+
+
+def free_port(host: str) -> int:
+    """A TCP port on ``host`` that is free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind((host, 0))
+        return int(sock.getsockname()[1])
+
+
+def _unit_box() -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
+    """A cube of side 1 centred at the origin: ``(8, 3)`` vertices, ``(12, 3)`` faces."""
+    v = np.array(
+        [[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)],
+        dtype=np.float32,
+    )
+    f = np.array(
+        [[0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6], [0, 1, 4], [1, 5, 4],
+         [2, 6, 3], [3, 6, 7], [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5]],
+        dtype=np.uint32,
+    )
+    return v, f
+
+
+def _unit_cylinder(segments: int = 12) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
+    """A cylinder of radius 1 and height 1 along z, centred at the origin."""
+    angles = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    bottom = np.column_stack([ring, np.full(segments, -0.5)])
+    top = np.column_stack([ring, np.full(segments, 0.5)])
+    verts = np.vstack([bottom, top, [[0, 0, -0.5], [0, 0, 0.5]]]).astype(np.float32)
+    faces: list[list[int]] = []
+    for i in range(segments):
+        j = (i + 1) % segments
+        faces += [[i, j, segments + i], [j, segments + j, segments + i]]
+        faces += [[2 * segments, j, i], [2 * segments + 1, segments + i, segments + j]]
+    return verts, np.array(faces, dtype=np.uint32)
+
+
+class SessionViewer:
+    """The viser server of one session and the scene in it.
+
+    Args:
+        site: the flood site to draw.
+        num_drones: how many drones to draw.
+        on_answer: what the prompt's submit button calls.
+        host: interface to bind (loopback).
+        title: label at the top of the panel.
+    """
+
+    def __init__(
+        self,
+        site: Site,
+        num_drones: int,
+        on_answer: AnswerHandler,
+        *,
+        host: str = "127.0.0.1",
+        title: str = "PLBA swarm",
+    ) -> None:
+        self._server = viser.ViserServer(host=host, port=free_port(host), label=title,
+                                         verbose=False)
+        self.port = int(self._server.get_port())
+        self._on_answer = on_answer
+        self._lock = threading.Lock()
+        self._modal: Any = None
+        self._num_drones = num_drones
+        self._server.scene.set_up_direction("+z")
+        self._draw_site(site)
+        box_v, box_f = _unit_box()
+        self._drones = self._server.scene.add_batched_meshes_simple(
+            "/swarm/drones",
+            vertices=box_v,
+            faces=box_f,
+            batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (num_drones, 1)),
+            batched_positions=np.zeros((num_drones, 3)),
+            batched_scales=np.tile([1.6, 1.6, 0.4], (num_drones, 1)),
+            batched_colors=np.tile([230, 60, 40], (num_drones, 1)).astype(np.uint8),
+        )
+        self._path: Any = None
+        self._status = self._server.gui.add_markdown("Mission starting …")
+        self._server.on_client_connect(self._on_connect)
+
+    def _draw_site(self, site: Site) -> None:
+        scene = self._server.scene
+        half = site.size_m / 2.0
+        scene.add_box("/site/ground", color=(120, 140, 95),
+                      dimensions=(site.size_m, site.size_m, 0.2),
+                      position=(half, half, -0.1))
+        scene.add_box("/site/water", color=(70, 120, 190), opacity=0.55,
+                      dimensions=(site.size_m, site.size_m, 0.05),
+                      position=(half, half, site.water_level_m))
+        box_v, box_f = _unit_box()
+        cyl_v, cyl_f = _unit_cylinder()
+        for kind, colour in _COLOURS.items():
+            bodies = [b for b in site.bodies if b.kind == kind]
+            if not bodies:
+                continue
+            boxes = [b for b in bodies if b.shape == "box"]
+            rounds = [b for b in bodies if b.shape != "box"]
+            if boxes:
+                scene.add_batched_meshes_simple(
+                    f"/site/{kind}_boxes", vertices=box_v, faces=box_f,
+                    batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(boxes), 1)),
+                    batched_positions=np.array([b.center_m for b in boxes]),
+                    batched_scales=np.array([2.0 * np.asarray(b.half_extents_m) for b in boxes]),
+                    batched_colors=colour,
+                )
+            if rounds:
+                scene.add_batched_meshes_simple(
+                    f"/site/{kind}_rounds", vertices=cyl_v, faces=cyl_f,
+                    batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(rounds), 1)),
+                    batched_positions=np.array([b.center_m for b in rounds]),
+                    batched_scales=np.array(
+                        [[b.radius_m, b.radius_m, b.height_m] for b in rounds]
+                    ),
+                    batched_colors=colour,
+                )
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        client.camera.up_direction = (0.0, 0.0, 1.0)
+
+    # --- SessionView ---------------------------------------------------------------------
+
+    def update(self, snapshot: SwarmSnapshot) -> None:
+        """Move the drones and redraw the planned path."""
+        self._drones.batched_positions = np.asarray(snapshot.positions_m, dtype=np.float32)
+        path = np.asarray(snapshot.path_m, dtype=np.float32)
+        if len(path) >= 2:
+            segments = np.stack([path[:-1], path[1:]], axis=1)
+            if self._path is None:
+                self._path = self._server.scene.add_line_segments(
+                    "/swarm/path", points=segments, colors=(250, 210, 40), thickness=0.6
+                )
+            else:
+                self._path.points = segments
+        self._status.content = (
+            f"**Scene** {snapshot.scene.replace('_', ' ')} · **formation** {snapshot.formation}"
+            f" · **t** {snapshot.sim_time_s:.0f} s"
+        )
+
+    def show_prompt(self, query: PendingQuery) -> None:
+        """Open the prompt as a modal form, pre-filled with the current behaviour."""
+        current = query.query.current.to_dict()
+        with self._lock:
+            self._close_modal_locked()
+            gui = self._server.gui
+            modal = gui.add_modal("How should the swarm behave here?")
+            with modal:
+                gui.add_markdown(
+                    "Rate what you see, then set the behaviour you would prefer. "
+                    f"Ratings: {_RATING_ANCHORS}."
+                )
+                ratings = {
+                    key: gui.add_slider(label, min=1, max=7, step=1, initial_value=4)
+                    for key, label in (
+                        ("quality", "Task quality"),
+                        ("progress", "Task progress"),
+                        ("safety", "Robot safety"),
+                    )
+                }
+                controls = {}
+                for name in BEHAVIOUR_NAMES:
+                    low, high = BEHAVIOUR_RANGES[name]
+                    unit = BEHAVIOUR_UNITS[name]
+                    label = _LABELS[name] + ("" if unit == "code" else f" ({unit})")
+                    controls[name] = gui.add_slider(
+                        label, min=low, max=high, step=_STEPS[name],
+                        initial_value=float(np.clip(current[name], low, high)),
+                    )
+                submit = gui.add_button("Submit")
+                message = gui.add_markdown("")
+
+            @submit.on_click
+            def _(_: Any) -> None:
+                preferred = Behaviour.from_dict({n: float(c.value) for n, c in controls.items()})
+                error = self._on_answer(
+                    query.query_id, {k: int(s.value) for k, s in ratings.items()}, preferred
+                )
+                if error is not None:
+                    message.content = f"**{error}**"
+
+            self._modal = modal
+
+    def _close_modal_locked(self) -> None:
+        if self._modal is not None:
+            self._modal.close()
+            self._modal = None
+
+    def clear_prompt(self) -> None:
+        with self._lock:
+            self._close_modal_locked()
+
+    def notify(self, title: str, body: str) -> None:
+        for client in self._server.get_clients().values():
+            client.add_notification(title, body, auto_close_seconds=5.0)
+
+    def close(self) -> None:
+        self._server.stop()
