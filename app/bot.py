@@ -55,52 +55,67 @@ def _first_study(client: httpx.Client, admin_token: str) -> str:
     return str(studies[0]["id"])
 
 
-def run_bot(config: BotConfig, index: int) -> BotResult:
-    """One scripted participant's whole session."""
+def run_bot(config: BotConfig, index: int, client: httpx.Client | None = None) -> BotResult:
+    """One scripted participant's whole session.
+
+    Args:
+        config: where and how to run.
+        index: the bot's number (picks its simulated participant).
+        client: an HTTP client for ``config.base_url``; one is made when None.
+    """
+    if client is None:
+        with httpx.Client(base_url=config.base_url, timeout=30.0) as own:
+            return _session(config, index, own)
+    return _session(config, index, client)
+
+
+def _session(config: BotConfig, index: int, client: httpx.Client) -> BotResult:
     result = BotResult()
     rng = np.random.default_rng(config.seed + index)
     population = Population.sample(size=max(index + 1, 20), seed=config.seed)
     participant = population[index % len(population)]
-    with httpx.Client(base_url=config.base_url, timeout=30.0) as client:
-        admin = {"Authorization": f"Bearer {config.admin_token}"}
-        created = client.post(
-            "/api/sessions",
-            json={"study_id": config.study_id, "participant_label": f"bot-{index}",
-                  "speed": config.speed},
-            headers=admin,
-        )
-        if created.status_code != 201:
-            result.errors.append(f"create session: {created.status_code} {created.text}")
-            return result
-        session_id = created.json()["session_id"]
-        auth = {"Authorization": f"Bearer {created.json()['token']}"}
-        started = time.monotonic()
-        while time.monotonic() - started < config.max_wall_s:
-            status = client.get(f"/api/sessions/{session_id}", headers=auth)
-            if status.status_code != 200:
-                result.errors.append(f"session status: {status.status_code}")
-                break
-            state = status.json()
-            result.expired = int(state["queries_expired"])
-            if state["state"] not in ("created", "running") or result.answered >= config.max_queries:
-                break
-            pending = client.get(f"/api/sessions/{session_id}/queries/pending", headers=auth)
-            if pending.status_code == 204:
-                time.sleep(config.poll_s)
-                continue
-            if pending.status_code != 200:
-                result.errors.append(f"pending query: {pending.status_code}")
-                break
-            query = pending.json()
-            result.answered += _answer(client, session_id, query, participant, rng, auth, result)
-        finished = client.post(f"/api/sessions/{session_id}/finish", headers=auth)
-        if finished.status_code != 200:
-            result.errors.append(f"finish: {finished.status_code} {finished.text}")
-        else:
-            result.completion_code = finished.json()["completion_code"]
-        final = client.get(f"/api/sessions/{session_id}", headers=auth)
-        if final.status_code == 200:
-            result.expired = int(final.json()["queries_expired"])
+    admin = {"Authorization": f"Bearer {config.admin_token}"}
+    created = client.post(
+        "/api/sessions",
+        json={
+            "study_id": config.study_id,
+            "participant_label": f"bot-{index}",
+            "speed": config.speed,
+        },
+        headers=admin,
+    )
+    if created.status_code != 201:
+        result.errors.append(f"create session: {created.status_code} {created.text}")
+        return result
+    session_id = created.json()["session_id"]
+    auth = {"Authorization": f"Bearer {created.json()['token']}"}
+    started = time.monotonic()
+    while time.monotonic() - started < config.max_wall_s:
+        status = client.get(f"/api/sessions/{session_id}", headers=auth)
+        if status.status_code != 200:
+            result.errors.append(f"session status: {status.status_code}")
+            break
+        state = status.json()
+        result.expired = int(state["queries_expired"])
+        if state["state"] not in ("created", "running") or result.answered >= config.max_queries:
+            break
+        pending = client.get(f"/api/sessions/{session_id}/queries/pending", headers=auth)
+        if pending.status_code == 204:
+            time.sleep(config.poll_s)
+            continue
+        if pending.status_code != 200:
+            result.errors.append(f"pending query: {pending.status_code}")
+            break
+        query = pending.json()
+        result.answered += _answer(client, session_id, query, participant, rng, auth, result)
+    finished = client.post(f"/api/sessions/{session_id}/finish", headers=auth)
+    if finished.status_code != 200:
+        result.errors.append(f"finish: {finished.status_code} {finished.text}")
+    else:
+        result.completion_code = finished.json()["completion_code"]
+    final = client.get(f"/api/sessions/{session_id}", headers=auth)
+    if final.status_code == 200:
+        result.expired = int(final.json()["queries_expired"])
     return result
 
 
@@ -152,8 +167,16 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
     with httpx.Client(base_url=args.base_url, timeout=30.0) as client:
         study_id = args.study_id or _first_study(client, args.admin_token)
-    config = BotConfig(args.base_url, args.admin_token, study_id, args.speed, args.max_queries,
-                       args.poll_s, args.max_wall_s, args.seed)
+    config = BotConfig(
+        args.base_url,
+        args.admin_token,
+        study_id,
+        args.speed,
+        args.max_queries,
+        args.poll_s,
+        args.max_wall_s,
+        args.seed,
+    )
     results: list[BotResult] = [BotResult() for _ in range(args.sessions)]
 
     def work(i: int) -> None:

@@ -42,8 +42,11 @@ _COMMON: Final[dict[str, Column]] = {
     "participant_label": _c("pseudonymous participant label given at join (e.g. Prolific id)"),
     "created_at": _c("when the row was created", _ISO),
     "sim_time_s": _c("simulated mission time", "s", ">=0"),
-    "scene": _c("scene type under the swarm", "-", "narrow_street|city_block|bridge|river|"
-                "lake|park|forest|county"),
+    "scene": _c(
+        "scene type under the swarm",
+        "-",
+        "narrow_street|city_block|bridge|river|lake|park|forest|county",
+    ),
     "condition": _c("study condition of the session"),
 }
 

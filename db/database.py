@@ -107,7 +107,9 @@ class Database:
                 version = number
             return version
 
-    def query(self, sql: str, params: tuple[Any, ...] | dict[str, Any] = ()) -> list[dict[str, Any]]:
+    def query(
+        self, sql: str, params: tuple[Any, ...] | dict[str, Any] = ()
+    ) -> list[dict[str, Any]]:
         """Rows of a read-only SQL query as dictionaries."""
         with self._lock:
             return list(self.db.query(sql, params))

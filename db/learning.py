@@ -38,7 +38,7 @@ def add_decision(database: Database, session_id: str, decision: dict[str, Any]) 
         "created_at": utc_now(),
     }
     with database.transaction() as tx:
-        tx["decisions"].insert(row)
+        tx.table("decisions").insert(row)
 
 
 def open_query(
@@ -58,7 +58,7 @@ def open_query(
 ) -> None:
     """Record a newly raised query as pending."""
     with database.transaction() as tx:
-        tx["queries"].insert(
+        tx.table("queries").insert(
             {
                 "id": query_id,
                 "session_id": session_id,
@@ -76,8 +76,9 @@ def open_query(
                 "sim_time_s": float(sim_time_s),
             }
         )
-        add_event(tx, "query_raised", {"query_id": query_id}, study_id=study_id,
-                  session_id=session_id)
+        add_event(
+            tx, "query_raised", {"query_id": query_id}, study_id=study_id, session_id=session_id
+        )
 
 
 def get_query(database: Database, query_id: str) -> dict[str, Any]:
@@ -112,9 +113,7 @@ def answer_query(
         QueryConflict: the query is not pending or belongs to another session.
     """
     with database.transaction() as tx:
-        rows = list(
-            tx.query("SELECT session_id, state FROM queries WHERE id = ?", (query_id,))
-        )
+        rows = list(tx.query("SELECT session_id, state FROM queries WHERE id = ?", (query_id,)))
         if not rows or rows[0]["session_id"] != session_id:
             raise QueryConflict(f"query {query_id!r} is not a query of this session")
         if rows[0]["state"] != "pending":
@@ -124,7 +123,7 @@ def answer_query(
             "UPDATE queries SET state = 'answered', answered_at = ? WHERE id = ?",
             (now, query_id),
         )
-        tx["feedback"].insert(
+        tx.table("feedback").insert(
             {
                 "query_id": query_id,
                 "session_id": session_id,
@@ -188,7 +187,7 @@ def add_trajectory(
     if not samples:
         return
     with database.transaction() as tx:
-        tx["trajectories"].insert_all([{"session_id": session_id, **s} for s in samples])
+        tx.table("trajectories").insert_all([{"session_id": session_id, **s} for s in samples])
 
 
 def add_model_version(
@@ -209,7 +208,7 @@ def add_model_version(
             )
         )
         version = int(rows[0]["v"]) + 1
-        tx["model_versions"].insert(
+        tx.table("model_versions").insert(
             {
                 "study_id": study_id,
                 "version": version,

@@ -30,7 +30,7 @@ def add_event(
     session_id: str | None = None,
 ) -> None:
     """Append an audit-trail event inside an open transaction."""
-    tx["events"].insert(
+    tx.table("events").insert(
         {
             "at": utc_now(),
             "study_id": study_id,
@@ -58,7 +58,7 @@ def behaviour_values(row: dict[str, Any], prefix: str) -> list[float]:
 
 def create_study(database: Database, study_id: str, name: str, config: dict[str, Any]) -> None:
     with database.transaction() as tx:
-        tx["studies"].insert(
+        tx.table("studies").insert(
             {
                 "id": study_id,
                 "name": name,
@@ -107,7 +107,7 @@ def create_session(
     now = utc_now()
     with database.transaction() as tx:
         if not list(tx.query("SELECT id FROM participants WHERE id = ?", (participant_id,))):
-            tx["participants"].insert(
+            tx.table("participants").insert(
                 {
                     "id": participant_id,
                     "study_id": study_id,
@@ -118,7 +118,7 @@ def create_session(
                     "created_at": now,
                 }
             )
-        tx["sessions"].insert(
+        tx.table("sessions").insert(
             {
                 "id": session_id,
                 "study_id": study_id,
@@ -186,7 +186,7 @@ def set_session_state(
         row = list(tx.query("SELECT study_id FROM sessions WHERE id = ?", (session_id,)))
         if not row:
             raise NotFound(f"session {session_id!r} not found")
-        tx["sessions"].update(session_id, changes)
+        tx.table("sessions").update(session_id, changes)
         add_event(
             tx,
             f"session_{state}",
@@ -199,4 +199,4 @@ def set_session_state(
 def update_sim_time(database: Database, session_id: str, sim_time_s: float) -> None:
     """Record how far a running session's mission has come (no event: it is progress)."""
     with database.transaction() as tx:
-        tx["sessions"].update(session_id, {"sim_time_s": float(sim_time_s)})
+        tx.table("sessions").update(session_id, {"sim_time_s": float(sim_time_s)})

@@ -14,17 +14,17 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any, Literal
 
+from sim.mission import MissionConfig
+
 from app.core.config import Settings
 from app.core.security import hash_token, new_token
 from app.schemas import StudyConfig
 from app.services.learner import ModelKind, StudyLearner
 from app.services.runner import RunnerConfig, SessionRunner, new_id
-from db import Database, NotFound
+from db import Database, NotFound, records
 from db import learning as store
-from db import records
 from models import QueryPolicy
 from sim.behaviour import Behaviour
-from sim.mission import MissionConfig
 from sim.site import generate_site
 
 logger = logging.getLogger(__name__)
@@ -155,9 +155,7 @@ class SessionManager:
             view = SessionViewer(
                 site,
                 config.num_drones,
-                lambda qid, ratings, pref: self._answer_from_viewer(
-                    session_id, qid, ratings, pref
-                ),
+                lambda qid, ratings, pref: self._answer_from_viewer(session_id, qid, ratings, pref),
                 host=self._settings.viser_host,
                 title=study["name"],
             )

@@ -18,14 +18,13 @@ from datetime import UTC, datetime, timedelta
 from typing import Any, Literal, Protocol
 
 import numpy as np
+from sim.mission import DecisionRecord, Mission, MissionConfig, SwarmSnapshot
 
 from app.services.learner import StudyLearner
-from db import Database
+from db import Database, records
 from db import learning as store
-from db import records
 from models import QueryPolicy
 from sim.behaviour import Behaviour
-from sim.mission import DecisionRecord, Mission, MissionConfig, SwarmSnapshot
 from sim.protocols import GuidanceQuery
 
 logger = logging.getLogger(__name__)
@@ -192,15 +191,17 @@ class SessionRunner:
 
     def _sample(self, snapshot: SwarmSnapshot) -> None:
         self.scene = snapshot.scene
-        for i, (p, v) in enumerate(
-            zip(snapshot.positions_m, snapshot.velocities_mps, strict=True)
-        ):
+        for i, (p, v) in enumerate(zip(snapshot.positions_m, snapshot.velocities_mps, strict=True)):
             self._trajectory.append(
                 {
                     "sim_time_s": float(snapshot.sim_time_s),
                     "drone": i,
-                    "x_m": float(p[0]), "y_m": float(p[1]), "z_m": float(p[2]),
-                    "vx_mps": float(v[0]), "vy_mps": float(v[1]), "vz_mps": float(v[2]),
+                    "x_m": float(p[0]),
+                    "y_m": float(p[1]),
+                    "z_m": float(p[2]),
+                    "vx_mps": float(v[0]),
+                    "vy_mps": float(v[1]),
+                    "vz_mps": float(v[2]),
                 }
             )
 

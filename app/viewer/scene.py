@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 import viser
 from numpy.typing import NDArray
+from sim.mission import SwarmSnapshot
 
 from app.services.runner import PendingQuery
 from sim.behaviour import BEHAVIOUR_NAMES, BEHAVIOUR_RANGES, BEHAVIOUR_UNITS, Behaviour
-from sim.mission import SwarmSnapshot
 from sim.site import Site
 
 logger = logging.getLogger(__name__)
@@ -58,8 +58,20 @@ def _unit_box() -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
         dtype=np.float32,
     )
     f = np.array(
-        [[0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6], [0, 1, 4], [1, 5, 4],
-         [2, 6, 3], [3, 6, 7], [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5]],
+        [
+            [0, 2, 1],
+            [1, 2, 3],
+            [4, 5, 6],
+            [5, 7, 6],
+            [0, 1, 4],
+            [1, 5, 4],
+            [2, 6, 3],
+            [3, 6, 7],
+            [0, 4, 2],
+            [2, 4, 6],
+            [1, 3, 5],
+            [3, 7, 5],
+        ],
         dtype=np.uint32,
     )
     return v, f
@@ -100,8 +112,9 @@ class SessionViewer:
         host: str = "127.0.0.1",
         title: str = "PLBA swarm",
     ) -> None:
-        self._server = viser.ViserServer(host=host, port=free_port(host), label=title,
-                                         verbose=False)
+        self._server = viser.ViserServer(
+            host=host, port=free_port(host), label=title, verbose=False
+        )
         self.port = int(self._server.get_port())
         self._on_answer = on_answer
         self._lock = threading.Lock()
@@ -126,12 +139,19 @@ class SessionViewer:
     def _draw_site(self, site: Site) -> None:
         scene = self._server.scene
         half = site.size_m / 2.0
-        scene.add_box("/site/ground", color=(120, 140, 95),
-                      dimensions=(site.size_m, site.size_m, 0.2),
-                      position=(half, half, -0.1))
-        scene.add_box("/site/water", color=(70, 120, 190), opacity=0.55,
-                      dimensions=(site.size_m, site.size_m, 0.05),
-                      position=(half, half, site.water_level_m))
+        scene.add_box(
+            "/site/ground",
+            color=(120, 140, 95),
+            dimensions=(site.size_m, site.size_m, 0.2),
+            position=(half, half, -0.1),
+        )
+        scene.add_box(
+            "/site/water",
+            color=(70, 120, 190),
+            opacity=0.55,
+            dimensions=(site.size_m, site.size_m, 0.05),
+            position=(half, half, site.water_level_m),
+        )
         box_v, box_f = _unit_box()
         cyl_v, cyl_f = _unit_cylinder()
         for kind, colour in _COLOURS.items():
@@ -142,7 +162,9 @@ class SessionViewer:
             rounds = [b for b in bodies if b.shape != "box"]
             if boxes:
                 scene.add_batched_meshes_simple(
-                    f"/site/{kind}_boxes", vertices=box_v, faces=box_f,
+                    f"/site/{kind}_boxes",
+                    vertices=box_v,
+                    faces=box_f,
                     batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(boxes), 1)),
                     batched_positions=np.array([b.center_m for b in boxes]),
                     batched_scales=np.array([2.0 * np.asarray(b.half_extents_m) for b in boxes]),
@@ -150,12 +172,12 @@ class SessionViewer:
                 )
             if rounds:
                 scene.add_batched_meshes_simple(
-                    f"/site/{kind}_rounds", vertices=cyl_v, faces=cyl_f,
+                    f"/site/{kind}_rounds",
+                    vertices=cyl_v,
+                    faces=cyl_f,
                     batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(rounds), 1)),
                     batched_positions=np.array([b.center_m for b in rounds]),
-                    batched_scales=np.array(
-                        [[b.radius_m, b.radius_m, b.height_m] for b in rounds]
-                    ),
+                    batched_scales=np.array([[b.radius_m, b.radius_m, b.height_m] for b in rounds]),
                     batched_colors=colour,
                 )
 
@@ -207,7 +229,10 @@ class SessionViewer:
                     unit = BEHAVIOUR_UNITS[name]
                     label = _LABELS[name] + ("" if unit == "code" else f" ({unit})")
                     controls[name] = gui.add_slider(
-                        label, min=low, max=high, step=_STEPS[name],
+                        label,
+                        min=low,
+                        max=high,
+                        step=_STEPS[name],
                         initial_value=float(np.clip(current[name], low, high)),
                     )
                 submit = gui.add_button("Submit")

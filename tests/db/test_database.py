@@ -9,9 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from db import Database, NotFound
+from db import Database, NotFound, records
 from db import learning as store
-from db import records
 from db.export import export_study
 
 PREF = (8.0, 20.0, 4.0, 5.0, 0.5)
@@ -23,17 +22,32 @@ def database() -> Database:
     db.migrate()
     records.create_study(db, "st1", "study", {"query_budget": 3})
     records.create_session(
-        db, session_id="s1", participant_id="p1", study_id="st1", participant_label="P-1",
-        condition="plba", seed=3, token_hash="hash1",
+        db,
+        session_id="s1",
+        participant_id="p1",
+        study_id="st1",
+        participant_label="P-1",
+        condition="plba",
+        seed=3,
+        token_hash="hash1",
     )
     return db
 
 
 def _open(db: Database, query_id: str = "q1", session_id: str = "s1") -> None:
     store.open_query(
-        db, query_id=query_id, session_id=session_id, study_id="st1", decision_idx=0,
-        sim_time_s=1.0, scene="park", features=[0.1, 0.2], current=PREF, predicted=PREF,
-        variance=(1, 1, 1, 1, 1), deadline_at="2099-01-01T00:00:00+00:00",
+        db,
+        query_id=query_id,
+        session_id=session_id,
+        study_id="st1",
+        decision_idx=0,
+        sim_time_s=1.0,
+        scene="park",
+        features=[0.1, 0.2],
+        current=PREF,
+        predicted=PREF,
+        variance=(1, 1, 1, 1, 1),
+        deadline_at="2099-01-01T00:00:00+00:00",
     )
 
 
@@ -47,14 +61,26 @@ def test_migrate_is_idempotent_and_versioned(tmp_path: Path) -> None:
 
 def test_answer_then_second_answer_conflicts(database: Database) -> None:
     _open(database)
-    store.answer_query(database, session_id="s1", query_id="q1",
-                       ratings={"quality": 5, "progress": 4, "safety": 6}, preferred=PREF,
-                       source="rest", response_time_s=2.0)
+    store.answer_query(
+        database,
+        session_id="s1",
+        query_id="q1",
+        ratings={"quality": 5, "progress": 4, "safety": 6},
+        preferred=PREF,
+        source="rest",
+        response_time_s=2.0,
+    )
     assert store.get_query(database, "q1")["state"] == "answered"
     with pytest.raises(store.QueryConflict, match="answered"):
-        store.answer_query(database, session_id="s1", query_id="q1",
-                           ratings={"quality": 5, "progress": 4, "safety": 6}, preferred=PREF,
-                           source="rest", response_time_s=2.0)
+        store.answer_query(
+            database,
+            session_id="s1",
+            query_id="q1",
+            ratings={"quality": 5, "progress": 4, "safety": 6},
+            preferred=PREF,
+            source="rest",
+            response_time_s=2.0,
+        )
     assert len(database.query("SELECT * FROM feedback")) == 1
 
 
@@ -63,30 +89,54 @@ def test_expired_query_cannot_be_answered(database: Database) -> None:
     assert store.expire_query(database, "s1", "q1")
     assert not store.expire_query(database, "s1", "q1")
     with pytest.raises(store.QueryConflict, match="expired"):
-        store.answer_query(database, session_id="s1", query_id="q1",
-                           ratings={"quality": 5, "progress": 4, "safety": 6}, preferred=PREF,
-                           source="rest", response_time_s=1.0)
+        store.answer_query(
+            database,
+            session_id="s1",
+            query_id="q1",
+            ratings={"quality": 5, "progress": 4, "safety": 6},
+            preferred=PREF,
+            source="rest",
+            response_time_s=1.0,
+        )
 
 
 def test_other_sessions_query_conflicts(database: Database) -> None:
     records.create_session(
-        database, session_id="s2", participant_id="p2", study_id="st1", participant_label=None,
-        condition="plba", seed=3, token_hash="hash2",
+        database,
+        session_id="s2",
+        participant_id="p2",
+        study_id="st1",
+        participant_label=None,
+        condition="plba",
+        seed=3,
+        token_hash="hash2",
     )
     _open(database, "q2", "s2")
     with pytest.raises(store.QueryConflict, match="not a query of this session"):
-        store.answer_query(database, session_id="s1", query_id="q2",
-                           ratings={"quality": 5, "progress": 4, "safety": 6}, preferred=PREF,
-                           source="rest", response_time_s=1.0)
+        store.answer_query(
+            database,
+            session_id="s1",
+            query_id="q2",
+            ratings={"quality": 5, "progress": 4, "safety": 6},
+            preferred=PREF,
+            source="rest",
+            response_time_s=1.0,
+        )
 
 
 def test_failed_write_leaves_nothing_half_written(database: Database) -> None:
     """A rating outside 1-7 violates the CHECK after the query update: both roll back."""
     _open(database)
     with pytest.raises(Exception, match="CHECK"):
-        store.answer_query(database, session_id="s1", query_id="q1",
-                           ratings={"quality": 9, "progress": 4, "safety": 6}, preferred=PREF,
-                           source="rest", response_time_s=1.0)
+        store.answer_query(
+            database,
+            session_id="s1",
+            query_id="q1",
+            ratings={"quality": 9, "progress": 4, "safety": 6},
+            preferred=PREF,
+            source="rest",
+            response_time_s=1.0,
+        )
     assert store.get_query(database, "q1")["state"] == "pending"
     assert database.query("SELECT * FROM feedback") == []
 
@@ -102,10 +152,17 @@ def test_session_state_changes_are_events(database: Database) -> None:
 
 
 def test_model_versions_count_up(database: Database) -> None:
-    v1 = store.add_model_version(database, study_id="st1", kind="fit", num_data=2,
-                                 metrics={}, params=b"one")
-    v2 = store.add_model_version(database, study_id="st1", kind="update", num_data=3,
-                                 metrics={"error_before": 0.1}, params=b"two")
+    v1 = store.add_model_version(
+        database, study_id="st1", kind="fit", num_data=2, metrics={}, params=b"one"
+    )
+    v2 = store.add_model_version(
+        database,
+        study_id="st1",
+        kind="update",
+        num_data=3,
+        metrics={"error_before": 0.1},
+        params=b"two",
+    )
     assert (v1, v2) == (1, 2)
     assert store.latest_model_params(database, "st1") == (3, b"two")
 
@@ -113,9 +170,15 @@ def test_model_versions_count_up(database: Database) -> None:
 @pytest.mark.parametrize("fmt", ["csv", "jsonl"])
 def test_export_has_every_table_and_a_complete_codebook(database: Database, fmt: str) -> None:
     _open(database)
-    store.answer_query(database, session_id="s1", query_id="q1",
-                       ratings={"quality": 5, "progress": 4, "safety": 6}, preferred=PREF,
-                       source="rest", response_time_s=2.0)
+    store.answer_query(
+        database,
+        session_id="s1",
+        query_id="q1",
+        ratings={"quality": 5, "progress": 4, "safety": 6},
+        preferred=PREF,
+        source="rest",
+        response_time_s=2.0,
+    )
     archive = zipfile.ZipFile(io.BytesIO(export_study(database, "st1", fmt)))  # type: ignore[arg-type]
     names = set(archive.namelist())
     assert "codebook.json" in names and f"feedback.{fmt}" in names

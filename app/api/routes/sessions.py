@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Response, status
+from sim.features import FEATURE_NAMES, FEATURE_UNITS
 
 from app.deps import AdminDep, SessionDep, StateDep
 from app.schemas import (
@@ -20,7 +21,6 @@ from db import NotFound
 from db import learning as store
 from db.records import BEHAVIOUR_COLUMNS, behaviour_values
 from sim.behaviour import BEHAVIOUR_UNITS, Behaviour
-from sim.features import FEATURE_NAMES, FEATURE_UNITS
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 
@@ -60,9 +60,9 @@ def get_session(access: SessionDep, state: StateDep) -> SessionPublic:
         sim_time_s=status_.sim_time_s,
         progress=status_.progress,
         scene=status_.scene,
-        behaviour=None if status_.behaviour is None else _behaviour(
-            list(status_.behaviour.as_tuple())
-        ),
+        behaviour=None
+        if status_.behaviour is None
+        else _behaviour(list(status_.behaviour.as_tuple())),
         pending_query_id=status_.pending_query_id,
         queries_answered=status_.answered,
         queries_expired=status_.expired,
@@ -94,8 +94,10 @@ def pending_query(access: SessionDep, state: StateDep) -> QueryPublic | Response
         predicted_mean=_behaviour(behaviour_values(row, "pred")),
         predicted_variance=_behaviour(behaviour_values(row, "var")),
         features=dict(zip(FEATURE_NAMES, features, strict=False)),
-        units={**{f"behaviour.{k}": v for k, v in BEHAVIOUR_UNITS.items()},
-               **{f"feature.{k}": v for k, v in FEATURE_UNITS.items()}},
+        units={
+            **{f"behaviour.{k}": v for k, v in BEHAVIOUR_UNITS.items()},
+            **{f"feature.{k}": v for k, v in FEATURE_UNITS.items()},
+        },
     )
 
 

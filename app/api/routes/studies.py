@@ -50,7 +50,7 @@ def export(
     study_id: str,
     state: StateDep,
     _: AdminDep,
-    format: Literal["csv", "jsonl"] = Query(default="csv"),  # noqa: A002 - the API's name
+    format: Literal["csv", "jsonl"] = Query(default="csv"),
 ) -> Response:
     """Every table of the study as CSV or JSONL, zipped with ``codebook.json``."""
     try:

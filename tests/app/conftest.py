@@ -1,0 +1,85 @@
+"""Fixtures for API tests: the real app, its lifespan running, on a temporary database."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from app.core.config import Settings
+from app.main import create_app
+
+ADMIN = "admin-token-for-tests"
+ADMIN_HEADERS = {"Authorization": f"Bearer {ADMIN}"}
+
+FAST_STUDY: dict[str, Any] = {
+    "scene_types": ["city_block", "park"],
+    "query_threshold": 0.05,
+    "query_interval_s": 0.0,
+    "query_budget": 20,
+    "query_timeout_s": 30.0,
+    "mission_duration_s": 120.0,
+    "speed": 20.0,
+}
+
+
+def make_client(tmp_path: Path, *, with_viewer: bool = False) -> TestClient:
+    settings = Settings(
+        db_path=tmp_path / "plba.sqlite", admin_token=ADMIN, seed_demo=False, port=8123
+    )
+    return TestClient(create_app(settings, with_viewer=with_viewer))
+
+
+@pytest.fixture
+def client(tmp_path: Path) -> Iterator[TestClient]:
+    with make_client(tmp_path) as c:
+        yield c
+
+
+def create_study(client: TestClient, **overrides: Any) -> str:
+    response = client.post(
+        "/api/studies",
+        json={"name": "test study", "config": {**FAST_STUDY, **overrides}},
+        headers=ADMIN_HEADERS,
+    )
+    assert response.status_code == 201, response.text
+    return str(response.json()["id"])
+
+
+def create_session(client: TestClient, study_id: str, **extra: Any) -> tuple[str, dict[str, str]]:
+    response = client.post(
+        "/api/sessions", json={"study_id": study_id, **extra}, headers=ADMIN_HEADERS
+    )
+    assert response.status_code == 201, response.text
+    body = response.json()
+    return body["session_id"], {"Authorization": f"Bearer {body['token']}"}
+
+
+def wait_for(predicate: Callable[[], Any], timeout_s: float = 120.0, what: str = "") -> Any:
+    """Poll until ``predicate`` returns something truthy (generous: CI machines are loaded)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what or predicate}")
+
+
+def wait_pending(client: TestClient, session_id: str, headers: dict[str, str]) -> dict[str, Any]:
+    def poll() -> dict[str, Any] | None:
+        response = client.get(f"/api/sessions/{session_id}/queries/pending", headers=headers)
+        return response.json() if response.status_code == 200 else None
+
+    result: dict[str, Any] = wait_for(poll, what="a pending query")
+    return result
+
+
+VALID_ANSWER: dict[str, Any] = {
+    "ratings": {"quality": 5, "progress": 4, "safety": 6},
+    "preferred": {"inner": 10.0, "height": 25.0, "speed": 5.0, "safety": 6.0, "formation": 0.7},
+}

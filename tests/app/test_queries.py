@@ -1,0 +1,174 @@
+"""The query loop over REST: a raised query, its answer, expiry, and every bad answer."""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from tests.app.conftest import VALID_ANSWER, create_session, create_study, wait_for, wait_pending
+
+
+def _feedback_count(client: TestClient) -> int:
+    database = client.app.state.plba.database  # type: ignore[attr-defined]
+    return len(database.query("SELECT id FROM feedback"))
+
+
+def _with(path: tuple[str, ...], value: Any) -> dict[str, Any]:
+    body = copy.deepcopy(VALID_ANSWER)
+    node = body
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    return body
+
+
+def test_query_is_raised_answered_and_learned(client: TestClient) -> None:
+    study_id = create_study(client)
+    session_id, auth = create_session(client, study_id)
+    query = wait_pending(client, session_id, auth)
+    assert set(query["current"]) == {"inner", "height", "speed", "safety", "formation"}
+    assert query["features"], "the query carries the environment features"
+    status = client.get(f"/api/sessions/{session_id}", headers=auth).json()
+    assert status["pending_query_id"] == query["query_id"]
+    response = client.post(
+        f"/api/sessions/{session_id}/queries/{query['query_id']}/answer",
+        json=VALID_ANSWER,
+        headers=auth,
+    )
+    assert response.status_code == 201, response.text
+    again = client.post(
+        f"/api/sessions/{session_id}/queries/{query['query_id']}/answer",
+        json=VALID_ANSWER,
+        headers=auth,
+    )
+    assert again.status_code == 409
+    database = client.app.state.plba.database  # type: ignore[attr-defined]
+    feedback = database.query("SELECT * FROM feedback")
+    assert len(feedback) == 1 and feedback[0]["pref_height"] == 25.0
+    # The swarm continues: the session moves on in simulated time after the answer.
+    t_answer = status["sim_time_s"]
+    wait_for(
+        lambda: (
+            client.get(f"/api/sessions/{session_id}", headers=auth).json()["sim_time_s"]
+            > t_answer + 1.0
+        ),
+        what="the mission to continue",
+    )
+
+
+BAD_ANSWERS = [
+    (("ratings", "quality"), 0, "ratings.quality"),
+    (("ratings", "safety"), 8, "ratings.safety"),
+    (("ratings", "progress"), "5", "ratings.progress"),
+    (("ratings", "quality"), 4.5, "ratings.quality"),
+    (("preferred", "height"), 500.0, "preferred.height"),
+    (("preferred", "speed"), -1.0, "preferred.speed"),
+    (("preferred", "formation"), "line", "preferred.formation"),
+    (("preferred", "extra"), 1.0, "preferred.extra"),
+    (("comment",), "hi", "comment"),
+]
+
+
+@pytest.mark.parametrize(("path", "value", "field"), BAD_ANSWERS)
+def test_bad_answers_are_422_naming_the_field(
+    client: TestClient, path: tuple[str, ...], value: Any, field: str
+) -> None:
+    study_id = create_study(client)
+    session_id, auth = create_session(client, study_id)
+    query = wait_pending(client, session_id, auth)
+    response = client.post(
+        f"/api/sessions/{session_id}/queries/{query['query_id']}/answer",
+        json=_with(path, value),
+        headers=auth,
+    )
+    assert response.status_code == 422, response.text
+    assert field in [e["field"] for e in response.json()["errors"]]
+    assert _feedback_count(client) == 0
+    # The query is still open: a valid answer afterwards is accepted.
+    ok = client.post(
+        f"/api/sessions/{session_id}/queries/{query['query_id']}/answer",
+        json=VALID_ANSWER,
+        headers=auth,
+    )
+    assert ok.status_code == 201
+
+
+@pytest.mark.parametrize("literal", ["NaN", "Infinity", "-Infinity"])
+def test_non_finite_preferences_are_422(client: TestClient, literal: str) -> None:
+    study_id = create_study(client)
+    session_id, auth = create_session(client, study_id)
+    query = wait_pending(client, session_id, auth)
+    raw = (
+        '{"ratings": {"quality": 5, "progress": 4, "safety": 6}, "preferred": '
+        f'{{"inner": {literal}, "height": 25, "speed": 5, "safety": 6, "formation": 0.5}}}}'
+    )
+    response = client.post(
+        f"/api/sessions/{session_id}/queries/{query['query_id']}/answer",
+        content=raw,
+        headers={**auth, "Content-Type": "application/json"},
+    )
+    assert response.status_code == 422
+    assert "preferred.inner" in [e["field"] for e in response.json()["errors"]]
+    assert _feedback_count(client) == 0
+
+
+def test_unanswered_query_expires_and_cannot_be_answered(client: TestClient) -> None:
+    study_id = create_study(client, query_timeout_s=0.5, query_budget=1)
+    session_id, auth = create_session(client, study_id)
+    query = wait_pending(client, session_id, auth)
+    wait_for(
+        lambda: (
+            client.get(f"/api/sessions/{session_id}", headers=auth).json()["queries_expired"] == 1
+        ),
+        what="the query to expire",
+    )
+    response = client.post(
+        f"/api/sessions/{session_id}/queries/{query['query_id']}/answer",
+        json=VALID_ANSWER,
+        headers=auth,
+    )
+    assert response.status_code == 409
+    assert "expired" in response.json()["detail"]
+    assert _feedback_count(client) == 0
+    # After expiry the swarm flies the conservative fallback (the safest end of each range).
+    fallback = wait_for(
+        lambda: client.get(f"/api/sessions/{session_id}", headers=auth).json()["behaviour"],
+        what="a behaviour",
+    )
+    assert fallback["speed"] <= 12.0
+
+
+def test_other_sessions_query_is_409(client: TestClient) -> None:
+    study_id = create_study(client)
+    first, first_auth = create_session(client, study_id)
+    second, second_auth = create_session(client, study_id)
+    query = wait_pending(client, second, second_auth)
+    response = client.post(
+        f"/api/sessions/{first}/queries/{query['query_id']}/answer",
+        json=VALID_ANSWER,
+        headers=first_auth,
+    )
+    assert response.status_code == 409
+    assert _feedback_count(client) == 0
+
+
+def test_finish_returns_a_code_once_and_for_all(client: TestClient) -> None:
+    study_id = create_study(client)
+    session_id, auth = create_session(client, study_id)
+    wait_pending(client, session_id, auth)
+    first = client.post(f"/api/sessions/{session_id}/finish", headers=auth)
+    assert first.status_code == 200
+    code = first.json()["completion_code"]
+    assert len(code) >= 8
+    assert client.post(f"/api/sessions/{session_id}/finish", headers=auth).json() == {
+        "completion_code": code
+    }
+    status = client.get(f"/api/sessions/{session_id}", headers=auth).json()
+    assert status["state"] == "finished"
+    assert client.get(f"/api/sessions/{session_id}/queries/pending", headers=auth).status_code in (
+        200,
+        204,
+    )

@@ -1,0 +1,66 @@
+"""Studies and sessions created by the experimenter; bad input names its field."""
+
+from __future__ import annotations
+
+from fastapi.testclient import TestClient
+
+from tests.app.conftest import ADMIN_HEADERS, create_study
+
+
+def test_create_and_list_studies(client: TestClient) -> None:
+    study_id = create_study(client, query_budget=3)
+    listed = client.get("/api/studies", headers=ADMIN_HEADERS).json()
+    assert [s["id"] for s in listed] == [study_id]
+    assert listed[0]["config"]["query_budget"] == 3
+
+
+def test_study_config_bad_input_is_422_naming_the_field(client: TestClient) -> None:
+    cases = [
+        ({"name": "x", "config": {"num_drones": 0}}, "config.num_drones"),
+        ({"name": "x", "config": {"query_threshold": "high"}}, "config.query_threshold"),
+        ({"name": "x", "colour": "red"}, "colour"),
+        ({"name": ""}, "name"),
+        ({"name": "x", "config": {"scene_types": ["moon"]}}, "config.scene_types.0"),
+    ]
+    for body, field in cases:
+        response = client.post("/api/studies", json=body, headers=ADMIN_HEADERS)
+        assert response.status_code == 422, body
+        assert field in [e["field"] for e in response.json()["errors"]], response.json()
+    assert client.get("/api/studies", headers=ADMIN_HEADERS).json() == []
+
+
+def test_session_for_unknown_study_is_404_and_writes_nothing(client: TestClient) -> None:
+    response = client.post("/api/sessions", json={"study_id": "st_nope"}, headers=ADMIN_HEADERS)
+    assert response.status_code == 404
+    database = client.app.state.plba.database  # type: ignore[attr-defined]
+    assert database.query("SELECT * FROM sessions") == []
+    assert database.query("SELECT * FROM participants") == []
+
+
+def test_session_create_rejects_unknown_fields(client: TestClient) -> None:
+    study_id = create_study(client)
+    response = client.post(
+        "/api/sessions", json={"study_id": study_id, "admin": True}, headers=ADMIN_HEADERS
+    )
+    assert response.status_code == 422
+    assert response.json()["errors"][0]["field"] == "admin"
+
+
+def test_conditions_are_assigned_in_turn(client: TestClient) -> None:
+    study_id = create_study(client, conditions=["plba", "fixed"])
+    conditions = []
+    for _ in range(4):
+        body = client.post(
+            "/api/sessions", json={"study_id": study_id}, headers=ADMIN_HEADERS
+        ).json()
+        session = client.get(f"/api/sessions/{body['session_id']}", headers=ADMIN_HEADERS)
+        conditions.append(session.json()["condition"])
+    assert conditions == ["plba", "fixed", "plba", "fixed"]
+
+
+def test_export_format_must_be_csv_or_jsonl(client: TestClient) -> None:
+    study_id = create_study(client)
+    response = client.get(f"/api/studies/{study_id}/export?format=xml", headers=ADMIN_HEADERS)
+    assert response.status_code == 422
+    assert response.json()["errors"][0]["field"] == "query.format"
+    assert client.get("/api/studies/st_nope/export", headers=ADMIN_HEADERS).status_code == 404
