@@ -51,3 +51,24 @@ class PreferenceModel(Protocol):
         ...
 
     def save(self, path: Path) -> None: ...
+
+
+BEHAVIOUR_NAMES: tuple[str, ...] = ("inner", "height", "speed", "safety", "formation")
+"""Column order of the ``d = 5`` outputs (the same order as ``sim.behaviour``)."""
+
+BEHAVIOUR_RANGES: dict[str, tuple[float, float]] = {
+    "inner": (2.0, 25.0),
+    "height": (5.0, 80.0),
+    "speed": (0.5, 12.0),
+    "safety": (1.0, 15.0),
+    "formation": (0.0, 1.0),
+}
+"""Default (low, high) range of each output in its unit (m, m, m/s, m, code)."""
+
+
+class ModelError(RuntimeError):
+    """Base class of the errors a caller of :mod:`models` can act on."""
+
+
+class NotFittedError(ModelError):
+    """Raised when ``predict``, ``update`` or ``save`` is called before ``fit``."""

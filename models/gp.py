@@ -1,0 +1,379 @@
+"""PLBA's preference model: heteroscedastic multi-output SVGP (paper §III-B, DESIGN §2.3).
+
+Use it when the console needs a preference prediction with calibrated
+epistemic variance: ``f(x) = W g(x)`` with ``L`` latent SE-ARD GPs (linear
+prior mean by default, so it extrapolates like ridge away from its data),
+``M`` inducing points and input-dependent diagonal noise
+``exp(α_i + β_iᵀ x)``. Training maximises the closed-form ELBO with two Adam
+optimisers (noise α, β vs everything else); after every fit or update the
+whitened ``q(u)`` is set to its closed-form optimum and predictions come from
+a cached :class:`~models._cache.CachedPredictor`.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from numpy.typing import ArrayLike, NDArray
+
+from models._cache import CachedPredictor, build_cache
+from models._checks import Standardiser, as_matrix, check_training
+from models._core import LatentGPs, elbo, refresh_posterior
+from models.base import NotFittedError, Prediction
+from models.likelihood import HeteroscedasticMixingLikelihood
+
+log = logging.getLogger(__name__)
+Array = NDArray[np.float64]
+
+
+class PreferenceGP:
+    """Multi-output SVGP preference model; satisfies :class:`models.base.PreferenceModel`.
+
+    Args:
+        num_latents: ``L``; ``None`` means one latent per output (``L = d``).
+        num_inducing: ``M`` inducing points (capped at the number of rows).
+        seed: seeds inducing-point selection and initialisation.
+        iterations: Adam steps in :meth:`fit`.
+        lr: learning rate of the kernel / variational / mixing optimiser.
+        noise_lr: learning rate of the noise (α, β) optimiser.
+        update_steps: warm-started Adam steps per :meth:`update`.
+        update_batch: old rows sampled per update step (all new rows are always used).
+        linear_mean: linear (True) or zero (False) prior mean of the latents.
+        heteroscedastic: learn ``β`` (True) or keep the noise constant (False).
+        refresh_every: closed-form ``q(u)`` refresh every this many iterations.
+    """
+
+    min_rows: ClassVar[int] = 2
+
+    def __init__(
+        self,
+        *,
+        num_latents: int | None = None,
+        num_inducing: int = 64,
+        seed: int = 0,
+        iterations: int = 300,
+        lr: float = 0.03,
+        noise_lr: float = 0.03,
+        update_steps: int = 10,
+        update_batch: int = 256,
+        linear_mean: bool = True,
+        heteroscedastic: bool = True,
+        refresh_every: int = 50,
+    ) -> None:
+        for name, value in (
+            ("num_inducing", num_inducing),
+            ("iterations", iterations + 1),
+            ("update_steps", update_steps + 1),
+            ("update_batch", update_batch),
+            ("refresh_every", refresh_every),
+        ):
+            if int(value) < 1:
+                raise ValueError(f"{name} must be positive, got {value}")
+        if num_latents is not None and num_latents < 1:
+            raise ValueError(f"num_latents must be positive, got {num_latents}")
+        if lr <= 0 or noise_lr <= 0:
+            raise ValueError("lr and noise_lr must be positive")
+        self.config: dict[str, Any] = {
+            "num_latents": num_latents,
+            "num_inducing": int(num_inducing),
+            "seed": int(seed),
+            "iterations": int(iterations),
+            "lr": float(lr),
+            "noise_lr": float(noise_lr),
+            "update_steps": int(update_steps),
+            "update_batch": int(update_batch),
+            "linear_mean": bool(linear_mean),
+            "heteroscedastic": bool(heteroscedastic),
+            "refresh_every": int(refresh_every),
+        }
+        self._lock = threading.RLock()
+        self._cache: CachedPredictor | None = None
+        self._std: Standardiser | None = None
+        self._latents: LatentGPs | None = None
+        self._lik: HeteroscedasticMixingLikelihood | None = None
+        self._opts: tuple[torch.optim.Optimizer, torch.optim.Optimizer] | None = None
+        self._X: Array = np.zeros((0, 0))
+        self._Y: Array = np.zeros((0, 0))
+        self._mask: NDArray[np.bool_] = np.zeros((0, 0), dtype=bool)
+        self._rng = np.random.default_rng(seed)
+
+    # ----------------------------------------------------------------- state
+    @property
+    def num_data(self) -> int:
+        """Rows the model has been trained on (fit plus updates)."""
+        return int(self._X.shape[0])
+
+    @property
+    def is_fitted(self) -> bool:
+        return self._cache is not None
+
+    @property
+    def num_features(self) -> int:
+        return int(self._X.shape[1]) if self.is_fitted else 0
+
+    @property
+    def num_outputs(self) -> int:
+        return int(self._Y.shape[1]) if self.is_fitted else 0
+
+    @property
+    def prior_var(self) -> Array:
+        """``(d,)`` prior variance of f per output (raw units squared)."""
+        return self._require().prior_var
+
+    def _require(self) -> CachedPredictor:
+        cache = self._cache
+        if cache is None:
+            raise NotFittedError("PreferenceGP is not fitted; call fit(X, Y) first")
+        return cache
+
+    # --------------------------------------------------------------- training
+    def fit(self, X: ArrayLike, Y: ArrayLike, mask: ArrayLike | None = None) -> None:
+        """Train from scratch on ``X (n, D)`` raw features, ``Y (n, d)`` raw outputs.
+
+        ``mask (n, d)``, True where ``Y`` is observed. Raises ``ValueError`` on
+        bad input (NaN/inf, shapes, fewer than :attr:`min_rows` rows, all masked).
+        """
+        Xa, Ya, Ma = check_training(X, Y, mask, min_rows=self.min_rows)
+        with self._lock:
+            seed = self.config["seed"]
+            torch_gen = torch.Generator().manual_seed(seed)
+            self._rng = np.random.default_rng(seed)
+            std = Standardiser.from_data(Xa, Ya, Ma)
+            xs, ys = std.x(Xa), np.where(Ma, std.y(Ya), 0.0)
+            latents, lik = self._init_modules(xs, ys, Ma, torch_gen)
+            self._std, self._latents, self._lik = std, latents, lik
+            self._X, self._Y, self._mask = Xa, Ya, Ma
+            self._opts = self._make_optimisers()
+            self._train(self.config["iterations"], full=True)
+            self._finish()
+
+    def update(self, X_new: ArrayLike, Y_new: ArrayLike, mask: ArrayLike | None = None) -> None:
+        """Add rows and adapt online: warm-started Adam steps, then a closed-form q(u) refresh.
+
+        ``X_new (k, D)``, ``Y_new (k, d)``, ``mask (k, d)``; the standardisation of
+        :meth:`fit` is kept. Raises :class:`NotFittedError` before :meth:`fit`.
+        """
+        self._require()
+        Xa, Ya, Ma = check_training(
+            X_new,
+            Y_new,
+            mask,
+            min_rows=1,
+            num_features=self.num_features,
+            num_outputs=self.num_outputs,
+            names=("X_new", "Y_new"),
+        )
+        with self._lock:
+            n_old = self.num_data
+            self._X = np.vstack([self._X, Xa])
+            self._Y = np.vstack([self._Y, Ya])
+            self._mask = np.vstack([self._mask, Ma])
+            self._train(self.config["update_steps"], full=False, n_old=n_old)
+            self._finish()
+
+    def _tensors(
+        self, idx: NDArray[np.int64] | None = None, dtype: torch.dtype = torch.float64
+    ) -> tuple[torch.Tensor, ...]:
+        assert self._std is not None
+        X, Y, M = self._X, self._Y, self._mask
+        if idx is not None:
+            X, Y, M = X[idx], Y[idx], M[idx]
+        xs = torch.from_numpy(self._std.x(X)).to(dtype)
+        ys = torch.from_numpy(np.where(M, self._std.y(Y), 0.0)).to(dtype)
+        return xs, ys, torch.from_numpy(M)
+
+    def _init_modules(
+        self, xs: Array, ys: Array, mask: NDArray[np.bool_], gen: torch.Generator
+    ) -> tuple[LatentGPs, HeteroscedasticMixingLikelihood]:
+        n, num_features = xs.shape
+        d = ys.shape[1]
+        num_latents = self.config["num_latents"] or d
+        m = min(self.config["num_inducing"], n)
+        z = np.stack([xs[self._rng.choice(n, size=m, replace=False)] for _ in range(num_latents)])
+        latents = LatentGPs(torch.from_numpy(z), linear_mean=self.config["linear_mean"])
+        latents = latents.double()
+        lik = HeteroscedasticMixingLikelihood(
+            num_outputs=d,
+            num_latents=num_latents,
+            num_features=num_features,
+            heteroscedastic=self.config["heteroscedastic"],
+        )
+        with torch.no_grad():
+            eye = torch.eye(d, num_latents, dtype=torch.float64)
+            lik.mixing.copy_(eye + 0.1 * torch.randn(d, num_latents, generator=gen).double())
+            latents.covar_module.base_kernel.lengthscale = torch.full(
+                (num_latents, 1, num_features), float(np.sqrt(num_features))
+            ).double()
+            latents.covar_module.outputscale = torch.full((num_latents,), 0.5).double()
+            coef = _ridge(xs, ys, mask)  # (D + 1, d) on standardised data
+            resid = np.where(mask, ys - np.c_[xs, np.ones(n)] @ coef, 0.0)
+            resid_var = (resid**2).sum(0) / np.maximum(mask.sum(0), 1)
+            lik.noise_alpha.copy_(torch.from_numpy(np.log(np.clip(resid_var, 1e-3, 1.0) / 2)))
+            if self.config["linear_mean"]:
+                pinv = torch.linalg.pinv(lik.mixing)  # (L, d)
+                latent_coef = pinv @ torch.from_numpy(coef).T  # (L, D + 1)
+                latents.mean_module.weights.copy_(latent_coef[:, :num_features].unsqueeze(-1))
+                latents.mean_module.bias.copy_(latent_coef[:, num_features:])
+        return latents, lik
+
+    def _make_optimisers(self) -> tuple[torch.optim.Optimizer, torch.optim.Optimizer]:
+        assert self._latents is not None and self._lik is not None
+        noise = self._lik.noise_parameters()
+        noise_ids = {id(p) for p in noise}
+        rest = [p for p in self._lik.parameters() if id(p) not in noise_ids and p.requires_grad]
+        rest += list(self._latents.parameters())
+        return (
+            torch.optim.Adam(rest, lr=self.config["lr"]),
+            torch.optim.Adam(noise, lr=self.config["noise_lr"]),
+        )
+
+    def _train(self, steps: int, *, full: bool, n_old: int = 0) -> None:
+        assert self._latents is not None and self._lik is not None and self._opts is not None
+        latents, lik = self._latents, self._lik
+        # Adam runs in float32 (twice as fast here); the closed-form q(u), the
+        # cache and every check run in float64 after training.
+        latents.float().train()
+        lik.float().train()
+        n = self.num_data
+        xs, ys, ms = self._tensors(dtype=torch.float32)
+        weights: torch.Tensor | None = None
+        every = self.config["refresh_every"]
+        if full:
+            refresh_posterior(latents, lik, xs, ys, ms)
+        for it in range(steps):
+            if not full:
+                xs, ys, ms, weights = self._update_batch(n_old)
+            for opt in self._opts:
+                opt.zero_grad(set_to_none=True)
+            loss = -elbo(latents, lik, xs, ys, ms, weights) / n
+            loss.backward()  # type: ignore[no-untyped-call]
+            for opt in self._opts:
+                opt.step()
+            if full and (it + 1) % every == 0:
+                refresh_posterior(latents, lik, xs, ys, ms)
+            if full and it % 100 == 0:
+                log.debug("fit iteration %d: loss %.4f", it, float(loss.detach()))
+        latents.double()
+        lik.double()
+
+    def _update_batch(self, n_old: int) -> tuple[torch.Tensor, ...]:
+        """New rows at weight 1 plus a random subset of old rows, reweighted to stand for all."""
+        n = self.num_data
+        k = min(self.config["update_batch"], n_old)
+        old = self._rng.choice(n_old, size=k, replace=False) if k else np.zeros(0, dtype=np.int64)
+        idx = np.concatenate([old, np.arange(n_old, n)]).astype(np.int64)
+        w = np.concatenate([np.full(k, n_old / max(k, 1)), np.ones(n - n_old)])
+        xs, ys, ms = self._tensors(idx, dtype=torch.float32)
+        return xs, ys, ms, torch.from_numpy(w).float()
+
+    def _finish(self) -> None:
+        """Closed-form q(u) on all data, then swap in a new cached predictor."""
+        assert self._latents is not None and self._lik is not None and self._std is not None
+        xs, ys, ms = self._tensors()
+        refresh_posterior(self._latents, self._lik, xs, ys, ms)
+        cache = build_cache(self._latents, self._lik, self._std)
+        probe_mean, probe_var, _ = cache.predict(self._X[:1])
+        if not (np.all(np.isfinite(probe_mean)) and np.all(np.isfinite(probe_var))):
+            raise FloatingPointError("PreferenceGP training diverged (non-finite prediction)")
+        self._cache = cache  # atomic swap: readers see the old or the new predictor
+
+    # -------------------------------------------------------------- prediction
+    def predict(self, X: ArrayLike) -> Prediction:
+        """Mean, var_f, var_y ``(n, d)`` in raw output units at raw features ``X (n, D)``."""
+        cache = self._require()
+        Xa = as_matrix(X, "X", cols=cache.x_mean.shape[0])
+        mean, var_f, var_y = cache.predict(Xa)
+        return Prediction(mean=mean, var_f=var_f, var_y=var_y)
+
+    def predict_noise(self, X: ArrayLike) -> Array:
+        """``(n, d)`` learned noise variance at ``X (n, D)``, raw units squared."""
+        pred = self.predict(X)
+        return pred.var_y - pred.var_f
+
+    @torch.no_grad()  # type: ignore[misc]
+    def predict_gpytorch(self, X: ArrayLike) -> Prediction:
+        """The same prediction through GPyTorch's predictive machinery (slow; for checks)."""
+        self._require()
+        assert self._latents is not None and self._lik is not None and self._std is not None
+        Xa = as_matrix(X, "X", cols=self.num_features)
+        xs = torch.from_numpy(self._std.x(Xa))
+        with self._lock:
+            self._latents.eval()
+            dist = self._latents(xs)
+            f_mean, f_var = self._lik.mix(dist.mean, dist.variance)
+            noise = torch.exp(self._lik.log_noise(xs))
+            self._latents.train()
+        sd = self._std.y_sd
+        mean = f_mean.numpy() * sd + self._std.y_mean
+        var_f = f_var.numpy() * sd**2
+        return Prediction(mean=mean, var_f=var_f, var_y=var_f + noise.numpy() * sd**2)
+
+    @torch.no_grad()  # type: ignore[misc]
+    def elbo(self) -> float:
+        """The ELBO on all training data, in standardised output units (nats)."""
+        self._require()
+        assert self._latents is not None and self._lik is not None
+        xs, ys, ms = self._tensors()
+        self._latents.train()
+        return float(elbo(self._latents, self._lik, xs, ys, ms))
+
+    # ------------------------------------------------------------- persistence
+    def save(self, path: Path | str) -> None:
+        """Write parameters, data and configuration to ``path`` (a torch file)."""
+        self._require()
+        assert self._latents is not None and self._lik is not None and self._std is not None
+        with self._lock:
+            state = {
+                "config": json.dumps(self.config),
+                "std": json.dumps(self._std.to_dict()),
+                "latents": self._latents.state_dict(),
+                "lik": self._lik.state_dict(),
+                "X": torch.from_numpy(self._X),
+                "Y": torch.from_numpy(self._Y),
+                "mask": torch.from_numpy(self._mask),
+            }
+            torch.save(state, Path(path))
+
+    @classmethod
+    def load(cls, path: Path | str) -> PreferenceGP:
+        """Read a model written by :meth:`save`; predictions are identical."""
+        state = torch.load(Path(path), weights_only=True)
+        model = cls(**json.loads(state["config"]))
+        model._std = Standardiser.from_dict(json.loads(state["std"]))
+        model._X = state["X"].numpy().copy()
+        model._Y = state["Y"].numpy().copy()
+        model._mask = state["mask"].numpy().copy()
+        z = state["latents"]["variational_strategy.inducing_points"]
+        model._latents = LatentGPs(z.clone(), linear_mean=model.config["linear_mean"]).double()
+        model._latents.load_state_dict(state["latents"])
+        d, num_latents = state["lik"]["mixing"].shape
+        model._lik = HeteroscedasticMixingLikelihood(
+            num_outputs=d,
+            num_latents=num_latents,
+            num_features=model._X.shape[1],
+            heteroscedastic=model.config["heteroscedastic"],
+        )
+        model._lik.load_state_dict(state["lik"])
+        model._opts = model._make_optimisers()
+        model._cache = build_cache(model._latents, model._lik, model._std)
+        return model
+
+
+def _ridge(xs: Array, ys: Array, mask: NDArray[np.bool_], alpha: float = 1.0) -> Array:
+    """``(D + 1, d)`` ridge coefficients (last row: intercept), one output at a time."""
+    n, num_features = xs.shape
+    design = np.c_[xs, np.ones(n)]
+    reg = alpha * np.eye(num_features + 1)
+    reg[-1, -1] = 1e-8
+    coef = np.zeros((num_features + 1, ys.shape[1]))
+    for i in range(ys.shape[1]):
+        rows = mask[:, i]
+        a = design[rows]
+        coef[:, i] = np.linalg.solve(a.T @ a + reg, a.T @ ys[rows, i])
+    return coef
