@@ -34,6 +34,10 @@ class LatentGPs(gpytorch.models.ApproximateGP):  # type: ignore[misc]
             self, inducing, dist, learn_inducing_locations=True, jitter_val=JITTER
         )
         super().__init__(strategy)
+        # q(u) starts at the whitened prior N(0, I) (the distribution's own
+        # default); marking it initialised stops GPyTorch from re-initialising
+        # it on the first call, which would discard a closed-form refresh.
+        strategy.variational_params_initialized.fill_(1)
         self.mean_module: gpytorch.means.Mean
         if linear_mean:
             self.mean_module = gpytorch.means.LinearMean(num_features, batch_shape=batch)
@@ -77,46 +81,46 @@ def refresh_posterior(
     x: Tensor,
     y: Tensor,
     mask: Tensor,
-    *,
-    sweeps: int = 3,
 ) -> None:
-    """Set the whitened ``q(u_l) = N(m_l, S_l)`` to its ELBO optimum, latent by latent.
+    """Set the whitened ``q(u) = Π_l N(m_l, S_l)`` to its exact ELBO optimum.
 
-    With the hyperparameters fixed the ELBO is quadratic in each ``u_l`` (the
-    likelihood is Gaussian after mixing), so each coordinate step is exact:
-    ``S_l = (I + A_l diag(c_l) A_lᵀ)⁻¹``, ``m_l = S_l A_l r_l`` with
-    ``A_l = L_mm⁻¹ K_mn``, ``c_ln = Σ_i W_il² mask_ni / σ²_ni`` and ``r_l`` the
-    precision-weighted residual left by the other latents. With one latent it
-    is the exact optimum; ``sweeps`` passes handle the coupling through ``W``.
+    With the hyperparameters fixed the ELBO is quadratic in the whitened
+    inducing values (the likelihood is Gaussian after mixing). Writing
+    ``A_l = L_mm,l⁻¹ K_mn,l`` (M × n) and ``P_ni = mask_ni / σ²_ni``:
+
+    * the covariances decouple: ``S_l = (I + A_l diag(c_l) A_lᵀ)⁻¹`` with
+      ``c_ln = Σ_i W_il² P_ni``;
+    * the means solve one ``LM × LM`` system ``(I + H) m = b`` with blocks
+      ``H_lk = A_l diag(G_lk) A_kᵀ``, ``G_lk,n = Σ_i P_ni W_il W_ik`` and
+      ``b_l = A_l Σ_i P_ni W_il (y_ni − Σ_k W_ik μ_k(x_n))`` (μ the prior mean).
     """
     strategy = latents.variational_strategy
     z = strategy.inducing_points
     kern = latents.covar_module
     k_mm = kern(z).to_dense()
-    eye = torch.eye(k_mm.shape[-1], dtype=k_mm.dtype)
+    num_latents, num_inducing = k_mm.shape[0], k_mm.shape[-1]
+    eye = torch.eye(num_inducing, dtype=k_mm.dtype)
     chol = torch.linalg.cholesky(k_mm + JITTER * eye)
-    k_mn = kern(z, x).to_dense()
-    a = torch.linalg.solve_triangular(chol, k_mn, upper=False)  # (L, M, n)
+    a = torch.linalg.solve_triangular(chol, kern(z, x).to_dense(), upper=False)  # (L, M, n)
     prior = prior_mean(latents, x)  # (L, n)
     prec = mask.to(x.dtype) * torch.exp(-lik.log_noise(x))  # (n, d)
     w = lik.mixing  # (d, L)
+    gram = torch.einsum("ni,il,ik->nlk", prec, w, w)  # (n, L, L)
+    big = torch.eye(num_latents * num_inducing, dtype=k_mm.dtype)
+    blocks = big.view(num_latents, num_inducing, num_latents, num_inducing)
+    chols = torch.empty_like(k_mm)
+    for l_idx in range(num_latents):
+        for k_idx in range(l_idx, num_latents):
+            block = (a[l_idx] * gram[:, l_idx, k_idx]) @ a[k_idx].T
+            blocks[l_idx, :, k_idx, :] += block
+            if k_idx != l_idx:
+                blocks[k_idx, :, l_idx, :] += block.T
+        lam_chol = torch.linalg.cholesky(blocks[l_idx, :, l_idx, :])
+        s_l = torch.cholesky_inverse(lam_chol)
+        chols[l_idx] = torch.linalg.cholesky(0.5 * (s_l + s_l.T))
+    resid = prec * (y - prior.T @ w.T)  # (n, d)
+    rhs = torch.einsum("lmn,nl->lm", a, resid @ w).reshape(-1, 1)
+    mean = torch.cholesky_solve(rhs, torch.linalg.cholesky(big)).view(num_latents, num_inducing)
     dist = strategy._variational_distribution
-    m = dist.variational_mean.detach().clone()  # (L, M)
-    mu = prior + torch.einsum("lmn,lm->ln", a, m)  # (L, n)
-    chols = dist.chol_variational_covar.detach().clone()
-    for _ in range(sweeps):
-        for l_idx in range(w.shape[1]):
-            w_l = w[:, l_idx]
-            others = mu.T @ w.T - torch.outer(mu[l_idx], w_l)  # (n, d) without latent l
-            resid = y - others - torch.outer(prior[l_idx], w_l)
-            c = prec @ (w_l**2)  # (n,)
-            b = a[l_idx] @ ((prec * resid) @ w_l)  # (M,)
-            lam = eye + (a[l_idx] * c) @ a[l_idx].T
-            lam_chol = torch.linalg.cholesky(lam)
-            m_l = torch.cholesky_solve(b.unsqueeze(-1), lam_chol).squeeze(-1)
-            s_l = torch.cholesky_inverse(lam_chol)
-            m[l_idx] = m_l
-            chols[l_idx] = torch.linalg.cholesky(0.5 * (s_l + s_l.T))
-            mu[l_idx] = prior[l_idx] + m_l @ a[l_idx]
-    dist.variational_mean.copy_(m)
+    dist.variational_mean.copy_(mean)
     dist.chol_variational_covar.copy_(chols)
