@@ -109,9 +109,7 @@ class Behaviour:
 
 
 RANGE_LOW: Final[NDArray[np.float64]] = np.array([BEHAVIOUR_RANGES[n][0] for n in BEHAVIOUR_NAMES])
-RANGE_HIGH: Final[NDArray[np.float64]] = np.array(
-    [BEHAVIOUR_RANGES[n][1] for n in BEHAVIOUR_NAMES]
-)
+RANGE_HIGH: Final[NDArray[np.float64]] = np.array([BEHAVIOUR_RANGES[n][1] for n in BEHAVIOUR_NAMES])
 
 CONSERVATIVE: Final[Behaviour] = Behaviour(
     inner_m=BEHAVIOUR_RANGES["inner"][1],

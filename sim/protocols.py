@@ -79,9 +79,7 @@ class FixedPreference:
     """A :class:`PreferenceSource` that always predicts the same behaviour, certain."""
 
     def __init__(self, behaviour: Behaviour) -> None:
-        self._estimate = PreferenceEstimate(
-            mean=behaviour, var_f=np.zeros(5), var_norm=np.zeros(5)
-        )
+        self._estimate = PreferenceEstimate(mean=behaviour, var_f=np.zeros(5), var_norm=np.zeros(5))
 
     def predict(self, features: NDArray[np.float64]) -> PreferenceEstimate:
         return self._estimate

@@ -1,0 +1,144 @@
+"""Steps 2–3 of a decision point (DESIGN §2.5): local free region and behaviour adjustment."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim.behaviour import Behaviour
+from sim.formations import PROTOTYPE_CODES, FormationAdjuster, prototype_offsets
+from sim.occupancy import ObstacleSet
+from sim.regions import ConvexRegion, bounds_region, largest_free_region
+
+
+def window_half_m(n: int, behaviour: Behaviour) -> float:
+    """Half side of the local IRIS window: room for the formation plus the safety margin."""
+    return float(np.clip(0.6 * n * behaviour.inner_m + behaviour.safety_m + 20.0, 40.0, 160.0))
+
+
+def local_region(
+    obstacles: ObstacleSet,
+    seed_xy_m: NDArray[np.float64],
+    *,
+    height_z_m: float,
+    safety_m: float,
+    half_m: float,
+    site_bounds_m: tuple[float, float, float, float],
+) -> ConvexRegion | None:
+    """IRIS region around ``seed_xy_m`` at world height ``height_z_m``; ``None`` if the seed
+    is inside an obstacle footprint.
+
+    Obstacles of the band ``[z − safety, z + safety]`` whose footprints meet the window
+    enter as polygons; the window is clipped to the site.
+    """
+    x, y = float(seed_xy_m[0]), float(seed_xy_m[1])
+    sx0, sy0, sx1, sy1 = site_bounds_m
+    bounds = (
+        max(x - half_m, sx0),
+        max(y - half_m, sy0),
+        min(x + half_m, sx1),
+        min(y + half_m, sy1),
+    )
+    if not (bounds[0] < x < bounds[2] and bounds[1] < y < bounds[3]):
+        return None
+    near = obstacles.local(np.array([x, y]), half_m * math.sqrt(2.0))
+    polys = [
+        p
+        for p in near.polygons(height_z_m - safety_m, height_z_m + safety_m)
+        if p[:, 0].max() >= bounds[0]
+        and p[:, 0].min() <= bounds[2]
+        and p[:, 1].max() >= bounds[1]
+        and p[:, 1].min() <= bounds[3]
+    ]
+    seed = np.array([x, y])
+    if not polys:
+        return bounds_region(seed, bounds)
+    try:
+        return largest_free_region(polys, seed, bounds)
+    except ValueError:
+        return None
+
+
+@dataclass(frozen=True, eq=False)
+class Adjustment:
+    """Result of step 3: H'', the prototype and its slots.
+
+    Attributes:
+        behaviour: H''.
+        formation: prototype name.
+        slot_offsets_m: ``(n, 2)`` slot offsets from the formation centre, world frame.
+        center_offset_m: ``(2,)`` formation centre minus the path point.
+        heading_rad: heading the offsets were laid out for.
+        loss: adjustment loss, ``None`` for the fallback.
+    """
+
+    behaviour: Behaviour
+    formation: str
+    slot_offsets_m: NDArray[np.float64]
+    center_offset_m: NDArray[np.float64]
+    heading_rad: float
+    loss: float | None
+
+
+def adjust(
+    adjuster: FormationAdjuster,
+    region: ConvexRegion | None,
+    preferred: Behaviour,
+    *,
+    path_point_m: NDArray[np.float64],
+    heading_rad: float,
+) -> Adjustment:
+    """Algorithm 1's adjustment: best feasible prototype in ``region`` → H''.
+
+    When no prototype fits (or there is no region) the swarm flies a column along
+    the path at the preferred spacing and the loss is ``None``.
+    """
+    n = adjuster.n
+    placed = None
+    if region is not None:
+        placed = adjuster.best(
+            region,
+            path_point_m=path_point_m,
+            heading_rad=heading_rad,
+            inner_m=preferred.inner_m,
+            safety_m=preferred.safety_m,
+            preferred_code=preferred.formation,
+        )
+    rot = np.array(
+        [
+            [math.cos(heading_rad), -math.sin(heading_rad)],
+            [math.sin(heading_rad), math.cos(heading_rad)],
+        ]
+    )
+    if placed is None:
+        offsets = prototype_offsets("column", n) * preferred.inner_m @ rot.T
+        # trail the column behind the path point, so it stays on the path flown
+        center = -rot[:, 0] * preferred.inner_m * (n - 1) / 2.0
+        behaviour = Behaviour(
+            preferred.inner_m,
+            preferred.height_m,
+            preferred.speed_mps,
+            preferred.safety_m,
+            PROTOTYPE_CODES["column"],
+        )
+        return Adjustment(behaviour, "column", offsets, center, heading_rad, None)
+    # the solver returns the spacing to ~1e-6; report the preferred value when it is met
+    scale = preferred.inner_m if abs(placed.scale_m - preferred.inner_m) < 1e-3 else placed.scale_m
+    behaviour = Behaviour(
+        scale,
+        preferred.height_m,
+        preferred.speed_mps,
+        preferred.safety_m,
+        PROTOTYPE_CODES[placed.prototype],
+    )
+    return Adjustment(
+        behaviour=behaviour,
+        formation=placed.prototype,
+        slot_offsets_m=placed.slots_m - placed.center_m,
+        center_offset_m=placed.center_m - np.asarray(path_point_m)[:2],
+        heading_rad=heading_rad,
+        loss=placed.loss,
+    )

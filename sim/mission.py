@@ -1,0 +1,387 @@
+"""The PLBA mission loop (paper Algorithm 1, DESIGN §2.5) against two protocols.
+
+A :class:`Mission` owns a site, a pybullet :class:`~sim.world.World` and the
+swarm. :meth:`Mission.step` advances one control period; when a decision is due
+it runs Algorithm 1's body: features → ``preference.predict`` → maybe
+``guidance.ask`` (the call may block; simulated time stands still meanwhile, so
+the swarm hovers) → free region → formation adjustment → H''. Snapshots and
+metrics may be read from other threads.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections.abc import Callable
+from types import TracebackType
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim.behaviour import CONSERVATIVE, DEFAULT, Behaviour
+from sim.coverage import CoverageTracker
+from sim.decision import Adjustment, adjust, local_region, window_half_m
+from sim.features import compute_features
+from sim.flocking import FlockingParams, flocking_velocity
+from sim.formations import FormationAdjuster, assign_slots
+from sim.navigator import Navigator
+from sim.occupancy import ObstacleSet
+from sim.protocols import Guidance, GuidanceQuery, PreferenceEstimate, PreferenceSource
+from sim.records import DecisionRecord, MissionConfig, MissionMetrics, SwarmSnapshot
+from sim.regions import ConvexRegion
+from sim.site import Site, generate_site
+from sim.swarm_state import SafetyMonitor, spawn_positions
+from sim.world import DroneDynamics, World
+
+log = logging.getLogger(__name__)
+
+MAX_TURN_RATE_RAD_S = math.radians(40.0)
+
+
+class Mission:
+    """One headless mission; see the module docstring."""
+
+    def __init__(
+        self,
+        config: MissionConfig,
+        preference: PreferenceSource,
+        guidance: Guidance,
+        *,
+        on_decision: Callable[[DecisionRecord], None] | None = None,
+        flocking: FlockingParams | None = None,
+    ) -> None:
+        self.config = config
+        self._preference = preference
+        self._guidance = guidance
+        self._on_decision = on_decision
+        self._params = flocking or FlockingParams()
+        self._lock = threading.RLock()
+        self._site = generate_site(
+            config.seed, scene_types=config.scene_types, size_m=config.size_m
+        )
+        self._obstacles = ObstacleSet.from_site(self._site)
+        n = config.num_drones
+        start, positions = spawn_positions(self._site, self._obstacles, n, DEFAULT)
+        self._world = World(self._site, positions, DroneDynamics(physics_hz=config.physics_hz))
+        self._nav = Navigator(
+            self._obstacles,
+            self._site.bounds_m,
+            lane_spacing_m=config.lane_spacing_m,
+            water_level_m=self._site.water_level_m,
+            start_m=start,
+        )
+        self._coverage = CoverageTracker(config.size_m, self._site.victims_m, seed=config.seed)
+        self._monitor = SafetyMonitor(n, a_max_mps2=self._world.dynamics.a_max_mps2)
+        self._adjuster = FormationAdjuster(n)
+        self._behaviour = DEFAULT
+        self._adjustment: Adjustment | None = None
+        self._region: ConvexRegion | None = None
+        self._perm = np.arange(n)
+        self._heading = math.atan2(*self._nav.tangent()[::-1])
+        self._local = self._obstacles.local(start, 200.0)
+        self._time_s = 0.0
+        self._steps = 0
+        self._next_decision_s = 0.0
+        self._decisions = 0
+        self._last_change_s = 0.0
+        self._finished = False
+        self._positions, self._velocities = self._world.state()
+        self._slots = self._positions.copy()
+        self._trajectory: list[tuple[float, NDArray[np.float64]]] = []
+
+    # -- public state ------------------------------------------------------------------------
+
+    @property
+    def site(self) -> Site:
+        return self._site
+
+    @property
+    def sim_time_s(self) -> float:
+        return self._time_s
+
+    @property
+    def finished(self) -> bool:
+        return self._finished
+
+    @property
+    def progress(self) -> float:
+        return self._coverage.progress
+
+    @property
+    def behaviour(self) -> Behaviour:
+        """H'' flown now."""
+        return self._behaviour
+
+    def snapshot(self) -> SwarmSnapshot:
+        with self._lock:
+            z = self._site.water_level_m + self._behaviour.height_m
+            ahead = self._nav.path_ahead()
+            path = np.column_stack([ahead, np.full(len(ahead), z)])
+            region = self._region.vertices() if self._region is not None else np.zeros((0, 2))
+            return SwarmSnapshot(
+                positions_m=self._positions.copy(),
+                velocities_mps=self._velocities.copy(),
+                path_m=path,
+                region_xy_m=region,
+                slots_m=self._slots.copy(),
+                scene=self._site.scene_at(self._positions.mean(axis=0)[:2]),
+                formation=self._adjustment.formation if self._adjustment else "column",
+                sim_time_s=self._time_s,
+            )
+
+    def metrics(self) -> MissionMetrics:
+        with self._lock:
+            m = self._monitor
+            return MissionMetrics(
+                coverage_pct=100.0 * self._coverage.progress,
+                victims_detected=int(self._coverage.detected.sum()),
+                victims_total=len(self._coverage.detected),
+                min_inter_drone_m=m.min_inter_m,
+                min_clearance_m=m.min_clearance_m,
+                collisions=m.collisions,
+                speed_violations=m.speed_violations,
+                min_inner_ratio=m.min_inner_ratio,
+                min_clearance_ratio=m.min_clearance_ratio,
+                sim_time_s=self._time_s,
+                decisions=self._decisions,
+            )
+
+    def trajectory(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Trajectory log at 1 Hz: times ``(T,)`` and positions ``(T, N, 3)``."""
+        with self._lock:
+            if not self._trajectory:
+                return np.zeros(0), np.zeros((0, self.config.num_drones, 3))
+            return (
+                np.array([t for t, _ in self._trajectory]),
+                np.stack([p for _, p in self._trajectory]),
+            )
+
+    # -- loop --------------------------------------------------------------------------------
+
+    def step(self) -> None:
+        """Advance one control period (``1 / control_hz`` s), deciding first when due."""
+        if self._finished:
+            return
+        if self._time_s + 1e-9 >= self._next_decision_s:
+            self._decide()
+        with self._lock:
+            self._control()
+
+    def run(self, duration_s: float | None = None) -> MissionMetrics:
+        """Step until finished (or for ``duration_s`` of simulated time)."""
+        end = math.inf if duration_s is None else self._time_s + duration_s
+        while not self._finished and self._time_s < end - 1e-9:
+            self.step()
+        return self.metrics()
+
+    def _decide(self) -> None:
+        with self._lock:
+            pos, vel = self._positions, self._velocities
+            code = self._behaviour.formation
+            area = self._region.area_m2() if self._region is not None else 0.0
+            x = compute_features(
+                self._world,
+                pos,
+                vel,
+                formation_code=code,
+                progress=self._coverage.progress,
+                obstacles=self._local,
+                region_area_m2=area,
+            )
+            estimate = self._preference.predict(x)
+            _check_estimate(estimate)
+            scene = self._site.scene_at(pos.mean(axis=0)[:2])
+            query = GuidanceQuery(
+                decision_index=self._decisions,
+                sim_time_s=self._time_s,
+                features=x,
+                scene=scene,
+                current=self._behaviour,
+                estimate=estimate,
+            )
+        asked = bool(self._guidance.should_ask(query))
+        preferred: Behaviour | None = None
+        expired = False
+        target = estimate.mean.clipped()
+        if asked:
+            preferred = self._guidance.ask(query)  # may block; no lock held
+            if preferred is None:
+                expired, target = True, CONSERVATIVE
+            else:
+                target = preferred.clipped()
+        with self._lock:
+            record = self._apply(target, x, scene, estimate, asked, preferred, expired)
+        if self._on_decision is not None:
+            self._on_decision(record)
+
+    def _apply(
+        self,
+        target: Behaviour,
+        x: NDArray[np.float64],
+        scene: str,
+        estimate: PreferenceEstimate,
+        asked: bool,
+        preferred: Behaviour | None,
+        expired: bool,
+    ) -> DecisionRecord:
+        n = self.config.num_drones
+        water = self._site.water_level_m
+        z_now = float(self._positions[:, 2].mean())
+        target = self._ensure_path(target, z_now)
+        z = water + target.height_m
+        carrot = self._nav.carrot_m
+        half = window_half_m(n, target)
+        self._local = self._obstacles.local(carrot, half * 1.5 + target.speed_mps * 2 + 40.0)
+        region = local_region(
+            self._local,
+            carrot,
+            height_z_m=z,
+            safety_m=target.safety_m,
+            half_m=half,
+            site_bounds_m=self._site.bounds_m,
+        )
+        adjustment = adjust(
+            self._adjuster, region, target, path_point_m=carrot, heading_rad=self._heading
+        )
+        if (
+            self._adjustment is None
+            or adjustment.behaviour != self._behaviour
+            or adjustment.formation != self._adjustment.formation
+        ):
+            self._last_change_s = self._time_s
+        self._adjustment, self._region = adjustment, region
+        self._behaviour = adjustment.behaviour
+        self._update_slots(reassign=True)
+        record = DecisionRecord(
+            index=self._decisions,
+            sim_time_s=self._time_s,
+            features=x,
+            scene=scene,
+            estimate=estimate,
+            asked=asked,
+            preferred=preferred,
+            expired=expired,
+            adjusted=adjustment.behaviour,
+            formation=adjustment.formation,
+            loss=adjustment.loss,
+            region_area_m2=region.area_m2() if region else 0.0,
+        )
+        self._decisions += 1
+        self._next_decision_s = self._time_s + self.config.decision_period_s
+        return record
+
+    def _ensure_path(self, target: Behaviour, z_now: float) -> Behaviour:
+        """Replan the leg in the band between now and the target height; climb if blocked."""
+        water = self._site.water_level_m
+        height = target.height_m
+        for _ in range(12):
+            z = water + height
+            lo, hi = min(z_now, z) - target.safety_m, max(z_now, z) + target.safety_m
+            if self._nav.replan(lo, hi, target.safety_m):
+                break
+            height = min(height + 10.0, 80.0)
+            z_now = max(z_now, water + height)
+        if height != target.height_m:
+            log.debug("no path at %.0f m; climbing to %.0f m", target.height_m, height)
+            target = Behaviour(
+                target.inner_m, height, target.speed_mps, target.safety_m, target.formation
+            )
+        return target
+
+    def _update_slots(self, *, reassign: bool) -> None:
+        adj = self._adjustment
+        if adj is None:
+            return
+        turn = self._heading - adj.heading_rad
+        c, s = math.cos(turn), math.sin(turn)
+        rot = np.array([[c, -s], [s, c]])
+        center = self._nav.carrot_m + adj.center_offset_m @ rot.T
+        slots_xy = center + adj.slot_offsets_m @ rot.T
+        if reassign:
+            self._perm = assign_slots(self._positions, slots_xy)
+        z = self._site.water_level_m + self._behaviour.height_m
+        self._slots = np.column_stack([slots_xy[self._perm], np.full(len(slots_xy), z)])
+
+    def _control(self) -> None:
+        cfg = self.config
+        dt = 1.0 / cfg.control_hz
+        pos, vel = self._positions, self._velocities
+        b = self._behaviour
+        # carrot: advance along the path unless the swarm lags behind its slots
+        lag = float(np.linalg.norm(self._slots[:, :2] - pos[:, :2], axis=1).max())
+        moving = lag < b.inner_m + b.safety_m
+        if moving:
+            self._nav.advance(b.speed_mps * dt)
+        tangent = self._nav.tangent()
+        want = math.atan2(tangent[1], tangent[0])
+        diff = (want - self._heading + math.pi) % (2.0 * math.pi) - math.pi
+        self._heading += float(np.clip(diff, -MAX_TURN_RATE_RAD_S * dt, MAX_TURN_RATE_RAD_S * dt))
+        self._update_slots(reassign=self._steps % 10 == 0)
+        direction = (
+            np.array([tangent[0], tangent[1], 0.0])
+            if moving and not self._nav.done
+            else np.zeros(3)
+        )
+        dist, close = (
+            self._local.closest_points(pos)
+            if self._local.count
+            else (np.zeros((len(pos), 0)), np.zeros((len(pos), 0, 3)))
+        )
+        v_cmd = flocking_velocity(
+            pos,
+            vel,
+            slots_m=self._slots,
+            direction=direction,
+            behaviour=b,
+            obstacle_dist_m=dist,
+            obstacle_point_m=close,
+            params=self._params,
+            ground_z_m=self._site.water_level_m,
+        )
+        self._world.step(v_cmd, dt)
+        self._time_s += dt
+        self._steps += 1
+        self._positions, self._velocities = self._world.state()
+        settled = self._time_s - self._last_change_s >= cfg.settle_s
+        self._monitor.update(
+            self._positions,
+            self._velocities,
+            self._local,
+            b,
+            self._world.contacts(),
+            dt=dt,
+            settled=settled,
+        )
+        if self._steps % 5 == 0:
+            self._coverage.update(self._positions, self._site.water_level_m, 5 * dt)
+        if self._steps % max(1, round(cfg.control_hz)) == 0:
+            self._trajectory.append((self._time_s, self._positions.copy()))
+        if self._nav.done or self._time_s >= cfg.max_duration_s - 1e-9:
+            self._finished = True
+
+    # -- lifetime ----------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Disconnect the pybullet client (idempotent)."""
+        with self._lock:
+            self._finished = True
+            self._world.close()
+
+    def __enter__(self) -> Mission:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def _check_estimate(estimate: PreferenceEstimate) -> None:
+    for name in ("var_f", "var_norm"):
+        arr = np.asarray(getattr(estimate, name), dtype=np.float64)
+        if arr.shape != (5,) or not np.all(np.isfinite(arr)):
+            raise ValueError(f"preference estimate {name} must be a finite (5,) array, got {arr}")

@@ -1,0 +1,166 @@
+"""Route following: the coverage route as goals, A* legs between them, and the carrot.
+
+The *carrot* is the point on the current leg that the formation centre follows;
+it advances at the speed cap unless the swarm lags behind it. Grids are built
+per height band and safety distance and cached.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from sim.occupancy import ObstacleSet, OccupancyGrid
+from sim.planning import NoPathError, coverage_route, plan
+from sim.world import DRONE_RADIUS_M
+
+log = logging.getLogger(__name__)
+
+GRID_CELL_M = 2.0
+BAND_STEP_M = 5.0
+
+
+class Navigator:
+    """Follows a coverage route over ``bounds_m`` with A* legs on inflated grids."""
+
+    def __init__(
+        self,
+        obstacles: ObstacleSet,
+        bounds_m: tuple[float, float, float, float],
+        *,
+        lane_spacing_m: float,
+        water_level_m: float,
+        start_m: NDArray[np.float64],
+    ) -> None:
+        self.obstacles = obstacles
+        self.bounds_m = bounds_m
+        self.water_level_m = water_level_m
+        self.route = coverage_route(bounds_m, lane_spacing_m=lane_spacing_m, inset_m=15.0)
+        self.route[0] = start_m[:2]
+        self.goal_index = 1
+        self._grids: dict[tuple[float, float, float], OccupancyGrid] = {}
+        self.path = np.array([start_m[:2], start_m[:2]])
+        self.arc_m = 0.0
+        self.done = False
+        self._cum = np.zeros(2)
+        self._band: tuple[float, float, float] | None = None
+        self._leg_key: tuple[tuple[float, float, float], int] | None = None
+        self._labels: dict[tuple[float, float, float], NDArray[np.int32]] = {}
+
+    @staticmethod
+    def band_key(z_lo_m: float, z_hi_m: float, inflate_m: float) -> tuple[float, float, float]:
+        """Grid cache key: the band rounded outward to :data:`BAND_STEP_M`, whole metres."""
+        lo = math.floor(z_lo_m / BAND_STEP_M) * BAND_STEP_M
+        hi = math.ceil(z_hi_m / BAND_STEP_M) * BAND_STEP_M
+        return (lo, hi, float(math.ceil(inflate_m)))
+
+    def grid(self, z_lo_m: float, z_hi_m: float, inflate_m: float) -> OccupancyGrid:
+        """The inflated grid of a height band (rounded outward to :data:`BAND_STEP_M`)."""
+        key = self.band_key(z_lo_m, z_hi_m, inflate_m)
+        g = self._grids.get(key)
+        if g is None:
+            raw = self.obstacles.grid(key[0], key[1], bounds_m=self.bounds_m, cell_m=GRID_CELL_M)
+            # the site edge counts as an obstacle, so paths keep the safety distance to it
+            occ = raw.occupied.copy()
+            occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+            edged = OccupancyGrid(occupied=occ, origin_m=raw.origin_m, cell_m=raw.cell_m)
+            g = edged.inflated(key[2] + DRONE_RADIUS_M)
+            if len(self._grids) > 32:
+                self._grids.clear()
+                self._labels.clear()
+            self._grids[key] = g
+        return g
+
+    def connected(
+        self, key: tuple[float, float, float], a_m: NDArray[np.float64], b_m: NDArray[np.float64]
+    ) -> bool:
+        """Whether two points lie in one free component of the grid ``key`` (cheap test
+        before A*, which would otherwise search the whole component to fail)."""
+        grid = self.grid(*key)
+        labels = self._labels.get(key)
+        if labels is None:
+            labels, _ = ndimage.label(~grid.occupied, structure=np.ones((3, 3)))
+            self._labels[key] = labels
+        try:
+            ca = grid.nearest_free(grid.cell_of(a_m))
+            cb = grid.nearest_free(grid.cell_of(b_m))
+        except ValueError:
+            return False
+        return bool(labels[ca] == labels[cb])
+
+    @property
+    def carrot_m(self) -> NDArray[np.float64]:
+        return self._point_at(self.arc_m)
+
+    def tangent(self) -> NDArray[np.float64]:
+        """Unit path direction ``(2,)`` at the carrot (the last leg direction at its end)."""
+        i = int(np.searchsorted(self._cum, self.arc_m, side="right")) - 1
+        i = min(max(i, 0), len(self.path) - 2)
+        seg = self.path[i + 1] - self.path[i]
+        norm = float(np.linalg.norm(seg))
+        if norm < 1e-9:
+            goal = self.route[min(self.goal_index, len(self.route) - 1)] - self.carrot_m
+            gn = float(np.linalg.norm(goal))
+            return goal / gn if gn > 1e-9 else np.array([1.0, 0.0])
+        return np.asarray(seg / norm, dtype=np.float64)
+
+    def path_ahead(self) -> NDArray[np.float64]:
+        """``(P, 2)`` the carrot followed by the remaining points of the leg."""
+        i = int(np.searchsorted(self._cum, self.arc_m, side="right"))
+        return np.vstack([self.carrot_m[None], self.path[i:]])
+
+    def _point_at(self, arc: float) -> NDArray[np.float64]:
+        i = int(np.searchsorted(self._cum, arc, side="right")) - 1
+        i = min(max(i, 0), len(self.path) - 2)
+        seg = self.path[i + 1] - self.path[i]
+        length = self._cum[i + 1] - self._cum[i]
+        t = 0.0 if length < 1e-12 else min(max((arc - self._cum[i]) / length, 0.0), 1.0)
+        return np.asarray(self.path[i] + t * seg, dtype=np.float64)
+
+    def _set_path(self, path: NDArray[np.float64]) -> None:
+        if len(path) == 1:
+            path = np.vstack([path, path])
+        self.path = path
+        self._cum = np.concatenate(
+            [[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
+        )
+        self.arc_m = 0.0
+
+    def replan(self, z_lo_m: float, z_hi_m: float, safety_m: float) -> bool:
+        """Plan the leg from the carrot to the current goal in the given band; False if blocked."""
+        if self.done:
+            return True
+        key = self.band_key(z_lo_m, z_hi_m, safety_m)
+        if self._leg_key == (key, self.goal_index):
+            return True  # this leg is already planned on the same grid
+        goal = self.route[self.goal_index]
+        if not self.connected(key, self.carrot_m, goal):
+            return False
+        try:
+            path = plan(self.grid(*key), self.carrot_m, goal)
+        except NoPathError:
+            return False
+        self._band = key
+        self._leg_key = (key, self.goal_index)
+        self._set_path(path)
+        return True
+
+    def advance(self, distance_m: float) -> None:
+        """Move the carrot ``distance_m`` along the route, starting new legs at goals."""
+        self.arc_m += distance_m
+        while not self.done and self.arc_m >= self._cum[-1] - 1e-9:
+            self.goal_index += 1
+            if self.goal_index >= len(self.route):
+                self.done = True
+                self.arc_m = float(self._cum[-1])
+                return
+            band = self._band or (0.0, 0.0, 0.0)
+            if not self.replan(*band):
+                # unreachable goal in this band: skip it (the next decision may climb)
+                log.info("goal %d unreachable at band %s; skipped", self.goal_index, band)
+                self._set_path(np.array([self.carrot_m, self.carrot_m]))
+                self.arc_m = 0.0

@@ -1,0 +1,346 @@
+"""Largest obstacle-free convex region in 2D by IRIS (Deits & Tedrake 2015; DESIGN §2.5).
+
+IRIS alternates two steps until the ellipsoid's area grows by less than 2 %:
+
+1. *separating hyperplanes*: in the coordinates of the current ellipsoid
+   ``E = {C u + d : ‖u‖ ≤ 1}`` take the obstacle closest to the centre, put the
+   plane tangent to the scaled ellipsoid through its closest point, drop every
+   obstacle that lies wholly beyond that plane, repeat;
+2. *maximum-volume inscribed ellipsoid* of the polytope ``{x : A x ≤ b}``:
+   ``max log det C  s.t.  ‖C a_i‖ + a_iᵀ d ≤ b_i``.
+
+Step 2 is a 5-variable convex program, solved here by a log-barrier Newton
+method with analytic derivatives and warm starts (a few hundred microseconds);
+:mod:`sim.regions_reference` solves the same program with cvxpy, for comparison.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+Bounds = tuple[float, float, float, float]
+EllipsoidSolver = Callable[
+    [NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
+    tuple[NDArray[np.float64], NDArray[np.float64]],
+]
+
+GROWTH_TOL = 0.02
+"""Stop when the ellipsoid area grows by less than this fraction (DESIGN §2.5)."""
+MAX_ITERATIONS = 12
+
+
+@dataclass(frozen=True, eq=False)
+class ConvexRegion:
+    """An obstacle-free convex region and its inscribed ellipsoid (world xy, metres).
+
+    Attributes:
+        A: ``(m, 2)`` unit outward normals; the polytope is ``{x : A x ≤ b}``.
+        b: ``(m,)`` offsets, metres.
+        C: ``(2, 2)`` symmetric positive definite ellipsoid shape, metres.
+        d: ``(2,)`` ellipsoid centre; the ellipsoid is ``{C u + d : ‖u‖ ≤ 1}``.
+        iterations: IRIS iterations run.
+    """
+
+    A: NDArray[np.float64]
+    b: NDArray[np.float64]
+    C: NDArray[np.float64]
+    d: NDArray[np.float64]
+    iterations: int = 0
+
+    def contains(self, points: NDArray[np.float64], *, margin_m: float = 0.0) -> NDArray[np.bool_]:
+        """Whether each point ``(n, 2)`` lies inside the polytope shrunk by ``margin_m``."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        return np.asarray(np.all(pts @ self.A.T <= self.b + 1e-9 - margin_m, axis=1))
+
+    def vertices(self) -> NDArray[np.float64]:
+        """``(k, 2)`` polygon vertices, counter-clockwise."""
+        return polytope_vertices(self.A, self.b)
+
+    def area_m2(self) -> float:
+        """Area of the polytope, square metres."""
+        return polygon_area(self.vertices())
+
+    @property
+    def ellipse_area_m2(self) -> float:
+        return float(np.pi * abs(np.linalg.det(self.C)))
+
+
+def polytope_vertices(A: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Vertices ``(k, 2)`` of the bounded polygon ``{x : A x ≤ b}`` by half-plane clipping."""
+    big = 1e7
+    poly = np.array([[-big, -big], [big, -big], [big, big], [-big, big]])
+    for a, bi in zip(A, b, strict=True):
+        if len(poly) == 0:
+            break
+        s = poly @ a - bi
+        keep = s <= 0.0
+        if keep.all():
+            continue
+        out: list[NDArray[np.float64]] = []
+        n = len(poly)
+        for i in range(n):
+            p, q, sp, sq = poly[i], poly[(i + 1) % n], s[i], s[(i + 1) % n]
+            if sp <= 0.0:
+                out.append(p)
+            if (sp <= 0.0) != (sq <= 0.0):
+                out.append(p + (q - p) * (sp / (sp - sq)))
+        poly = np.array(out).reshape(-1, 2)
+    return poly
+
+
+def polygon_area(vertices: NDArray[np.float64]) -> float:
+    """Area of a simple polygon ``(k, 2)`` (shoelace), square metres."""
+    if len(vertices) < 3:
+        return 0.0
+    x, y = vertices[:, 0], vertices[:, 1]
+    return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
+def pack_obstacles(obstacles: Sequence[NDArray[np.float64]]) -> NDArray[np.float64]:
+    """Stack convex vertex arrays into ``(n, k, 2)``, each sorted counter-clockwise.
+
+    Shorter polygons repeat their last vertex. Raises ValueError on an empty
+    list or a malformed or non-finite polygon.
+    """
+    if len(obstacles) == 0:
+        raise ValueError("obstacles is empty; use bounds_region(bounds) for an empty window")
+    arrays = [np.asarray(o, dtype=np.float64) for o in obstacles]
+    for i, o in enumerate(arrays):
+        if o.ndim != 2 or o.shape[1] != 2 or len(o) == 0 or not np.all(np.isfinite(o)):
+            raise ValueError(f"obstacle {i} must be a finite (k, 2) vertex array, got {o.shape}")
+    k = max(len(o) for o in arrays)
+    if all(len(o) == k for o in arrays):
+        packed = np.stack(arrays)
+    else:
+        packed = np.stack(
+            [np.concatenate([o, np.repeat(o[-1:], k - len(o), axis=0)]) for o in arrays]
+        )
+    centroid = packed.mean(axis=1, keepdims=True)
+    angle = np.arctan2(packed[..., 1] - centroid[..., 1], packed[..., 0] - centroid[..., 0])
+    order = np.argsort(angle, axis=1)
+    return np.take_along_axis(packed, order[..., None], axis=1)
+
+
+def _inside_convex(packed: NDArray[np.float64], point: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Whether ``point`` lies strictly inside each counter-clockwise polygon of ``packed``."""
+    p = packed - point
+    q = np.roll(p, -1, axis=1)
+    cross = p[..., 0] * q[..., 1] - p[..., 1] * q[..., 0]
+    degenerate = np.linalg.norm(q - p, axis=2) < 1e-12
+    return np.asarray(np.all((cross > 1e-12) | degenerate, axis=1) & ~np.all(degenerate, axis=1))
+
+
+def bounds_halfspaces(bounds: Bounds) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    xmin, ymin, xmax, ymax = bounds
+    A = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
+    return A, np.array([xmax, ymax, -xmin, -ymin])
+
+
+def _check_inputs(seed: NDArray[np.float64], bounds: Bounds) -> NDArray[np.float64]:
+    s = np.asarray(seed, dtype=np.float64).reshape(-1)
+    if s.shape != (2,) or not np.all(np.isfinite(s)):
+        raise ValueError(f"seed must be a finite (2,) point, got {seed!r}")
+    xmin, ymin, xmax, ymax = (float(v) for v in bounds)
+    if not (np.isfinite([xmin, ymin, xmax, ymax]).all() and xmin < xmax and ymin < ymax):
+        raise ValueError(f"bounds must be finite (xmin, ymin, xmax, ymax), got {bounds!r}")
+    if not (xmin < s[0] < xmax and ymin < s[1] < ymax):
+        raise ValueError(f"seed {tuple(s)} is outside bounds {bounds}")
+    return s
+
+
+def bounds_region(seed: NDArray[np.float64], bounds: Bounds) -> ConvexRegion:
+    """The region of an obstacle-free window: the bounds box and its inscribed ellipse."""
+    s = _check_inputs(seed, bounds)
+    A, b = bounds_halfspaces(bounds)
+    xmin, ymin, xmax, ymax = bounds
+    C = np.diag([(xmax - xmin) / 2.0, (ymax - ymin) / 2.0])
+    d = np.array([(xmin + xmax) / 2.0, (ymin + ymax) / 2.0])
+    del s
+    return ConvexRegion(A=A, b=b, C=C, d=d, iterations=0)
+
+
+def separating_planes(
+    packed: NDArray[np.float64], C: NDArray[np.float64], d: NDArray[np.float64], bounds: Bounds
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """IRIS step 1: unit-normal half-planes ``(A, b)`` excluding every obstacle and the outside
+    of ``bounds``, tangent to scaled copies of the ellipsoid ``(C, d)``."""
+    Cinv = np.linalg.inv(C)
+    y = (packed - d) @ Cinv.T  # (n, k, 2) in ellipsoid coordinates
+    p, q = y, np.roll(y, -1, axis=1)
+    e = q - p
+    ee = np.einsum("nki,nki->nk", e, e)
+    t = np.clip(-np.einsum("nki,nki->nk", p, e) / np.maximum(ee, 1e-18), 0.0, 1.0)
+    near = p + t[..., None] * e
+    dist2 = np.einsum("nki,nki->nk", near, near)
+    best = np.argmin(dist2, axis=1)
+    n = len(packed)
+    y_star = near[np.arange(n), best]  # (n, 2)
+    order = np.argsort(dist2[np.arange(n), best])
+    flat = packed.reshape(-1, 2)
+    alive = np.ones(n, dtype=bool)
+    A_rows: list[NDArray[np.float64]] = []
+    b_rows: list[float] = []
+    k = packed.shape[1]
+    for i in order:
+        if not alive[i]:
+            continue
+        a = Cinv.T @ y_star[i]
+        norm = float(np.linalg.norm(a))
+        if norm < 1e-15:
+            raise ValueError("the seed touches an obstacle")
+        a = a / norm
+        bi = float(a @ d + (y_star[i] @ y_star[i]) / norm)
+        A_rows.append(a)
+        b_rows.append(bi)
+        beyond = (flat @ a >= bi - 1e-9).reshape(n, k).all(axis=1)
+        alive &= ~beyond
+        alive[i] = False
+        if not alive.any():
+            break
+    Ab, bb = bounds_halfspaces(bounds)
+    A = np.vstack([np.array(A_rows).reshape(-1, 2), Ab])
+    b = np.concatenate([np.array(b_rows), bb])
+    return A, b
+
+
+def inscribed_ellipsoid(
+    A: NDArray[np.float64],
+    b: NDArray[np.float64],
+    C0: NDArray[np.float64],
+    d0: NDArray[np.float64],
+    *,
+    gap_tol: float = 1e-4,
+    max_newton: int = 80,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """IRIS step 2: maximum-area ellipse ``{C u + d}`` inside ``{x : A x ≤ b}``.
+
+    Barrier method on ``z = (C11, C12, C22, d1, d2)``: minimise
+    ``−t log det C − Σ log(b_i − a_iᵀ d − ‖C a_i‖)`` by damped Newton steps, raising
+    ``t`` until the duality gap ``m / t`` is below ``gap_tol`` (in log det). The
+    start ``(C0, d0)`` is shrunk until strictly feasible; ``d0`` must be inside.
+    """
+    m = len(b)
+    slack0 = b - A @ d0
+    if np.any(slack0 <= 0.0):
+        raise ValueError("the ellipsoid centre is outside the polytope")
+    reach = np.linalg.norm(A @ C0, axis=1)
+    sigma = min(1.0, 0.9 * float(np.min(slack0 / np.maximum(reach, 1e-12))))
+    Cs = 0.5 * (C0 + C0.T) * sigma
+    z = np.array([Cs[0, 0], Cs[0, 1], Cs[1, 1], d0[0], d0[1]])
+    a1, a2 = A[:, 0], A[:, 1]
+    # C a = J c with J = [[a1, a2, 0], [0, a1, a2]]
+    J = np.zeros((m, 2, 3))
+    J[:, 0, 0], J[:, 0, 1], J[:, 1, 1], J[:, 1, 2] = a1, a2, a1, a2
+    JtJ = np.einsum("mki,mkj->mij", J, J)
+    hess_det = np.array([[0.0, 0.0, 1.0], [0.0, -2.0, 0.0], [1.0, 0.0, 0.0]])
+
+    def phi(zz: NDArray[np.float64], t: float) -> float:
+        det = zz[0] * zz[2] - zz[1] ** 2
+        if zz[0] <= 0.0 or det <= 0.0:
+            return np.inf
+        w = np.stack([zz[0] * a1 + zz[1] * a2, zz[1] * a1 + zz[2] * a2], axis=1)
+        s = b - A @ zz[3:] - np.sqrt(np.einsum("mi,mi->m", w, w))
+        if np.any(s <= 0.0):
+            return np.inf
+        return float(-t * np.log(det) - np.sum(np.log(s)))
+
+    t = 1.0
+    newton = 0
+    while True:
+        for _ in range(30):
+            newton += 1
+            c = z[:3]
+            w = np.einsum("mki,i->mk", J, c)
+            g = np.maximum(np.sqrt(np.einsum("mi,mi->m", w, w)), 1e-12)
+            s = b - A @ z[3:] - g
+            Jtw = np.einsum("mki,mk->mi", J, w)  # (m, 3)
+            grad_g = Jtw / g[:, None]
+            grad_s = np.concatenate([-grad_g, -A], axis=1)  # (m, 5)
+            det = c[0] * c[2] - c[1] ** 2
+            grad_det = np.array([c[2], -2.0 * c[1], c[0]])
+            grad = np.zeros(5)
+            grad[:3] = -t * grad_det / det
+            grad -= np.sum(grad_s / s[:, None], axis=0)
+            H = np.einsum("mi,mj->ij", grad_s / s[:, None], grad_s / s[:, None])
+            hess_g = (
+                JtJ / g[:, None, None] - np.einsum("mi,mj->mij", Jtw, Jtw) / (g**3)[:, None, None]
+            )
+            H[:3, :3] += np.einsum("mij,m->ij", hess_g, 1.0 / s)
+            H[:3, :3] += t * (np.outer(grad_det, grad_det) / det**2 - hess_det / det)
+            try:
+                step = -np.linalg.solve(H, grad)
+            except np.linalg.LinAlgError:
+                step = -grad
+            decrement = float(-grad @ step)
+            if decrement / 2.0 < 1e-9 or newton >= max_newton:
+                break
+            f0 = phi(z, t)
+            alpha = 1.0
+            while alpha > 1e-8:
+                cand = z + alpha * step
+                if phi(cand, t) <= f0 - 0.25 * alpha * decrement:
+                    break
+                alpha *= 0.5
+            else:
+                break
+            z = cand
+        if m / t < gap_tol or newton >= max_newton:
+            break
+        t *= 20.0
+    C = np.array([[z[0], z[1]], [z[1], z[2]]])
+    return C, z[3:].copy()
+
+
+def iris(
+    obstacles: Sequence[NDArray[np.float64]],
+    seed: NDArray[np.float64],
+    bounds: Bounds,
+    *,
+    ellipsoid_solver: EllipsoidSolver = inscribed_ellipsoid,
+    growth_tol: float = GROWTH_TOL,
+    max_iterations: int = MAX_ITERATIONS,
+) -> ConvexRegion:
+    """IRIS with an exchangeable ellipsoid step (see :func:`largest_free_region`)."""
+    s = _check_inputs(seed, bounds)
+    packed = pack_obstacles(obstacles)
+    if _inside_convex(packed, s).any():
+        raise ValueError(f"seed {tuple(s)} lies inside an obstacle")
+    xmin, ymin, xmax, ymax = bounds
+    r0 = 1e-3 * min(xmax - xmin, ymax - ymin)
+    C, d = np.eye(2) * r0, s.copy()
+    best: ConvexRegion | None = None
+    area = np.pi * r0 * r0
+    for it in range(1, max_iterations + 1):
+        A, b = separating_planes(packed, C, d, bounds)
+        if np.any(A @ s > b + 1e-9) and best is not None:
+            return best  # IRIS "require containment": keep the last region holding the seed
+        C_new, d_new = ellipsoid_solver(A, b, C, d)
+        new_area = float(np.pi * abs(np.linalg.det(C_new)))
+        best = ConvexRegion(A=A, b=b, C=C_new, d=d_new, iterations=it)
+        if new_area < area * (1.0 + growth_tol):
+            break
+        C, d, area = C_new, d_new, new_area
+    assert best is not None
+    return best
+
+
+def largest_free_region(
+    obstacles: Sequence[NDArray[np.float64]], seed: NDArray[np.float64], bounds: Bounds
+) -> ConvexRegion:
+    """The largest obstacle-free convex region around ``seed`` (IRIS, 2D).
+
+    Args:
+        obstacles: convex obstacles, each a ``(k, 2)`` array of vertices (any order),
+            world xy metres; at least one.
+        seed: ``(2,)`` point the region grows from; it stays inside the region.
+        bounds: ``(xmin, ymin, xmax, ymax)`` window; the region stays inside it.
+
+    Raises:
+        ValueError: the seed lies inside an obstacle or outside the bounds, the
+            obstacle list is empty, or an input is malformed or not finite.
+    """
+    return iris(obstacles, seed, bounds)

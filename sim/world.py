@@ -1,0 +1,193 @@
+"""The pybullet side: a site's bodies, the water plane, velocity-controlled drones, rays.
+
+Each :class:`World` owns one pybullet client in DIRECT mode and passes its
+``physicsClientId`` on every call, so any number of worlds live in one process
+(one per thread). Drones are spheres of radius :data:`DRONE_RADIUS_M` pushed by
+an external force that realises a first-order velocity response with time
+constant ``tau_s`` and an acceleration limit ``a_max_mps2`` on top of gravity
+compensation; a sphere cannot flip, and contacts come from pybullet.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+import pybullet as pb
+from numpy.typing import NDArray
+
+from sim.site import Site
+
+log = logging.getLogger(__name__)
+
+DRONE_RADIUS_M: Final = 0.3
+DRONE_MASS_KG: Final = 1.5
+GRAVITY_MPS2: Final = 9.81
+KIND_WATER: Final = "water"
+KIND_DRONE: Final = "drone"
+_ORIGIN: Final = [0.0, 0.0, 0.0]
+
+
+@dataclass(frozen=True, slots=True)
+class DroneDynamics:
+    """First-order velocity tracking with an acceleration limit.
+
+    Attributes:
+        tau_s: velocity time constant.
+        a_max_mps2: acceleration limit (norm).
+        physics_hz: physics rate.
+    """
+
+    tau_s: float = 0.5
+    a_max_mps2: float = 6.0
+    physics_hz: float = 60.0
+
+    def acceleration(
+        self, v_mps: NDArray[np.float64], v_cmd_mps: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """Commanded acceleration ``(n, 3)`` toward ``v_cmd`` from ``v`` (both ``(n, 3)``).
+
+        ``(v_cmd − v) / τ`` with its norm clipped to ``a_max`` and to what reaches
+        ``v_cmd`` within one physics step (no overshoot), so the speed never
+        exceeds ``max(|v|, |v_cmd|)``.
+        """
+        dt = 1.0 / self.physics_hz
+        err = v_cmd_mps - v_mps
+        acc = err / self.tau_s
+        norm = np.linalg.norm(acc, axis=1, keepdims=True)
+        limit = np.minimum(self.a_max_mps2, np.linalg.norm(err, axis=1, keepdims=True) / dt)
+        scale = np.where(norm > limit, limit / np.maximum(norm, 1e-12), 1.0)
+        return np.asarray(acc * scale, dtype=np.float64)
+
+
+class World:
+    """One pybullet client holding a site and ``n`` drones."""
+
+    def __init__(
+        self,
+        site: Site,
+        start_positions_m: NDArray[np.float64],
+        dynamics: DroneDynamics | None = None,
+    ) -> None:
+        self.site = site
+        self.dynamics = dynamics or DroneDynamics()
+        self.client = pb.connect(pb.DIRECT)
+        cid = self.client
+        pb.setGravity(0.0, 0.0, -GRAVITY_MPS2, physicsClientId=cid)
+        pb.setTimeStep(1.0 / self.dynamics.physics_hz, physicsClientId=cid)
+        self.kind_of: dict[int, str] = {}
+        # One static compound body per (tile, class): Bullet's per-step cost grows with
+        # the number of bodies, not with the children of a compound.
+        groups: dict[tuple[int, str], list[int]] = {}
+        for k, body in enumerate(site.bodies):
+            tile = next((i for i, t in enumerate(site.scenes) if t.contains(body.center_m)), -1)
+            groups.setdefault((tile, body.kind), []).append(k)
+        geom = {"box": pb.GEOM_BOX, "cylinder": pb.GEOM_CYLINDER, "sphere": pb.GEOM_SPHERE}
+        for (_, kind), members in sorted(groups.items()):
+            bodies = [site.bodies[k] for k in members]
+            shape = pb.createCollisionShapeArray(
+                shapeTypes=[geom[b.shape] for b in bodies],
+                halfExtents=[b.half_extents_m.tolist() for b in bodies],
+                radii=[b.radius_m for b in bodies],
+                lengths=[b.height_m for b in bodies],
+                collisionFramePositions=[b.center_m.tolist() for b in bodies],
+                physicsClientId=cid,
+            )
+            uid = pb.createMultiBody(
+                baseMass=0.0,
+                baseCollisionShapeIndex=shape,
+                basePosition=[0.0, 0.0, 0.0],
+                physicsClientId=cid,
+            )
+            self.kind_of[uid] = kind
+        half = site.size_m
+        water = pb.createCollisionShape(
+            pb.GEOM_BOX, halfExtents=[half, half, 0.25], physicsClientId=cid
+        )
+        uid = pb.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=water,
+            basePosition=[half / 2, half / 2, site.water_level_m - 0.25],
+            physicsClientId=cid,
+        )
+        self.kind_of[uid] = KIND_WATER
+        sphere = pb.createCollisionShape(pb.GEOM_SPHERE, radius=DRONE_RADIUS_M, physicsClientId=cid)
+        self.drone_ids: list[int] = []
+        for p in np.asarray(start_positions_m, dtype=np.float64):
+            uid = pb.createMultiBody(
+                baseMass=DRONE_MASS_KG,
+                baseCollisionShapeIndex=sphere,
+                basePosition=p.tolist(),
+                physicsClientId=cid,
+            )
+            pb.changeDynamics(uid, -1, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
+            self.drone_ids.append(uid)
+            self.kind_of[uid] = KIND_DRONE
+        self._drone_set = set(self.drone_ids)
+        self._closed = False
+        log.debug("world %d: %d bodies, %d drones", cid, len(self.kind_of), len(self.drone_ids))
+
+    @property
+    def n(self) -> int:
+        return len(self.drone_ids)
+
+    def state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Positions ``(n, 3)`` (m) and velocities ``(n, 3)`` (m/s) of the drones."""
+        cid = self.client
+        pos = np.array(
+            [pb.getBasePositionAndOrientation(u, physicsClientId=cid)[0] for u in self.drone_ids]
+        )
+        vel = np.array([pb.getBaseVelocity(u, physicsClientId=cid)[0] for u in self.drone_ids])
+        return pos.reshape(-1, 3), vel.reshape(-1, 3)
+
+    def step(self, v_cmd_mps: NDArray[np.float64], duration_s: float) -> int:
+        """Track ``v_cmd`` ``(n, 3)`` for ``duration_s`` of physics; returns substeps run."""
+        cid = self.client
+        steps = max(1, round(duration_s * self.dynamics.physics_hz))
+        dt = 1.0 / self.dynamics.physics_hz
+        _, vel = self.state()
+        for _ in range(steps):
+            acc = self.dynamics.acceleration(vel, v_cmd_mps)
+            force = DRONE_MASS_KG * (acc + np.array([0.0, 0.0, GRAVITY_MPS2]))
+            for uid, f in zip(self.drone_ids, force.tolist(), strict=True):
+                pb.applyExternalForce(uid, -1, f, _ORIGIN, pb.LINK_FRAME, physicsClientId=cid)
+            pb.stepSimulation(physicsClientId=cid)
+            # Bullet's semi-implicit Euler gives v + a dt exactly unless a contact acted;
+            # contacts are picked up when the state is read at the next control step.
+            vel = vel + acc * dt
+        return steps
+
+    def contacts(self) -> set[tuple[int, int]]:
+        """Current contact pairs ``(drone uid, other uid)`` involving a drone."""
+        pairs: set[tuple[int, int]] = set()
+        for c in pb.getContactPoints(physicsClientId=self.client):
+            a, b = int(c[1]), int(c[2])
+            if a in self._drone_set:
+                pairs.add((a, b))
+            elif b in self._drone_set:
+                pairs.add((b, a))
+        return pairs
+
+    def cast_rays(
+        self, from_m: NDArray[np.float64], to_m: NDArray[np.float64]
+    ) -> tuple[list[str], NDArray[np.float64]]:
+        """Cast rays ``(r, 3) → (r, 3)``; the class hit by each (``""`` for none, drones
+        ignored) and the hit fraction along the ray ``(r,)`` (1 for none)."""
+        results = pb.rayTestBatch(from_m.tolist(), to_m.tolist(), physicsClientId=self.client)
+        kinds: list[str] = []
+        frac = np.ones(len(results))
+        for i, res in enumerate(results):
+            kind = self.kind_of.get(int(res[0]), "")
+            if kind == KIND_DRONE:
+                kind = ""
+            if kind:
+                frac[i] = float(res[2])
+            kinds.append(kind)
+        return kinds, frac
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            pb.disconnect(physicsClientId=self.client)

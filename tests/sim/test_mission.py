@@ -1,0 +1,119 @@
+"""The mission loop API the console drives (Algorithm 1 against the two protocols)."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from sim.behaviour import CONSERVATIVE, DEFAULT, Behaviour
+from sim.features import FEATURE_NAMES
+from sim.mission import Mission
+from sim.protocols import FixedPreference, GuidanceQuery, NoGuidance
+from sim.records import DecisionRecord, MissionConfig
+
+
+class AlwaysAsk:
+    """Guidance that asks every time and answers with a fixed behaviour (or expires)."""
+
+    def __init__(self, answer: Behaviour | None) -> None:
+        self.answer = answer
+        self.queries: list[GuidanceQuery] = []
+
+    def should_ask(self, query: GuidanceQuery) -> bool:
+        return True
+
+    def ask(self, query: GuidanceQuery) -> Behaviour | None:
+        self.queries.append(query)
+        return self.answer
+
+
+def test_mission_runs_decisions_and_reports_state() -> None:
+    records: list[DecisionRecord] = []
+    config = MissionConfig(seed=3, scene_types=("city_block", "park"), max_duration_s=6.0)
+    with Mission(config, FixedPreference(DEFAULT), NoGuidance(), on_decision=records.append) as m:
+        while not m.finished:
+            m.step()
+        snap = m.snapshot()
+        metrics = m.metrics()
+    assert m.sim_time_s == pytest.approx(6.0)
+    assert len(records) == 6
+    assert [r.index for r in records] == list(range(6))
+    rec = records[-1]
+    assert rec.features.shape == (len(FEATURE_NAMES),)
+    assert np.all(np.isfinite(rec.features))
+    assert not rec.asked and rec.preferred is None and not rec.expired
+    assert rec.scene in ("city_block", "park")
+    assert snap.positions_m.shape == (5, 3) and snap.velocities_mps.shape == (5, 3)
+    assert snap.slots_m.shape == (5, 3)
+    assert snap.path_m.ndim == 2 and snap.path_m.shape[1] == 3
+    assert snap.region_xy_m.ndim == 2 and snap.region_xy_m.shape[1] == 2
+    assert metrics.decisions == 6 and metrics.collisions == 0
+    assert 0.0 < metrics.coverage_pct <= 100.0
+
+
+def test_expired_query_falls_back_to_conservative() -> None:
+    guidance = AlwaysAsk(None)
+    records: list[DecisionRecord] = []
+    config = MissionConfig(seed=1, scene_types=("lake",), max_duration_s=1.0)
+    with Mission(config, FixedPreference(DEFAULT), guidance, on_decision=records.append) as m:
+        m.step()
+    assert records[0].asked and records[0].expired and records[0].preferred is None
+    assert records[0].adjusted.speed_mps == CONSERVATIVE.speed_mps
+    assert records[0].adjusted.height_m == CONSERVATIVE.height_m
+    assert guidance.queries[0].decision_index == 0
+
+
+def test_answer_becomes_the_flown_behaviour() -> None:
+    wanted = Behaviour(inner_m=6.0, height_m=25.0, speed_mps=3.0, safety_m=4.0, formation=1.0)
+    records: list[DecisionRecord] = []
+    config = MissionConfig(seed=2, scene_types=("lake",), max_duration_s=1.0)
+    with Mission(
+        config, FixedPreference(DEFAULT), AlwaysAsk(wanted), on_decision=records.append
+    ) as m:
+        m.step()
+        assert m.behaviour == records[0].adjusted
+    rec = records[0]
+    assert rec.preferred == wanted and not rec.expired
+    assert rec.formation == "line" and rec.loss is not None
+    assert rec.adjusted.inner_m == pytest.approx(6.0)
+
+
+def test_missions_run_in_parallel_threads() -> None:
+    results: dict[int, float] = {}
+
+    def run(seed: int) -> None:
+        config = MissionConfig(
+            seed=seed, scene_types=("forest", "narrow_street"), max_duration_s=3.0
+        )
+        with Mission(config, FixedPreference(DEFAULT), NoGuidance()) as m:
+            m.run()
+            results[seed] = float(m.snapshot().positions_m.sum())
+
+    threads = [threading.Thread(target=run, args=(s,)) for s in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(results) == [0, 1, 2]
+    assert len(set(results.values())) == 3
+
+
+def test_same_seed_same_mission() -> None:
+    def final(seed: int) -> np.ndarray:
+        config = MissionConfig(seed=seed, scene_types=("park",), max_duration_s=3.0)
+        with Mission(config, FixedPreference(DEFAULT), NoGuidance()) as m:
+            m.run()
+            return m.snapshot().positions_m
+
+    np.testing.assert_array_equal(final(4), final(4))
+
+
+def test_bad_config_is_rejected() -> None:
+    with pytest.raises(ValueError, match="num_drones"):
+        MissionConfig(num_drones=0)
+    with pytest.raises(ValueError, match="scene_types"):
+        MissionConfig(scene_types=("moon",))
+    with pytest.raises(ValueError, match="physics_hz"):
+        MissionConfig(physics_hz=30.0)
