@@ -55,8 +55,8 @@ def create_app(settings: Settings | None = None, *, with_viewer: bool = True) ->
         try:
             yield
         finally:
-            manager.shutdown()
-            database.close()
+            if manager.shutdown():
+                database.close()
 
     app = FastAPI(
         title="PLBA Console",

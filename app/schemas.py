@@ -74,7 +74,9 @@ class StudyConfig(_Request):
     site_seed: int = Field(default=0, ge=0, le=2**31 - 1)
     num_drones: int = Field(default=5, ge=1, le=50)
     scene_types: list[SceneType] | None = None
-    conditions: list[Condition] = Field(default_factory=lambda: list(_DEFAULT_CONDITIONS), min_length=1)
+    conditions: list[Condition] = Field(
+        default_factory=lambda: list(_DEFAULT_CONDITIONS), min_length=1
+    )
     query_threshold: float = Field(default=0.5, gt=0.0, le=10.0)
     query_budget: int = Field(default=12, ge=0, le=1000)
     query_interval_s: float = Field(default=10.0, ge=0.0, le=3600.0)

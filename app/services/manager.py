@@ -14,8 +14,6 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any, Literal
 
-from sim.mission import MissionConfig
-
 from app.core.config import Settings
 from app.core.security import hash_token, new_token
 from app.schemas import StudyConfig
@@ -25,6 +23,7 @@ from db import Database, NotFound, records
 from db import learning as store
 from models import QueryPolicy
 from sim.behaviour import Behaviour
+from sim.records import MissionConfig
 from sim.site import generate_site
 
 logger = logging.getLogger(__name__)
@@ -294,7 +293,23 @@ class SessionManager:
     def running_count(self) -> int:
         return sum(1 for r in self._runners.values() if r.alive)
 
-    def shutdown(self) -> None:
-        """Stop every mission (their data is flushed) and every viewer."""
-        for session_id in list(self._runners):
-            self._stop_session(session_id)
+    def shutdown(self, timeout_s: float = 60.0) -> bool:
+        """Stop every mission (their data is flushed) and every viewer.
+
+        Returns:
+            True when every mission thread has ended (so the database may be closed).
+        """
+        with self._lock:
+            runners = list(self._runners.values())
+            viewers = list(self._viewers.values())
+            self._viewers.clear()
+        for runner in runners:
+            runner.request_stop()
+        for runner in runners:
+            runner.stop(timeout_s)
+        for view in viewers:
+            view.close()
+        alive = [r.session_id for r in runners if r.alive]
+        if alive:
+            logger.warning("missions still running at shutdown: %s", ", ".join(alive))
+        return not alive

@@ -18,14 +18,15 @@ from datetime import UTC, datetime, timedelta
 from typing import Any, Literal, Protocol
 
 import numpy as np
-from sim.mission import DecisionRecord, Mission, MissionConfig, SwarmSnapshot
 
 from app.services.learner import StudyLearner
 from db import Database, records
 from db import learning as store
 from models import QueryPolicy
 from sim.behaviour import Behaviour
+from sim.mission import Mission
 from sim.protocols import GuidanceQuery
+from sim.records import DecisionRecord, MissionConfig, SwarmSnapshot
 
 logger = logging.getLogger(__name__)
 
@@ -125,12 +126,16 @@ class SessionRunner:
     def alive(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
-    def stop(self, timeout_s: float = 30.0) -> None:
-        """Stop the mission and wait until its data is written."""
+    def request_stop(self) -> None:
+        """Ask the mission to stop without waiting for it."""
         self._stop.set()
         pending = self._pending
         if pending is not None:
             pending.answered.set()
+
+    def stop(self, timeout_s: float = 60.0) -> None:
+        """Stop the mission and wait until its data is written."""
+        self.request_stop()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout_s)
 

@@ -13,12 +13,13 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+import trimesh
 import viser
 from numpy.typing import NDArray
-from sim.mission import SwarmSnapshot
 
 from app.services.runner import PendingQuery
 from sim.behaviour import BEHAVIOUR_NAMES, BEHAVIOUR_RANGES, BEHAVIOUR_UNITS, Behaviour
+from sim.records import SwarmSnapshot
 from sim.site import Site
 
 logger = logging.getLogger(__name__)
@@ -42,6 +43,12 @@ _LABELS = {
     "safety": "Distance to obstacles",
     "formation": "Formation (0 column … 1 line)",
 }
+
+
+DRONE_SIZE_M = np.array([3.0, 3.0, 0.8])
+"""Drawn size of a drone (larger than the airframe, so that it reads at site scale)."""
+CAMERA_OFFSET_M = np.array([-70.0, -70.0, 60.0])
+"""Where a new viewer's camera sits relative to the swarm's centre (world frame, metres)."""
 
 
 def free_port(host: str) -> int:
@@ -129,10 +136,11 @@ class SessionViewer:
             faces=box_f,
             batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (num_drones, 1)),
             batched_positions=np.zeros((num_drones, 3)),
-            batched_scales=np.tile([1.6, 1.6, 0.4], (num_drones, 1)),
+            batched_scales=np.tile(DRONE_SIZE_M, (num_drones, 1)),
             batched_colors=np.tile([230, 60, 40], (num_drones, 1)).astype(np.uint8),
         )
         self._path: Any = None
+        self._centre_m = np.array([site.size_m / 2.0, site.size_m / 2.0, 20.0])
         self._status = self._server.gui.add_markdown("Mission starting …")
         self._server.on_client_connect(self._on_connect)
 
@@ -154,12 +162,16 @@ class SessionViewer:
         )
         box_v, box_f = _unit_box()
         cyl_v, cyl_f = _unit_cylinder()
+        sphere = trimesh.creation.icosphere(subdivisions=1, radius=1.0)
+        sph_v = np.asarray(sphere.vertices, dtype=np.float32)
+        sph_f = np.asarray(sphere.faces, dtype=np.uint32)
         for kind, colour in _COLOURS.items():
             bodies = [b for b in site.bodies if b.kind == kind]
             if not bodies:
                 continue
             boxes = [b for b in bodies if b.shape == "box"]
-            rounds = [b for b in bodies if b.shape != "box"]
+            rounds = [b for b in bodies if b.shape == "cylinder"]
+            spheres = [b for b in bodies if b.shape == "sphere"]
             if boxes:
                 scene.add_batched_meshes_simple(
                     f"/site/{kind}_boxes",
@@ -180,15 +192,30 @@ class SessionViewer:
                     batched_scales=np.array([[b.radius_m, b.radius_m, b.height_m] for b in rounds]),
                     batched_colors=colour,
                 )
+            if spheres:
+                scene.add_batched_meshes_simple(
+                    f"/site/{kind}_spheres",
+                    vertices=sph_v,
+                    faces=sph_f,
+                    batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(spheres), 1)),
+                    batched_positions=np.array([b.center_m for b in spheres]),
+                    batched_scales=np.array([b.radius_m for b in spheres]),
+                    batched_colors=colour,
+                )
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
+        """Point a new viewer's camera at the swarm, from behind and above."""
         client.camera.up_direction = (0.0, 0.0, 1.0)
+        centre = self._centre_m
+        client.camera.position = tuple(centre + CAMERA_OFFSET_M)
+        client.camera.look_at = tuple(centre)
 
     # --- SessionView ---------------------------------------------------------------------
 
     def update(self, snapshot: SwarmSnapshot) -> None:
         """Move the drones and redraw the planned path."""
         self._drones.batched_positions = np.asarray(snapshot.positions_m, dtype=np.float32)
+        self._centre_m = np.asarray(snapshot.positions_m, dtype=np.float64).mean(axis=0)
         path = np.asarray(snapshot.path_m, dtype=np.float32)
         if len(path) >= 2:
             segments = np.stack([path[:-1], path[1:]], axis=1)

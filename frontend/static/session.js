@@ -2,6 +2,7 @@
 const token = location.pathname.split("/")[2];
 const headers = { Authorization: `Bearer ${token}` };
 let sessionId = null;
+document.getElementById("view").src = `/s/${token}/view/`;
 
 async function lookup() {
   const response = await fetch(`/s/${token}/id`, { headers });

@@ -19,7 +19,7 @@ def test_view_page_and_websocket_relay(tmp_path: Path) -> None:
         ).json()
         token = created["token"]
         page = client.get(f"/s/{token}")
-        assert page.status_code == 200 and 'src="view/"' in page.text
+        assert page.status_code == 200 and 'id="view"' in page.text
         view = client.get(f"/s/{token}/view/")
         assert view.status_code == 200 and '<div id="root">' in view.text
         manager = client.app.state.plba.manager  # type: ignore[attr-defined]

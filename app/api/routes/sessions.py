@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Response, status
-from sim.features import FEATURE_NAMES, FEATURE_UNITS
 
 from app.deps import AdminDep, SessionDep, StateDep
 from app.schemas import (
@@ -21,6 +20,7 @@ from db import NotFound
 from db import learning as store
 from db.records import BEHAVIOUR_COLUMNS, behaviour_values
 from sim.behaviour import BEHAVIOUR_UNITS, Behaviour
+from sim.features import FEATURE_NAMES, FEATURE_UNITS
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 
@@ -71,6 +71,7 @@ def get_session(access: SessionDep, state: StateDep) -> SessionPublic:
 
 @router.get(
     "/{session_id}/queries/pending",
+    response_model=QueryPublic,
     responses={204: {"description": "no query is open"}},
 )
 def pending_query(access: SessionDep, state: StateDep) -> QueryPublic | Response:
