@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from collections.abc import Callable
 from types import TracebackType
 
@@ -80,10 +81,13 @@ class Mission:
         self._perm = np.arange(n)
         self._heading = math.atan2(*self._nav.tangent()[::-1])
         self._local = self._obstacles.local(start, 200.0)
+        self._near = self._local
+        self._contacts: set[tuple[int, int]] = set()
         self._time_s = 0.0
         self._steps = 0
         self._next_decision_s = 0.0
         self._decisions = 0
+        self._decision_ms: list[float] = []
         self._last_change_s = 0.0
         self._finished = False
         self._positions, self._velocities = self._world.state()
@@ -175,7 +179,14 @@ class Mission:
             self.step()
         return self.metrics()
 
+    @property
+    def decision_wall_ms(self) -> list[float]:
+        """Wall time of each decision point's own work (features, prediction, IRIS,
+        adjustment; not the wait for a person), milliseconds."""
+        return list(self._decision_ms)
+
     def _decide(self) -> None:
+        started = time.perf_counter()
         with self._lock:
             pos, vel = self._positions, self._velocities
             code = self._behaviour.formation
@@ -205,13 +216,16 @@ class Mission:
         expired = False
         target = estimate.mean.clipped()
         if asked:
+            waited = time.perf_counter()
             preferred = self._guidance.ask(query)  # may block; no lock held
+            started += time.perf_counter() - waited
             if preferred is None:
                 expired, target = True, CONSERVATIVE
             else:
                 target = preferred.clipped()
         with self._lock:
             record = self._apply(target, x, scene, estimate, asked, preferred, expired)
+        self._decision_ms.append(1e3 * (time.perf_counter() - started))
         if self._on_decision is not None:
             self._on_decision(record)
 
@@ -233,6 +247,18 @@ class Mission:
         carrot = self._nav.carrot_m
         half = window_half_m(n, target)
         self._local = self._obstacles.local(carrot, half * 1.5 + target.speed_mps * 2 + 40.0)
+        # obstacles the control loop looks at until the next decision: within shill range
+        # of anywhere the swarm can get (formation extent plus two periods of flight)
+        extent = float(np.max(np.linalg.norm(self._positions[:, :2] - carrot, axis=1)))
+        reach = (
+            extent
+            + target.speed_mps * self.config.decision_period_s * 2.0
+            + target.inner_m * n
+            + target.safety_m
+            + self._params.shill_range_m
+            + 5.0
+        )
+        self._near = self._obstacles.local(carrot, reach)
         region = local_region(
             self._local,
             carrot,
@@ -323,11 +349,11 @@ class Mission:
             if moving and not self._nav.done
             else np.zeros(3)
         )
-        dist, close = (
-            self._local.closest_points(pos)
-            if self._local.count
-            else (np.zeros((len(pos), 0)), np.zeros((len(pos), 0, 3)))
-        )
+        dist, close = self._near.closest_points(pos)
+        # the state read at the end of the previous step is accounted here, once
+        clearance = dist.min(axis=1) if dist.shape[1] else np.full(len(pos), np.inf)
+        settled = self._time_s - self._last_change_s >= cfg.settle_s
+        self._monitor.update(pos, vel, clearance, b, self._contacts, dt=dt, settled=settled)
         v_cmd = flocking_velocity(
             pos,
             vel,
@@ -343,16 +369,7 @@ class Mission:
         self._time_s += dt
         self._steps += 1
         self._positions, self._velocities = self._world.state()
-        settled = self._time_s - self._last_change_s >= cfg.settle_s
-        self._monitor.update(
-            self._positions,
-            self._velocities,
-            self._local,
-            b,
-            self._world.contacts(),
-            dt=dt,
-            settled=settled,
-        )
+        self._contacts = self._world.contacts()
         if self._steps % 5 == 0:
             self._coverage.update(self._positions, self._site.water_level_m, 5 * dt)
         if self._steps % max(1, round(cfg.control_hz)) == 0:

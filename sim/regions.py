@@ -108,17 +108,25 @@ def pack_obstacles(obstacles: Sequence[NDArray[np.float64]]) -> NDArray[np.float
     """
     if len(obstacles) == 0:
         raise ValueError("obstacles is empty; use bounds_region(bounds) for an empty window")
-    arrays = [np.asarray(o, dtype=np.float64) for o in obstacles]
-    for i, o in enumerate(arrays):
-        if o.ndim != 2 or o.shape[1] != 2 or len(o) == 0 or not np.all(np.isfinite(o)):
-            raise ValueError(f"obstacle {i} must be a finite (k, 2) vertex array, got {o.shape}")
-    k = max(len(o) for o in arrays)
-    if all(len(o) == k for o in arrays):
-        packed = np.stack(arrays)
+    if isinstance(obstacles, np.ndarray) and obstacles.ndim == 3 and obstacles.shape[2] == 2:
+        packed = np.asarray(obstacles, dtype=np.float64)
     else:
-        packed = np.stack(
-            [np.concatenate([o, np.repeat(o[-1:], k - len(o), axis=0)]) for o in arrays]
-        )
+        arrays = [np.asarray(o, dtype=np.float64) for o in obstacles]
+        shapes = {o.shape for o in arrays}
+        if len(shapes) == 1:
+            packed = np.stack(arrays)
+        else:
+            for i, o in enumerate(arrays):
+                if o.ndim != 2 or o.shape[1] != 2 or len(o) == 0:
+                    raise ValueError(f"obstacle {i} must be a (k, 2) vertex array, got {o.shape}")
+            k = max(len(o) for o in arrays)
+            packed = np.stack(
+                [np.concatenate([o, np.repeat(o[-1:], k - len(o), axis=0)]) for o in arrays]
+            )
+    if packed.ndim != 3 or packed.shape[2] != 2 or packed.shape[1] == 0:
+        raise ValueError(f"obstacles must be (k, 2) vertex arrays, got {packed.shape[1:]}")
+    if not np.all(np.isfinite(packed)):
+        raise ValueError("obstacle vertices must be finite")
     centroid = packed.mean(axis=1, keepdims=True)
     angle = np.arctan2(packed[..., 1] - centroid[..., 1], packed[..., 0] - centroid[..., 0])
     order = np.argsort(angle, axis=1)
@@ -213,84 +221,117 @@ def inscribed_ellipsoid(
     C0: NDArray[np.float64],
     d0: NDArray[np.float64],
     *,
-    gap_tol: float = 1e-4,
-    max_newton: int = 80,
+    gap_tol: float = 0.02,
+    max_newton: int = 60,
+    t_factor: float = 10.0,
+    warm_gap: float = 0.05,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """IRIS step 2: maximum-area ellipse ``{C u + d}`` inside ``{x : A x ≤ b}``.
 
-    Barrier method on ``z = (C11, C12, C22, d1, d2)``: minimise
-    ``−t log det C − Σ log(b_i − a_iᵀ d − ‖C a_i‖)`` by damped Newton steps, raising
-    ``t`` until the duality gap ``m / t`` is below ``gap_tol`` (in log det). The
-    start ``(C0, d0)`` is shrunk until strictly feasible; ``d0`` must be inside.
+    Path-following barrier method on ``z = (C11, C12, C22, d1, d2)``: minimise
+    ``t (−log det C) − Σ log((b_i − a_iᵀ d)² − ‖C a_i‖²)``, i.e. the self-concordant
+    second-order-cone barrier of ``‖C a_i‖ ≤ b_i − a_iᵀ d``, by damped Newton steps
+    (step ``1 / (1 + λ)`` with Newton decrement ``λ``, which keeps the iterate
+    feasible without a line search), raising ``t`` until the duality gap
+    ``ν / t`` (``ν = 2m + 2``) is below ``gap_tol`` in log det, so the area is
+    within about ``gap_tol`` relative of the optimum. The start ``(C0, d0)`` is
+    rescaled to 90 % of its largest feasible copy; ``d0`` must be inside.
     """
     m = len(b)
+    A = np.ascontiguousarray(A, dtype=np.float64)
     slack0 = b - A @ d0
     if np.any(slack0 <= 0.0):
         raise ValueError("the ellipsoid centre is outside the polytope")
     reach = np.linalg.norm(A @ C0, axis=1)
-    sigma = min(1.0, 0.9 * float(np.min(slack0 / np.maximum(reach, 1e-12))))
+    sigma = 0.9 * float(np.min(slack0 / np.maximum(reach, 1e-12)))
     Cs = 0.5 * (C0 + C0.T) * sigma
     z = np.array([Cs[0, 0], Cs[0, 1], Cs[1, 1], d0[0], d0[1]])
     a1, a2 = A[:, 0], A[:, 1]
-    # C a = J c with J = [[a1, a2, 0], [0, a1, a2]]
-    J = np.zeros((m, 2, 3))
-    J[:, 0, 0], J[:, 0, 1], J[:, 1, 1], J[:, 1, 2] = a1, a2, a1, a2
-    JtJ = np.einsum("mki,mkj->mij", J, J)
+    # ‖C a‖ = ‖J c‖ with c = (C11, C12, C22) and J = [[a1, a2, 0], [0, a1, a2]]
+    zero = np.zeros(m)
+    JtJ = np.stack(
+        [a1 * a1, a1 * a2, zero, a1 * a2, a1 * a1 + a2 * a2, a1 * a2, zero, a1 * a2, a2 * a2],
+        axis=1,
+    )
+    AAt = np.stack([a1 * a1, a1 * a2, a1 * a2, a2 * a2], axis=1)
     hess_det = np.array([[0.0, 0.0, 1.0], [0.0, -2.0, 0.0], [1.0, 0.0, 0.0]])
+    grad_phi = np.empty((m, 5))
+    nu = 2.0 * m + 2.0
 
-    def phi(zz: NDArray[np.float64], t: float) -> float:
-        det = zz[0] * zz[2] - zz[1] ** 2
-        if zz[0] <= 0.0 or det <= 0.0:
+    def objective(zz: NDArray[np.float64], tt: float) -> float:
+        dt_ = zz[0] * zz[2] - zz[1] * zz[1]
+        rr = b - a1 * zz[3] - a2 * zz[4]
+        ww1 = zz[0] * a1 + zz[1] * a2
+        ww2 = zz[1] * a1 + zz[2] * a2
+        ph = rr * rr - ww1 * ww1 - ww2 * ww2
+        if zz[0] <= 0.0 or dt_ <= 0.0 or np.any(ph <= 0.0) or np.any(rr <= 0.0):
             return np.inf
-        w = np.stack([zz[0] * a1 + zz[1] * a2, zz[1] * a1 + zz[2] * a2], axis=1)
-        s = b - A @ zz[3:] - np.sqrt(np.einsum("mi,mi->m", w, w))
-        if np.any(s <= 0.0):
-            return np.inf
-        return float(-t * np.log(det) - np.sum(np.log(s)))
+        return float(-tt * np.log(dt_) - np.sum(np.log(ph)))
 
-    t = 1.0
+    # a warm start (the previous IRIS ellipsoid, nearly touching) begins near the end
+    # of the central path; a cold one (a small ball) at its start
+    t = nu / (warm_gap if sigma < 2.0 else 1.0)
     newton = 0
-    while True:
-        for _ in range(30):
+    while newton < max_newton:
+        while newton < max_newton:
             newton += 1
-            c = z[:3]
-            w = np.einsum("mki,i->mk", J, c)
-            g = np.maximum(np.sqrt(np.einsum("mi,mi->m", w, w)), 1e-12)
-            s = b - A @ z[3:] - g
-            Jtw = np.einsum("mki,mk->mi", J, w)  # (m, 3)
-            grad_g = Jtw / g[:, None]
-            grad_s = np.concatenate([-grad_g, -A], axis=1)  # (m, 5)
-            det = c[0] * c[2] - c[1] ** 2
-            grad_det = np.array([c[2], -2.0 * c[1], c[0]])
-            grad = np.zeros(5)
-            grad[:3] = -t * grad_det / det
-            grad -= np.sum(grad_s / s[:, None], axis=0)
-            H = np.einsum("mi,mj->ij", grad_s / s[:, None], grad_s / s[:, None])
-            hess_g = (
-                JtJ / g[:, None, None] - np.einsum("mi,mj->mij", Jtw, Jtw) / (g**3)[:, None, None]
-            )
-            H[:3, :3] += np.einsum("mij,m->ij", hess_g, 1.0 / s)
-            H[:3, :3] += t * (np.outer(grad_det, grad_det) / det**2 - hess_det / det)
+            c1, c2, c3 = z[0], z[1], z[2]
+            w1 = c1 * a1 + c2 * a2
+            w2 = c2 * a1 + c3 * a2
+            r = b - a1 * z[3] - a2 * z[4]
+            phi = r * r - w1 * w1 - w2 * w2
+            inv = 1.0 / phi
+            grad_phi[:, 0] = -2.0 * a1 * w1
+            grad_phi[:, 1] = -2.0 * (a2 * w1 + a1 * w2)
+            grad_phi[:, 2] = -2.0 * a2 * w2
+            grad_phi[:, 3] = -2.0 * r * a1
+            grad_phi[:, 4] = -2.0 * r * a2
+            u = grad_phi * inv[:, None]
+            det = c1 * c3 - c2 * c2
+            grad_det = np.array([c3, -2.0 * c2, c1])
+            grad = -u.sum(axis=0)
+            grad[:3] -= (t / det) * grad_det
+            H = u.T @ u
+            H[:3, :3] += 2.0 * (inv @ JtJ).reshape(3, 3)
+            H[3:, 3:] -= 2.0 * (inv @ AAt).reshape(2, 2)
+            H[:3, :3] += t * (np.outer(grad_det, grad_det) / (det * det) - hess_det / det)
             try:
-                step = -np.linalg.solve(H, grad)
+                step = np.linalg.solve(H, -grad)
             except np.linalg.LinAlgError:
-                step = -grad
-            decrement = float(-grad @ step)
-            if decrement / 2.0 < 1e-9 or newton >= max_newton:
                 break
-            f0 = phi(z, t)
-            alpha = 1.0
-            while alpha > 1e-8:
-                cand = z + alpha * step
-                if phi(cand, t) <= f0 - 0.25 * alpha * decrement:
-                    break
-                alpha *= 0.5
+            lam2 = float(-grad @ step)
+            if lam2 < 1e-10:
+                break
+            lam = float(np.sqrt(lam2))
+            if lam <= 0.25:
+                z = z + step
             else:
-                break
-            z = cand
-        if m / t < gap_tol or newton >= max_newton:
+                # a full step when it stays feasible and decreases enough, else the
+                # damped step 1 / (1 + λ) that self-concordance guarantees
+                full = z + step
+                f_full = objective(full, t)
+                z = full if f_full <= objective(z, t) - 0.25 * lam2 else z + step / (1.0 + lam)
+            final = nu / t < gap_tol
+            if lam2 < (1e-3 if final else 0.1):
+                break  # near enough to the central path at this t
+        if nu / t < gap_tol:
             break
-        t *= 20.0
+        # predictor: follow the tangent of the central path, dz/dt = −H⁻¹ ∇(−log det C),
+        # to the next t (halving the jump until feasible); Newton then only corrects
+        g_det = np.zeros(5)
+        g_det[:3] = -grad_det / det
+        try:
+            tangent = np.linalg.solve(H, -g_det)
+        except np.linalg.LinAlgError:
+            tangent = np.zeros(5)
+        jump = (t_factor - 1.0) * t
+        t *= t_factor
+        for _ in range(8):
+            cand = z + jump * tangent
+            if np.isfinite(objective(cand, t)):
+                z = cand
+                break
+            jump *= 0.5
     C = np.array([[z[0], z[1]], [z[1], z[2]]])
     return C, z[3:].copy()
 

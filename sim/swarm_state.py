@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import ndimage
 
 from sim.behaviour import Behaviour
 from sim.occupancy import ObstacleSet
@@ -18,17 +19,41 @@ SPEED_TOLERANCE_MPS = 0.05
 def spawn_positions(
     site: Site, obstacles: ObstacleSet, n: int, behaviour: Behaviour
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """A start point ``(2,)`` near the south-west corner, clear of obstacles at every height,
-    and ``(n, 3)`` drone positions in a square grid around it at the behaviour's height."""
+    """A start point ``(2,)`` and ``(n, 3)`` drone positions in a square grid around it.
+
+    The start is the most open point (largest horizontal distance to any obstacle,
+    at any height) within 80 m of the south-west corner of the route; the swarm
+    hovers at the behaviour's height, or above the obstacles around it when the
+    grid does not fit between them.
+    """
     side = math.ceil(math.sqrt(n))
     extent = SPAWN_SPACING_M * side
-    grid = obstacles.grid(-1.0, 1e3, bounds_m=site.bounds_m, cell_m=2.0).inflated(extent + 6.0)
+    grid = obstacles.grid(-1.0, 1e3, bounds_m=site.bounds_m, cell_m=2.0)
+    dist = ndimage.distance_transform_edt(~grid.occupied) * grid.cell_m
+    centers_x = grid.origin_m[0] + (np.arange(grid.shape[1]) + 0.5) * grid.cell_m
+    centers_y = grid.origin_m[1] + (np.arange(grid.shape[0]) + 0.5) * grid.cell_m
+    gx, gy = np.meshgrid(centers_x, centers_y)
     want = np.array([15.0, 15.0])
-    cell = grid.nearest_free(grid.cell_of(want))
-    start = grid.center_of(np.array([cell]))[0]
+    far = np.hypot(gx - want[0], gy - want[1]) > 80.0
+    edge = np.minimum.reduce([gx, gy, site.size_m - gx, site.size_m - gy]) < extent + 5.0
+    score = np.where(far | edge, -np.inf, dist)
+    row, col = np.unravel_index(int(np.argmax(score)), score.shape)
+    start = np.array([gx[row, col], gy[row, col]])
     ij = np.array([(i % side, i // side) for i in range(n)], dtype=np.float64)
     xy = start + (ij - ij.mean(axis=0)) * SPAWN_SPACING_M
-    z = np.full(n, site.water_level_m + behaviour.height_m)
+    height = behaviour.height_m
+    if dist[row, col] < extent + 3.0:
+        near = obstacles.local(start, extent + 10.0)
+        tops = np.concatenate(
+            [
+                near.box_center_m[:, 2] + near.box_half_m[:, 2],
+                near.cyl_center_m[:, 2] + near.cyl_half_height_m,
+                near.sph_center_m[:, 2] + near.sph_radius_m,
+            ]
+        )
+        if len(tops):
+            height = max(height, float(tops.max()) - site.water_level_m + 5.0)
+    z = np.full(n, site.water_level_m + height)
     return start, np.column_stack([xy, z])
 
 
@@ -51,20 +76,21 @@ class SafetyMonitor:
         self,
         positions_m: NDArray[np.float64],
         velocities_mps: NDArray[np.float64],
-        obstacles: ObstacleSet,
+        clearance_m: NDArray[np.float64],
         behaviour: Behaviour,
         contacts: set[tuple[int, int]],
         *,
         dt: float,
         settled: bool,
     ) -> None:
-        """Account one control step (positions and velocities ``(n, 3)``)."""
+        """Account one control step: positions and velocities ``(n, 3)``, each drone's
+        obstacle clearance ``(n,)``, the behaviour flown and the current contact pairs."""
         if self.n > 1:
             d = np.linalg.norm(positions_m[:, None] - positions_m[None], axis=2)
             inter = float(d[np.triu_indices(self.n, 1)].min())
         else:
             inter = math.inf
-        clear = float(obstacles.clearance(positions_m).min())
+        clear = float(np.min(clearance_m)) if len(clearance_m) else math.inf
         self.min_inter_m = min(self.min_inter_m, inter)
         self.min_clearance_m = min(self.min_clearance_m, clear)
         self.collisions += len(contacts - self._contacts)

@@ -187,6 +187,15 @@ class World:
             kinds.append(kind)
         return kinds, frac
 
+    def place(self, positions_m: NDArray[np.float64], velocities_mps: NDArray[np.float64]) -> None:
+        """Teleport the drones to ``positions_m`` ``(n, 3)`` with ``velocities_mps`` ``(n, 3)``."""
+        cid = self.client
+        for uid, p, v in zip(
+            self.drone_ids, positions_m.tolist(), velocities_mps.tolist(), strict=True
+        ):
+            pb.resetBasePositionAndOrientation(uid, p, [0.0, 0.0, 0.0, 1.0], physicsClientId=cid)
+            pb.resetBaseVelocity(uid, v, [0.0, 0.0, 0.0], physicsClientId=cid)
+
     def close(self) -> None:
         if not self._closed:
             self._closed = True

@@ -1,0 +1,179 @@
+"""Benchmark of the robot side: ``python -m sim.bench --json``.
+
+Runs in one go and prints one JSON object on the last stdout line (progress on
+stderr). Keys:
+
+* ``rtf_5``, ``rtf_50``: simulated over wall time of the full mission loop
+  (5 / 50 drones, decisions at 1 Hz, fixed preferences, no guidance);
+* ``decision_ms_p50``, ``decision_ms_p95``: one decision point (features, IRIS,
+  adjustment over all prototypes), from the 5-drone run;
+* ``iris_ms_p50_50``, ``iris_ms_p50_300``: :func:`sim.regions.largest_free_region`
+  with 50 and 300 obstacles in a 100 m window;
+* ``ref_iris_ms_p50_300``, ``iris_area_ratio``: the plain cvxpy IRIS on the same
+  300-obstacle inputs, and the median ratio of region areas (ours / reference);
+* ``astar_ms``: A* across the whole site (2 m cells, corner to corner);
+* ``collisions``, ``speed_violations``, ``min_inner_ratio``, ``min_clearance_ratio``:
+  over 10 seeds × every scene type, preferences drawn across their ranges.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from sim.behaviour import DEFAULT, RANGE_HIGH, RANGE_LOW, Behaviour
+from sim.mission import Mission
+from sim.occupancy import ObstacleSet
+from sim.planning import astar
+from sim.protocols import FixedPreference, NoGuidance
+from sim.records import MissionConfig
+from sim.regions import largest_free_region
+from sim.regions_reference import reference_free_region
+from sim.site import SCENE_TYPES, generate_site
+
+log = logging.getLogger(__name__)
+
+
+def random_window(rng: np.random.Generator, count: int) -> list[NDArray[np.float64]]:
+    """``count`` random convex obstacles (boxes and octagons, 0.5–3 m) in a 100 m window
+    around the origin, none within 4 m of it."""
+    out: list[NDArray[np.float64]] = []
+    ang = np.arange(8) * np.pi / 4
+    octagon = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    square = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    while len(out) < count:
+        c = rng.uniform(-50.0, 50.0, 2)
+        if np.linalg.norm(c) < 4.0:
+            continue
+        if rng.random() < 0.5:
+            out.append(c + square * rng.uniform(0.5, 3.0, 2))
+        else:
+            out.append(c + octagon * rng.uniform(0.3, 2.0))
+    return out
+
+
+def bench_iris(rng: np.random.Generator, *, trials: int, ref_trials: int) -> dict[str, float]:
+    bounds = (-50.0, -50.0, 50.0, 50.0)
+    seed = np.zeros(2)
+    result: dict[str, float] = {}
+    for count in (50, 300):
+        times = []
+        for _ in tqdm(range(trials), desc=f"iris {count}", file=sys.stderr, leave=False):
+            obstacles = random_window(rng, count)
+            t0 = time.perf_counter()
+            largest_free_region(obstacles, seed, bounds)
+            times.append(time.perf_counter() - t0)
+        result[f"iris_ms_p50_{count}"] = 1e3 * float(np.median(times))
+    ours, ref, ratios = [], [], []
+    for _ in tqdm(range(ref_trials), desc="reference iris", file=sys.stderr, leave=False):
+        obstacles = random_window(rng, 300)
+        t0 = time.perf_counter()
+        mine = largest_free_region(obstacles, seed, bounds)
+        ours.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        theirs = reference_free_region(obstacles, seed, bounds)
+        ref.append(time.perf_counter() - t0)
+        ratios.append(mine.area_m2() / theirs.area_m2())
+    result["ref_iris_ms_p50_300"] = 1e3 * float(np.median(ref))
+    result["iris_area_ratio"] = float(np.median(ratios))
+    result["iris_area_ratio_min"] = float(np.min(ratios))
+    result["iris_speedup_300"] = float(np.median(ref) / np.median(ours))
+    return result
+
+
+def bench_astar(repeats: int = 5) -> float:
+    site = generate_site(0)
+    grid = (
+        ObstacleSet.from_site(site)
+        .grid(15.0, 30.0, bounds_m=site.bounds_m, cell_m=2.0)
+        .inflated(5.0)
+    )
+    times = []
+    for k in range(repeats):
+        a, b = ((3.0, 3.0), (397.0, 397.0)) if k % 2 == 0 else ((3.0, 397.0), (397.0, 3.0))
+        t0 = time.perf_counter()
+        astar(grid, np.array(a), np.array(b))
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
+
+def bench_rtf(num_drones: int, duration_s: float) -> tuple[float, list[float]]:
+    config = MissionConfig(seed=0, num_drones=num_drones, max_duration_s=duration_s)
+    with Mission(config, FixedPreference(DEFAULT), NoGuidance()) as mission:
+        t0 = time.perf_counter()
+        mission.run()
+        wall = time.perf_counter() - t0
+        return mission.sim_time_s / wall, mission.decision_wall_ms
+
+
+def bench_safety(*, seeds: int, duration_s: float) -> dict[str, float]:
+    rng = np.random.default_rng(2026)
+    totals = {"collisions": 0.0, "speed_violations": 0.0}
+    inner, clear = math.inf, math.inf
+    runs = [(seed, scene) for seed in range(seeds) for scene in SCENE_TYPES]
+    for seed, scene in tqdm(runs, desc="safety", file=sys.stderr):
+        behaviour = Behaviour.from_array(rng.uniform(RANGE_LOW, RANGE_HIGH))
+        config = MissionConfig(seed=seed, scene_types=(scene,), max_duration_s=duration_s)
+        with Mission(config, FixedPreference(behaviour), NoGuidance()) as mission:
+            m = mission.run()
+        totals["collisions"] += m.collisions
+        totals["speed_violations"] += m.speed_violations
+        inner = min(inner, m.min_inner_ratio)
+        clear = min(clear, m.min_clearance_ratio)
+        if m.collisions or m.speed_violations:
+            log.warning("seed %d %s %s: %s", seed, scene, behaviour, m)
+    return {**totals, "min_inner_ratio": inner, "min_clearance_ratio": clear}
+
+
+def run(*, quick: bool = False) -> dict[str, Any]:
+    rng = np.random.default_rng(0)
+    out: dict[str, Any] = {}
+    rtf5, decisions = bench_rtf(5, 60.0 if quick else 120.0)
+    out["rtf_5"] = rtf5
+    out["decision_ms_p50"] = float(np.percentile(decisions, 50))
+    out["decision_ms_p95"] = float(np.percentile(decisions, 95))
+    out["rtf_50"], _ = bench_rtf(50, 10.0 if quick else 30.0)
+    out.update(bench_iris(rng, trials=10 if quick else 30, ref_trials=3 if quick else 10))
+    out["astar_ms"] = bench_astar()
+    out.update(bench_safety(seeds=2 if quick else 10, duration_s=20.0 if quick else 40.0))
+    out["collisions"] = int(out["collisions"])
+    out["speed_violations"] = int(out["speed_violations"])
+    return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in out.items()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m sim.bench", description=__doc__.split("\n")[0])
+    parser.add_argument("--json", action="store_true", help="print one JSON object last")
+    parser.add_argument("--quick", action="store_true", help="fewer seeds and shorter runs")
+    parser.add_argument("--out", type=Path, help="also write the JSON object to this file")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
+    result = run(quick=args.quick)
+    line = json.dumps(result, sort_keys=True)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(line + "\n")
+        print(f"results written to {args.out} and to the last line of stdout", file=sys.stderr)
+    else:
+        print("results: the JSON object on the last line of stdout", file=sys.stderr)
+    if args.json:
+        print(line)
+    else:
+        for key, value in result.items():
+            print(f"{key:>24}: {value}")
+        print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
