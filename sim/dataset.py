@@ -48,7 +48,7 @@ def sample_features(
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 11]))
     site = generate_site(seed)
     obstacles = ObstacleSet.from_site(site)
-    world = World(site, [*np.zeros((num_drones, 3)), 1.0, 1.0, 100.0])
+    world = World(site, np.tile([1.0, 1.0, 100.0], (num_drones, 1)))
     rows: list[NDArray[np.float64]] = []
     scenes: list[str] = []
     behaviours: list[NDArray[np.float64]] = []
