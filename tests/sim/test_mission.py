@@ -10,7 +10,7 @@ import pytest
 from sim.behaviour import CONSERVATIVE, DEFAULT, Behaviour
 from sim.features import FEATURE_NAMES
 from sim.mission import Mission
-from sim.protocols import FixedPreference, GuidanceQuery, NoGuidance
+from sim.protocols import FixedPreference, GuidanceQuery, NoGuidance, PreferenceEstimate
 from sim.records import DecisionRecord, MissionConfig
 
 
@@ -117,3 +117,31 @@ def test_bad_config_is_rejected() -> None:
         MissionConfig(scene_types=("moon",))
     with pytest.raises(ValueError, match="physics_hz"):
         MissionConfig(physics_hz=30.0)
+
+
+class NanVariance:
+    def predict(self, features: np.ndarray) -> PreferenceEstimate:
+        return PreferenceEstimate(mean=DEFAULT, var_f=np.full(5, np.nan), var_norm=np.zeros(5))
+
+
+def test_nan_preferences_are_a_clear_error() -> None:
+    with pytest.raises(ValueError, match="finite"):
+        Behaviour(inner_m=float("nan"), height_m=20.0, speed_mps=4.0, safety_m=5.0, formation=0.5)
+    config = MissionConfig(seed=0, scene_types=("lake",), max_duration_s=1.0)
+    with (
+        Mission(config, NanVariance(), NoGuidance()) as m,
+        pytest.raises(ValueError, match="var_f"),
+    ):
+        m.step()
+
+
+def test_speed_cap_holds_in_flight() -> None:
+    slow = Behaviour(inner_m=5.0, height_m=15.0, speed_mps=2.0, safety_m=3.0, formation=0.5)
+    config = MissionConfig(seed=5, scene_types=("park", "county"), max_duration_s=15.0)
+    with Mission(config, FixedPreference(slow), NoGuidance()) as m:
+        top = 0.0
+        while not m.finished:
+            m.step()
+            top = max(top, float(np.linalg.norm(m.snapshot().velocities_mps, axis=1).max()))
+        assert m.metrics().speed_violations == 0
+    assert 0.5 < top <= 2.0 + 0.05

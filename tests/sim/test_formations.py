@@ -1,0 +1,142 @@
+"""Formation prototypes, the adjustment programs and slot assignment."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sim.formations import (
+    PROTOTYPE_CODES,
+    FormationAdjuster,
+    assign_slots,
+    nearest_prototype,
+    prototype_offsets,
+)
+from sim.regions import largest_free_region
+
+SQUARE = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+
+
+@pytest.mark.parametrize("name", list(PROTOTYPE_CODES))
+@pytest.mark.parametrize("n", [2, 5, 9, 50])
+def test_prototypes_are_unit_spaced_and_centred(name: str, n: int) -> None:
+    offsets = prototype_offsets(name, n)
+    d = np.linalg.norm(offsets[:, None] - offsets[None], axis=2) + np.eye(n) * 1e9
+    assert d.min() == pytest.approx(1.0)
+    assert np.allclose(offsets.mean(axis=0), 0.0)
+
+
+def test_codes_and_nearest_prototype() -> None:
+    assert PROTOTYPE_CODES == {
+        "column": 0.0,
+        "diamond": 0.3,
+        "wedge": 0.5,
+        "ring": 0.7,
+        "line": 1.0,
+    }
+    assert nearest_prototype(0.95) == "line" and nearest_prototype(0.1) == "column"
+    with pytest.raises(ValueError):
+        prototype_offsets("star", 5)
+    with pytest.raises(ValueError):
+        prototype_offsets("line", 0)
+
+
+ADJUSTER = FormationAdjuster(5)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 100_000), st.floats(2.0, 10.0), st.floats(1.0, 6.0), st.floats(0.0, 1.0))
+def test_slots_lie_in_the_region_shrunk_by_safety(
+    seed: int, inner: float, safety: float, code: float
+) -> None:
+    rng = np.random.default_rng(seed)
+    obstacles = []
+    while len(obstacles) < 25:
+        c = rng.uniform(-60.0, 60.0, 2)
+        if np.linalg.norm(c) > 12.0:
+            obstacles.append(c + SQUARE * rng.uniform(1.0, 5.0, 2))
+    region = largest_free_region(obstacles, np.zeros(2), (-60.0, -60.0, 60.0, 60.0))
+    heading = float(rng.uniform(-np.pi, np.pi))
+    for name in PROTOTYPE_CODES:
+        placed = ADJUSTER.place(
+            name,
+            region,
+            path_point_m=np.zeros(2),
+            heading_rad=heading,
+            inner_m=inner,
+            safety_m=safety,
+            preferred_code=code,
+        )
+        if placed is None:
+            continue
+        assert np.all(region.contains(placed.slots_m, margin_m=safety - 1e-4))
+        d = np.linalg.norm(placed.slots_m[:, None] - placed.slots_m[None], axis=2)
+        assert (d + np.eye(5) * 1e9).min() >= inner - 1e-4
+    best = ADJUSTER.best(
+        region,
+        path_point_m=np.zeros(2),
+        heading_rad=heading,
+        inner_m=inner,
+        safety_m=safety,
+        preferred_code=code,
+    )
+    if best is not None:
+        losses = [
+            p.loss
+            for name in PROTOTYPE_CODES
+            if (
+                p := ADJUSTER.place(
+                    name,
+                    region,
+                    path_point_m=np.zeros(2),
+                    heading_rad=heading,
+                    inner_m=inner,
+                    safety_m=safety,
+                    preferred_code=code,
+                )
+            )
+        ]
+        assert best.loss == pytest.approx(min(losses), rel=1e-6, abs=1e-6)
+
+
+def test_too_wide_a_formation_is_infeasible() -> None:
+    box = [SQUARE * [50.0, 1.0] + [0.0, 6.0], SQUARE * [50.0, 1.0] + [0.0, -6.0]]
+    region = largest_free_region(box, np.zeros(2), (-40.0, -20.0, 40.0, 20.0))
+    line = ADJUSTER.place(
+        "line",
+        region,
+        path_point_m=np.zeros(2),
+        heading_rad=0.0,
+        inner_m=5.0,
+        safety_m=1.0,
+        preferred_code=1.0,
+    )
+    column = ADJUSTER.place(
+        "column",
+        region,
+        path_point_m=np.zeros(2),
+        heading_rad=0.0,
+        inner_m=5.0,
+        safety_m=1.0,
+        preferred_code=1.0,
+    )
+    assert line is None  # 20 m across a 10 m corridor
+    assert column is not None and column.prototype == "column"
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 100_000))
+def test_hungarian_assignment_is_optimal(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    pos, slots = rng.uniform(-10, 10, (5, 2)), rng.uniform(-10, 10, (5, 2))
+    perm = assign_slots(pos, slots)
+    assert sorted(perm.tolist()) == list(range(5))
+    cost = float(np.sum((pos - slots[perm]) ** 2))
+    brute = min(
+        float(np.sum((pos - slots[list(p)]) ** 2)) for p in itertools.permutations(range(5))
+    )
+    assert cost == pytest.approx(brute)
