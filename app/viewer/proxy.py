@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+from collections.abc import Callable
 from functools import cache
 from pathlib import Path
 
@@ -30,8 +31,19 @@ def client_html() -> str:
     return path.read_text(encoding="utf-8")
 
 
-async def relay(websocket: WebSocket, port: int, host: str = "127.0.0.1") -> None:
-    """Relay ``websocket`` (already authorised) to the viser server at ``host:port``."""
+async def relay(
+    websocket: WebSocket,
+    port: int,
+    host: str = "127.0.0.1",
+    *,
+    forward: Callable[[bytes], bool] | None = None,
+) -> None:
+    """Relay ``websocket`` (already authorised) to the viser server at ``host:port``.
+
+    Args:
+        forward: decides which of the browser's binary messages reach viser (all when
+            None); a read-only watcher's view drops its GUI input this way.
+    """
     offered = list(websocket.scope.get("subprotocols", []))
     try:
         upstream_cm = connect(
@@ -55,7 +67,8 @@ async def relay(websocket: WebSocket, port: int, host: str = "127.0.0.1") -> Non
                 if message["type"] == "websocket.disconnect":
                     return
                 if message.get("bytes") is not None:
-                    await upstream.send(message["bytes"])
+                    if forward is None or forward(message["bytes"]):
+                        await upstream.send(message["bytes"])
                 elif message.get("text") is not None:
                     await upstream.send(message["text"])
 
