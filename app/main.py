@@ -14,7 +14,7 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from app import __version__
-from app.api.routes import health, sessions, studies, viewer
+from app.api.routes import admin, health, participant, sessions, studies, viewer
 from app.core.config import Settings
 from app.core.security import load_admin_token
 from app.deps import AppState
@@ -83,7 +83,17 @@ def create_app(settings: Settings | None = None, *, with_viewer: bool = True) ->
             status_code=422, content={"detail": f"invalid input: {fields}", "errors": errors}
         )
 
-    for module in (health, studies, sessions, viewer):
+    @app.exception_handler(Exception)
+    async def server_error(request: Request, exc: Exception) -> JSONResponse:
+        # Logged with its traceback here; the browser gets a readable sentence only.
+        logger.error("%s %s failed", request.method, request.url.path, exc_info=exc)
+        return JSONResponse(
+            status_code=500,
+            content={"detail": "The console hit an internal error; what was saved is kept."},
+        )
+
+    for module in (health, studies, sessions, viewer, participant, admin):
         app.include_router(module.router)
     app.mount("/static", StaticFiles(directory=FRONTEND / "static"), name="static")
+    app.mount("/vendor", StaticFiles(directory=FRONTEND / "vendor"), name="vendor")
     return app

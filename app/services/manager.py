@@ -178,7 +178,12 @@ class SessionManager:
             on_end=self._on_mission_end,
         )
         self._runners[session_id] = runner
-        if row["state"] != "running":
+        if row["state"] == "running":
+            # The process restarted under a running session: its open query died with
+            # the old mission, which starts again from the same seed.
+            store.expire_all_pending(self._database, session_id)
+            records.add_session_event(self._database, session_id, "session_resumed")
+        else:
             records.set_session_state(self._database, session_id, "running")
         runner.start()
 
@@ -231,6 +236,9 @@ class SessionManager:
         runner = self._runners.get(session_id)
         if runner is not None and runner.alive:
             runner.submit_answer(query_id, ratings, preferred, source)
+            view = self._viewers.get(session_id)
+            if view is not None:
+                view.show_ratings(ratings)
             return
         query = store.get_query(self._database, query_id) if query_id else None
         asked = datetime.fromisoformat(query["asked_at"]) if query else datetime.now(UTC)
@@ -279,6 +287,19 @@ class SessionManager:
             completion_code=code,
         )
         return code
+
+    def stop(self, session_id: str) -> None:
+        """Stop a session's mission and view without changing its state (withdrawal)."""
+        self._stop_session(session_id)
+        with self._lock:
+            self._runners.pop(session_id, None)
+
+    def relearn(self, study_id: str) -> None:
+        """Retrain the study's learners from the stored feedback (after a withdrawal)."""
+        with self._lock:
+            learners = [v for (s, _), v in self._learners.items() if s == study_id]
+        for learner in learners:
+            learner.load()
 
     def _stop_session(self, session_id: str) -> None:
         with self._lock:

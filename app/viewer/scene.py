@@ -9,6 +9,7 @@ from __future__ import annotations
 import logging
 import socket
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -18,6 +19,7 @@ import viser
 from numpy.typing import NDArray
 
 from app.services.runner import PendingQuery
+from app.viewer.overlays import SwarmOverlays
 from sim.behaviour import BEHAVIOUR_NAMES, BEHAVIOUR_RANGES, BEHAVIOUR_UNITS, Behaviour
 from sim.records import SwarmSnapshot
 from sim.site import Site
@@ -142,6 +144,7 @@ class SessionViewer:
         self._path: Any = None
         self._centre_m = np.array([site.size_m / 2.0, site.size_m / 2.0, 20.0])
         self._status = self._server.gui.add_markdown("Mission starting …")
+        self._overlays = SwarmOverlays(self._server)
         self._server.on_client_connect(self._on_connect)
 
     def _draw_site(self, site: Site) -> None:
@@ -225,6 +228,7 @@ class SessionViewer:
                 )
             else:
                 self._path.points = segments
+        self._overlays.update(snapshot, time.monotonic())
         self._status.content = (
             f"**Scene** {snapshot.scene.replace('_', ' ')} · **formation** {snapshot.formation}"
             f" · **t** {snapshot.sim_time_s:.0f} s"
@@ -280,6 +284,10 @@ class SessionViewer:
         if self._modal is not None:
             self._modal.close()
             self._modal = None
+
+    def show_ratings(self, ratings: dict[str, int]) -> None:
+        """Colour the swarm's trail by the ratings just given."""
+        self._overlays.show_ratings(ratings)
 
     def clear_prompt(self) -> None:
         with self._lock:

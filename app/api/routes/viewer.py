@@ -8,6 +8,7 @@ from fastapi import APIRouter, HTTPException, WebSocket, status
 from fastapi.responses import HTMLResponse, RedirectResponse
 
 from app.deps import StateDep
+from app.frontend import problem_page
 from app.viewer.proxy import client_html, relay
 
 router = APIRouter(tags=["viewer"])
@@ -25,7 +26,15 @@ def _session_for(state: StateDep, token: str) -> str:
 @router.get("/s/{token}", response_class=HTMLResponse, include_in_schema=False)
 def participant_page(token: str, state: StateDep) -> HTMLResponse:
     """The participant's session page: the 3D view with a status bar."""
-    session_id = _session_for(state, token)
+    row = state.manager.session_for_token(token)
+    if row is None:
+        return problem_page(
+            "This link is not valid or has expired",
+            "If you opened it from the study page, open the study link again to resume; "
+            "otherwise please contact the researcher.",
+            status_code=status.HTTP_404_NOT_FOUND,
+        )
+    session_id = str(row["id"])
     state.manager.ensure_running(session_id)
     page = (FRONTEND / "session.html").read_text(encoding="utf-8")
     return HTMLResponse(page)

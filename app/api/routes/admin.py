@@ -1,0 +1,228 @@
+"""The experimenter's dashboard: studies, live sessions, learning, withdrawal, pilots.
+
+``/admin`` is the page; it logs in with the admin token and calls the
+``/api/admin/…`` routes below with it. Any session's 3D view can be watched
+read-only at ``/w/<key>/view/``, where the key is the session id signed with the
+admin token (the iframe cannot send a header, and the key opens only that view).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import logging
+
+import msgspec
+from fastapi import APIRouter, HTTPException, Request, WebSocket, status
+from fastapi.responses import HTMLResponse
+
+from app.api.routes.studies import _public
+from app.api.ui_schemas import (
+    Learning,
+    ModelVersion,
+    Overview,
+    PilotIn,
+    PilotOut,
+    PreferenceRow,
+    SessionRow,
+    WithdrawOut,
+)
+from app.deps import AdminDep, AppState, StateDep
+from app.frontend import page, problem_page
+from app.schemas import BehaviourOut, StudyCreate, StudyPublic
+from app.services.manager import study_config
+from app.services.pilot import PilotRun, PilotRunner
+from app.viewer.proxy import client_html, relay
+from db import NotFound, dashboard, participation, records
+
+logger = logging.getLogger(__name__)
+
+router = APIRouter(tags=["admin"])
+
+_WATCHER_DROPS = ("Gui", "File", "Command", "ScenePointer", "SceneNodeClick")
+"""Message types a read-only watcher may not send (its clicks and inputs)."""
+
+
+def watch_key(admin_token: str, session_id: str) -> str:
+    """The key of a session's read-only view: its id and an HMAC of it."""
+    mac = hmac.new(admin_token.encode(), f"watch:{session_id}".encode(), hashlib.sha256)
+    return f"{session_id}.{mac.hexdigest()[:32]}"
+
+
+def _watched_session(state: AppState, key: str) -> str | None:
+    session_id = key.partition(".")[0]
+    expected = watch_key(state.admin_token, session_id)
+    return session_id if hmac.compare_digest(expected, key) else None
+
+
+def _watcher_may_send(raw: bytes) -> bool:
+    try:
+        kind = str(msgspec.msgpack.decode(raw).get("type", ""))
+    except (msgspec.DecodeError, AttributeError):
+        return False
+    return not kind.startswith(_WATCHER_DROPS)
+
+
+def _pilots(request: Request, state: AppState) -> PilotRunner:
+    runner: PilotRunner | None = getattr(request.app.state, "pilots", None)
+    if runner is None:
+        runner = PilotRunner(state.settings.base_url, state.admin_token)
+        request.app.state.pilots = runner
+    return runner
+
+
+def _study_or_404(state: AppState, study_id: str) -> dict[str, object]:
+    try:
+        return records.get_study(state.database, study_id)
+    except NotFound as exc:
+        raise HTTPException(status_code=404, detail=str(exc)) from exc
+
+
+@router.get("/admin", response_class=HTMLResponse, include_in_schema=False)
+def dashboard_page() -> HTMLResponse:
+    return page("admin.html")
+
+
+@router.put("/api/admin/studies/{study_id}")
+def edit_study(study_id: str, body: StudyCreate, state: StateDep, _: AdminDep) -> StudyPublic:
+    """Replace a study's name and configuration (running sessions keep theirs)."""
+    try:
+        dashboard.update_study(state.database, study_id, body.name, body.config.model_dump())
+    except NotFound as exc:
+        raise HTTPException(status_code=404, detail=str(exc)) from exc
+    return _public(records.get_study(state.database, study_id))
+
+
+def _session_row(state: AppState, row: dict[str, object]) -> SessionRow:
+    session_id = str(row["id"])
+    label = row["participant_label"]
+    live = state.manager.status(session_id)
+    behaviour = None
+    if live.behaviour is not None:
+        behaviour = BehaviourOut(**live.behaviour.to_dict())
+    return SessionRow(
+        session_id=session_id,
+        participant_id=str(row["participant_id"]),
+        participant_label=None if label is None else str(label),
+        condition=str(row["condition"]),
+        state=str(row["state"]),
+        progress=live.progress,
+        sim_time_s=live.sim_time_s,
+        scene=live.scene,
+        behaviour=behaviour,
+        answered=int(str(row["answered"])),
+        expired=int(str(row["expired"])),
+        pending=int(str(row["pending"])),
+        created_at=str(row["created_at"]),
+        watch_url=f"/w/{watch_key(state.admin_token, session_id)}/view/",
+    )
+
+
+@router.get("/api/admin/studies/{study_id}/overview")
+def overview(study_id: str, state: StateDep, _: AdminDep) -> Overview:
+    """The study's configuration, participant counts and every session, live."""
+    study = _study_or_404(state, study_id)
+    counts = dashboard.participant_counts(state.database, study_id)
+    return Overview(
+        study_id=study_id,
+        name=str(study["name"]),
+        config=study_config(study),
+        join_url=f"{state.settings.base_url}/join/{study_id}",
+        consented=counts["consented"],
+        declined=counts["declined"],
+        withdrawn=counts["withdrawn"],
+        sessions=[_session_row(state, r) for r in dashboard.session_rows(state.database, study_id)],
+    )
+
+
+@router.get("/api/admin/studies/{study_id}/learning")
+def learning(study_id: str, state: StateDep, _: AdminDep) -> Learning:
+    """Model versions, the learning curve and the per-environment preference table."""
+    _study_or_404(state, study_id)
+    versions = dashboard.model_versions(state.database, study_id)
+    curve = dashboard.learning_curve(versions)
+    return Learning(
+        versions=[ModelVersion(**v) for v in versions],
+        curve_num_data=[n for n, _ in curve],
+        curve_error=[e for _, e in curve],
+        preferences=[
+            PreferenceRow(
+                scene=r["scene"],
+                n=r["n"],
+                mean=BehaviourOut(**r["mean"]),
+                var=BehaviourOut(**r["var"]),
+            )
+            for r in dashboard.preference_table(state.database, study_id)
+        ],
+    )
+
+
+@router.post("/api/admin/participants/{participant_id}/withdraw")
+def withdraw(participant_id: str, state: StateDep, _: AdminDep) -> WithdrawOut:
+    """Stop the participant's sessions, delete their rows, keep an audit event."""
+    rows = state.database.query(
+        "SELECT id, study_id FROM sessions WHERE participant_id = ?", (participant_id,)
+    )
+    for row in rows:
+        state.manager.stop(str(row["id"]))
+    try:
+        deleted = participation.withdraw_participant(state.database, participant_id)
+    except NotFound as exc:
+        raise HTTPException(status_code=404, detail=str(exc)) from exc
+    for study_id in {str(r["study_id"]) for r in rows}:
+        state.manager.relearn(study_id)
+    logger.info("participant %s withdrawn: %s", participant_id, deleted)
+    return WithdrawOut(participant_id=participant_id, deleted=deleted)
+
+
+def _pilot_out(run: PilotRun) -> PilotOut:
+    return PilotOut(
+        pilot_id=run.pilot_id,
+        study_id=run.study_id,
+        sessions=len(run.results),
+        running=run.running,
+        answered=sum(r.answered for r in run.results),
+        expired=sum(r.expired for r in run.results),
+        errors=[e for r in run.results for e in r.errors],
+    )
+
+
+@router.post("/api/admin/studies/{study_id}/pilot", status_code=status.HTTP_201_CREATED)
+def start_pilot(
+    study_id: str, body: PilotIn, request: Request, state: StateDep, _: AdminDep
+) -> PilotOut:
+    """Start scripted participants (``app.bot``) on the study; watch them in the sessions."""
+    _study_or_404(state, study_id)
+    run = _pilots(request, state).start(
+        study_id, body.sessions, speed=body.speed, max_queries=body.max_queries
+    )
+    return _pilot_out(run)
+
+
+@router.get("/api/admin/studies/{study_id}/pilots")
+def list_pilots(study_id: str, request: Request, state: StateDep, _: AdminDep) -> list[PilotOut]:
+    return [_pilot_out(r) for r in _pilots(request, state).runs(study_id)]
+
+
+@router.get("/w/{key}/view/", response_class=HTMLResponse, include_in_schema=False)
+def watch_page(key: str, state: StateDep) -> HTMLResponse:
+    """A session's 3D view for the experimenter, read-only."""
+    session_id = _watched_session(state, key)
+    if session_id is None or state.manager.viewer_port(session_id) is None:
+        return problem_page(
+            "This view is not available",
+            "The link is wrong, or the session is not running right now.",
+            status_code=404,
+        )
+    return HTMLResponse(client_html())
+
+
+@router.websocket("/w/{key}/view")
+async def watch_socket(websocket: WebSocket, key: str) -> None:
+    state: AppState = websocket.app.state.plba
+    session_id = _watched_session(state, key)
+    port = None if session_id is None else state.manager.viewer_port(session_id)
+    if port is None:
+        await websocket.close(code=4404)
+        return
+    await relay(websocket, port, host=state.settings.viser_host, forward=_watcher_may_send)

@@ -1,0 +1,160 @@
+"""The participant's way in and out: study link, consent, practice, page events, debrief.
+
+``/join/<study>`` is the study link. Reopening it resumes the same session: the
+browser keeps the session's token in a cookie scoped to the study, and a
+Prolific-style label (``PROLIFIC_PID`` …) finds the session from any browser
+(its link is then renewed, since only a hash of a token is stored).
+"""
+
+from __future__ import annotations
+
+import logging
+
+from fastapi import APIRouter, HTTPException, Request, Response, status
+from fastapi.responses import HTMLResponse
+
+from app.api.ui_schemas import ConsentIn, Debrief, JoinIn, JoinOut, PageEventIn, StudyIntro
+from app.core.security import hash_token, new_token
+from app.deps import SessionDep, StateDep
+from app.frontend import page, problem_page
+from app.services.manager import study_config
+from app.services.runner import new_id
+from db import NotFound, participation, records
+
+logger = logging.getLogger(__name__)
+
+router = APIRouter(tags=["participant"])
+
+PRACTICE_EVENT = "practice_done"
+
+
+def _cookie_name(study_id: str) -> str:
+    return f"plba_{study_id}"
+
+
+def _study(state: StateDep, study_id: str) -> dict[str, object]:
+    try:
+        return records.get_study(state.database, study_id)
+    except NotFound as exc:
+        raise HTTPException(status_code=404, detail="this study link is not valid") from exc
+
+
+@router.get("/join/{study_id}", response_class=HTMLResponse, include_in_schema=False)
+def join_page(study_id: str, state: StateDep) -> HTMLResponse:
+    """The study link: consent, instructions with a practice prompt, then the session."""
+    if not state.database.query("SELECT id FROM studies WHERE id = ?", (study_id,)):
+        return problem_page(
+            "This study link is not valid",
+            "Please check that you copied the whole link, or contact the researcher.",
+            status_code=404,
+        )
+    return page("join.html")
+
+
+@router.get("/api/join/{study_id}")
+def study_intro(study_id: str, state: StateDep) -> StudyIntro:
+    """What a visitor of the study link reads before consenting."""
+    study = _study(state, study_id)
+    config = study_config(study)
+    return StudyIntro(
+        study_id=study_id,
+        name=str(study["name"]),
+        consent_text=config.consent_text,
+        query_timeout_s=config.query_timeout_s,
+    )
+
+
+def _resume(
+    state: StateDep, study_id: str, body: JoinIn, cookie_token: str | None
+) -> tuple[dict[str, object], str] | None:
+    """The session this visitor already has, and a working token for it."""
+    if cookie_token:
+        row = state.manager.session_for_token(cookie_token)
+        if row is not None and row["study_id"] == study_id:
+            return row, cookie_token
+    label = body.label
+    if label is None:
+        return None
+    row = participation.find_session_by_label(state.database, study_id, label)
+    if row is None:
+        return None
+    token = new_token()
+    participation.replace_token_hash(state.database, str(row["id"]), hash_token(token))
+    return row, token
+
+
+def _joined(
+    state: StateDep, response: Response, study_id: str, row: dict[str, object], token: str
+) -> JoinOut:
+    response.set_cookie(
+        _cookie_name(study_id), token, httponly=True, samesite="lax", max_age=7 * 24 * 3600
+    )
+    session_id = str(row["id"])
+    return JoinOut(
+        status="resumed",
+        session_url=f"/s/{token}",
+        token=token,
+        session_id=session_id,
+        practice_done=participation.has_session_event(state.database, session_id, PRACTICE_EVENT),
+    )
+
+
+@router.post("/api/join/{study_id}/resume")
+def resume(
+    study_id: str, body: JoinIn, request: Request, response: Response, state: StateDep
+) -> JoinOut:
+    """Resume this visitor's session of the study, or 404 when they have none yet."""
+    _study(state, study_id)
+    found = _resume(state, study_id, body, request.cookies.get(_cookie_name(study_id)))
+    if found is None:
+        raise HTTPException(status_code=404, detail="no session yet")
+    return _joined(state, response, study_id, *found)
+
+
+@router.post("/api/join/{study_id}/consent")
+def consent(
+    study_id: str, body: ConsentIn, request: Request, response: Response, state: StateDep
+) -> JoinOut:
+    """Agree (a session is created, or the existing one resumed) or decline.
+
+    Declining stores only the decline: a participant row with its time.
+    """
+    _study(state, study_id)
+    if not body.agree:
+        participation.record_decline(state.database, study_id, new_id("p"), body.label)
+        response.delete_cookie(_cookie_name(study_id))
+        return JoinOut(status="declined")
+    found = _resume(state, study_id, body, request.cookies.get(_cookie_name(study_id)))
+    if found is not None:
+        return _joined(state, response, study_id, *found)
+    session_id, token = state.manager.create_session(study_id, body.label, None)
+    participation.record_consent(state.database, session_id)
+    row = records.get_session(state.database, session_id)
+    joined = _joined(state, response, study_id, row, token)
+    return joined.model_copy(update={"status": "joined"})
+
+
+@router.post("/api/sessions/{session_id}/events", status_code=status.HTTP_204_NO_CONTENT)
+def page_event(body: PageEventIn, access: SessionDep, state: StateDep) -> Response:
+    """Record what the participant's page saw: focus, blur, hidden, practice done."""
+    payload: dict[str, object] = {}
+    if body.elapsed_s is not None:
+        payload["elapsed_s"] = body.elapsed_s
+    participation.add_session_event(state.database, access.session["id"], body.kind, payload)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.get("/api/sessions/{session_id}/debrief")
+def debrief(access: SessionDep, state: StateDep) -> Debrief:
+    """The completion code and the return link, once the session's data is saved."""
+    row = records.get_session(state.database, access.session["id"])
+    if row["state"] != "finished":
+        return Debrief(state=row["state"], completion_code=None, return_url=None)
+    code = str(row["completion_code"])
+    config = study_config(records.get_study(state.database, row["study_id"]))
+    url = config.prolific_return_url
+    return Debrief(
+        state="finished",
+        completion_code=code,
+        return_url=None if url is None else url.replace("{code}", code),
+    )

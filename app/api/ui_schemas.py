@@ -1,0 +1,133 @@
+"""Wire format of the participant pages and the experimenter dashboard."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, Field
+
+from app.schemas import BehaviourOut, StudyConfig, _Request
+
+ProlificId = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
+
+
+class JoinIn(_Request):
+    """Who is joining: the Prolific-style parameters of the study link, when present."""
+
+    PROLIFIC_PID: ProlificId | None = None
+    STUDY_ID: ProlificId | None = None
+    SESSION_ID: ProlificId | None = None
+
+    @property
+    def label(self) -> str | None:
+        """The pseudonymous label: the parameters present, joined by ``/``."""
+        parts = [p for p in (self.PROLIFIC_PID, self.STUDY_ID, self.SESSION_ID) if p]
+        return "/".join(parts) if parts else None
+
+
+class ConsentIn(JoinIn):
+    agree: bool
+
+
+class StudyIntro(BaseModel):
+    study_id: str
+    name: str
+    consent_text: str
+    query_timeout_s: float
+
+
+class JoinOut(BaseModel):
+    """Where the participant goes next."""
+
+    status: Literal["joined", "resumed", "declined"]
+    session_url: str | None = None
+    token: str | None = None
+    session_id: str | None = None
+    practice_done: bool = False
+
+
+PageEventKind = Literal[
+    "page_focus", "page_blur", "page_hidden", "page_visible", "page_closed", "practice_done"
+]
+
+
+class PageEventIn(_Request):
+    kind: PageEventKind
+    elapsed_s: float | None = Field(default=None, ge=0.0, le=86400.0)
+
+
+class Debrief(BaseModel):
+    state: str
+    completion_code: str | None
+    return_url: str | None
+
+
+class SessionRow(BaseModel):
+    session_id: str
+    participant_id: str
+    participant_label: str | None
+    condition: str
+    state: str
+    progress: float
+    sim_time_s: float
+    scene: str | None
+    behaviour: BehaviourOut | None
+    answered: int
+    expired: int
+    pending: int
+    created_at: str
+    watch_url: str
+
+
+class ModelVersion(BaseModel):
+    version: int
+    kind: str
+    num_data: int
+    metrics: dict[str, float]
+    created_at: str
+
+
+class PreferenceRow(BaseModel):
+    scene: str
+    n: int
+    mean: BehaviourOut
+    var: BehaviourOut
+
+
+class Learning(BaseModel):
+    versions: list[ModelVersion]
+    curve_num_data: list[int]
+    curve_error: list[float]
+    preferences: list[PreferenceRow]
+
+
+class Overview(BaseModel):
+    study_id: str
+    name: str
+    config: StudyConfig
+    join_url: str
+    consented: int
+    declined: int
+    withdrawn: int
+    sessions: list[SessionRow]
+
+
+class WithdrawOut(BaseModel):
+    participant_id: str
+    deleted: dict[str, int]
+
+
+class PilotIn(_Request):
+    sessions: int = Field(default=2, ge=1, le=20)
+    speed: float = Field(default=20.0, gt=0.0, le=500.0)
+    max_queries: int = Field(default=3, ge=0, le=100)
+
+
+class PilotOut(BaseModel):
+    pilot_id: str
+    study_id: str
+    sessions: int
+    running: int
+    answered: int
+    expired: int
+    errors: list[str]

@@ -1,0 +1,158 @@
+"""What the 3D view draws over the site besides the drones: the current free convex
+region, the formation slots, the swarm's trail coloured by the last ratings, and
+the camera that follows the swarm."""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from typing import Any
+
+import numpy as np
+import viser
+from numpy.typing import NDArray
+
+from sim.records import SwarmSnapshot
+
+RIBBON_PERIOD_S = 1.0
+"""Simulated seconds between points of the trail."""
+RIBBON_POINTS = 400
+"""Longest trail kept (points)."""
+FOLLOW_PERIOD_WALL_S = 0.2
+"""Wall seconds between camera moves while it follows the swarm."""
+REGION_HEADROOM_M = 5.0
+"""How far the drawn region reaches above the highest drone."""
+UNRATED_RGB = (120, 140, 210)
+"""Trail colour before the first answer."""
+
+
+def rating_rgb(ratings: dict[str, int]) -> tuple[int, int, int]:
+    """Red (all 1) … amber (4) … green (all 7) from the mean of the 1–7 ratings."""
+    t = (float(np.mean(list(ratings.values()))) - 1.0) / 6.0
+    low, mid, high = np.array([210, 50, 45]), np.array([235, 175, 40]), np.array([50, 170, 80])
+    rgb = low + (mid - low) * (2 * t) if t < 0.5 else mid + (high - mid) * (2 * t - 1)
+    r, g, b = (round(float(c)) for c in np.clip(rgb, 0, 255))
+    return r, g, b
+
+
+def prism(polygon_xy_m: NDArray[np.float64], height_m: float) -> tuple[NDArray[Any], NDArray[Any]]:
+    """A convex ``(k, 2)`` polygon extruded from the ground to ``height_m``.
+
+    Returns:
+        ``(2k, 3)`` float32 vertices and ``(4k - 4, 3)`` uint32 faces (walls and caps).
+    """
+    k = len(polygon_xy_m)
+    bottom = np.column_stack([polygon_xy_m, np.zeros(k)])
+    top = np.column_stack([polygon_xy_m, np.full(k, height_m)])
+    faces: list[list[int]] = []
+    for i in range(k):
+        j = (i + 1) % k
+        faces += [[i, j, k + j], [i, k + j, k + i]]
+    for i in range(1, k - 1):  # fans: the region is convex
+        faces += [[0, i + 1, i], [k, k + i, k + i + 1]]
+    return np.vstack([bottom, top]).astype(np.float32), np.array(faces, dtype=np.uint32)
+
+
+class SwarmOverlays:
+    """Region, slots, trail and camera following of one session's view.
+
+    Args:
+        server: the session's viser server.
+    """
+
+    def __init__(self, server: viser.ViserServer) -> None:
+        self._server = server
+        self._lock = threading.Lock()
+        self._region: NDArray[np.float64] | None = None
+        self._region_handle: Any = None
+        self._slots: Any = None
+        self._ribbon: Any = None
+        self._trail: deque[tuple[NDArray[np.float64], tuple[int, int, int]]] = deque(
+            maxlen=RIBBON_POINTS
+        )
+        self._next_trail_s = 0.0
+        self._colour = UNRATED_RGB
+        self._centre: NDArray[np.float64] | None = None
+        self._last_follow = 0.0
+        self.follow = server.gui.add_checkbox(
+            "Camera follows the swarm",
+            initial_value=True,
+            hint="Untick to move the camera freely (drag to orbit, scroll to zoom).",
+        )
+
+    def show_ratings(self, ratings: dict[str, int]) -> None:
+        """Colour the trail from now on by these ratings."""
+        with self._lock:
+            self._colour = rating_rgb(ratings)
+
+    def update(self, snapshot: SwarmSnapshot, now_wall_s: float) -> None:
+        positions = np.asarray(snapshot.positions_m, dtype=np.float64)
+        centre = positions.mean(axis=0)
+        self._draw_region(np.asarray(snapshot.region_xy_m, dtype=np.float64), positions)
+        slots = np.asarray(snapshot.slots_m, dtype=np.float32)
+        if len(slots):
+            if self._slots is None:
+                self._slots = self._server.scene.add_point_cloud(
+                    "/swarm/slots",
+                    points=slots,
+                    colors=(255, 255, 255),
+                    point_size=1.6,
+                    point_shape="circle",
+                )
+            else:
+                self._slots.points = slots
+        if snapshot.sim_time_s >= self._next_trail_s:
+            self._extend_trail(centre)
+            self._next_trail_s = snapshot.sim_time_s + RIBBON_PERIOD_S
+        previous, self._centre = self._centre, centre
+        if (
+            self.follow.value
+            and previous is not None
+            and now_wall_s - self._last_follow >= FOLLOW_PERIOD_WALL_S
+        ):
+            self._last_follow = now_wall_s
+            self._move_cameras(centre)
+
+    def _draw_region(self, region: NDArray[np.float64], positions: NDArray[np.float64]) -> None:
+        if len(region) < 3:
+            return
+        if self._region is not None and np.array_equal(region, self._region):
+            return
+        self._region = region
+        vertices, faces = prism(region, float(positions[:, 2].max()) + REGION_HEADROOM_M)
+        self._region_handle = self._server.scene.add_mesh_simple(
+            "/swarm/region",
+            vertices=vertices,
+            faces=faces,
+            color=(80, 200, 255),
+            opacity=0.18,
+            side="double",
+            cast_shadow=False,
+            receive_shadow=False,
+        )
+
+    def _extend_trail(self, centre: NDArray[np.float64]) -> None:
+        with self._lock:
+            self._trail.append((centre.copy(), self._colour))
+            trail = list(self._trail)
+        if len(trail) < 2:
+            return
+        points = np.array([p for p, _ in trail], dtype=np.float32)
+        segments = np.stack([points[:-1], points[1:]], axis=1)
+        colours = np.array([[c, c] for _, c in trail[1:]], dtype=np.uint8)
+        if self._ribbon is None:
+            self._ribbon = self._server.scene.add_line_segments(
+                "/swarm/trail", points=segments, colors=colours, thickness=1.5
+            )
+        else:
+            self._ribbon.points = segments
+            self._ribbon.colors = colours
+
+    def _move_cameras(self, centre: NDArray[np.float64]) -> None:
+        """Keep each viewer's camera offset from the swarm while the swarm moves."""
+        for client in self._server.get_clients().values():
+            camera = client.camera
+            offset = np.asarray(camera.position) - np.asarray(camera.look_at)
+            with client.atomic():
+                camera.look_at = tuple(centre)
+                camera.position = tuple(centre + offset)

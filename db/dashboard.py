@@ -1,0 +1,110 @@
+"""What the experimenter's dashboard reads: sessions, model versions, preferences."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from db.database import Database
+from db.records import BEHAVIOUR_COLUMNS, NotFound, add_event
+
+
+def update_study(database: Database, study_id: str, name: str, config: dict[str, Any]) -> None:
+    """Replace a study's name and configuration, as an event.
+
+    Raises:
+        NotFound: no such study.
+    """
+    with database.transaction() as tx:
+        if not list(tx.query("SELECT id FROM studies WHERE id = ?", (study_id,))):
+            raise NotFound(f"study {study_id!r} not found")
+        tx.execute(
+            "UPDATE studies SET name = ?, config = ? WHERE id = ?",
+            (name, json.dumps(config, sort_keys=True), study_id),
+        )
+        add_event(tx, "study_updated", {"name": name}, study_id=study_id)
+
+
+def session_rows(database: Database, study_id: str) -> list[dict[str, Any]]:
+    """Every session of a study with its participant and query counts, newest first."""
+    return database.query(
+        "SELECT s.id, s.participant_id, p.label AS participant_label, s.condition, s.state, "
+        "s.sim_time_s, s.created_at, s.started_at, s.finished_at, "
+        "COALESCE(SUM(q.state = 'answered'), 0) AS answered, "
+        "COALESCE(SUM(q.state = 'expired'), 0) AS expired, "
+        "COALESCE(SUM(q.state = 'pending'), 0) AS pending "
+        "FROM sessions s JOIN participants p ON p.id = s.participant_id "
+        "LEFT JOIN queries q ON q.session_id = s.id "
+        "WHERE s.study_id = ? GROUP BY s.id ORDER BY s.created_at DESC",
+        (study_id,),
+    )
+
+
+def participant_counts(database: Database, study_id: str) -> dict[str, int]:
+    """How many participants consented, declined and withdrew."""
+    rows = database.query(
+        "SELECT COALESCE(SUM(consent_at IS NOT NULL AND withdrawn = 0), 0) AS consented, "
+        "COALESCE(SUM(declined_at IS NOT NULL), 0) AS declined, "
+        "COALESCE(SUM(withdrawn), 0) AS withdrawn FROM participants WHERE study_id = ?",
+        (study_id,),
+    )
+    return {k: int(v) for k, v in rows[0].items()}
+
+
+def model_versions(database: Database, study_id: str) -> list[dict[str, Any]]:
+    """The study's model versions, oldest first, with their metrics decoded."""
+    rows = database.query(
+        "SELECT version, kind, num_data, metrics, created_at FROM model_versions "
+        "WHERE study_id = ? ORDER BY version",
+        (study_id,),
+    )
+    return [{**r, "metrics": json.loads(r["metrics"])} for r in rows]
+
+
+def learning_curve(versions: list[dict[str, Any]]) -> list[tuple[int, float]]:
+    """``(feedback count, error before learning it)`` for each version that has one.
+
+    The error is the range-scaled mean squared difference between the model's
+    prediction and the answer it then learned (what the learner stores).
+    """
+    return [
+        (int(v["num_data"]), float(v["metrics"]["error_before"]))
+        for v in versions
+        if "error_before" in v["metrics"]
+    ]
+
+
+def preference_table(database: Database, study_id: str) -> list[dict[str, Any]]:
+    """Mean and variance of the preferred behaviour per environment type (paper Fig. 4).
+
+    Built from the answers of the study's non-withdrawn participants; one row per
+    scene type with ``n`` answers, ``mean`` and ``var`` (population variance,
+    unit squared) per behaviour.
+    """
+    columns = ", ".join(
+        f"AVG(f.pref_{n}) AS mean_{n}, AVG(f.pref_{n} * f.pref_{n}) AS sq_{n}"
+        for n in BEHAVIOUR_COLUMNS
+    )
+    rows = database.query(
+        f"SELECT q.scene, COUNT(*) AS n, {columns} FROM feedback f "
+        "JOIN queries q ON q.id = f.query_id JOIN sessions s ON s.id = f.session_id "
+        "JOIN participants p ON p.id = s.participant_id "
+        "WHERE s.study_id = ? AND p.withdrawn = 0 GROUP BY q.scene ORDER BY q.scene",
+        (study_id,),
+    )
+    table = []
+    for r in rows:
+        mean = {n: float(r[f"mean_{n}"]) for n in BEHAVIOUR_COLUMNS}
+        var = {n: max(float(r[f"sq_{n}"]) - mean[n] ** 2, 0.0) for n in BEHAVIOUR_COLUMNS}
+        table.append({"scene": r["scene"], "n": int(r["n"]), "mean": mean, "var": var})
+    return table
+
+
+def recent_events(database: Database, study_id: str, limit: int = 50) -> list[dict[str, Any]]:
+    """The study's newest audit events, newest first."""
+    rows = database.query(
+        "SELECT id, at, session_id, kind, payload FROM events WHERE study_id = ? "
+        "ORDER BY id DESC LIMIT ?",
+        (study_id, limit),
+    )
+    return [{**r, "payload": json.loads(r["payload"])} for r in rows]

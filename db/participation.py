@@ -1,0 +1,148 @@
+"""A participant's way through a study: joining, consent, page events, withdrawal.
+
+Every function takes the :class:`~db.database.Database`; each is one transaction.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from db.database import Database, utc_now
+from db.records import NotFound, add_event
+
+SESSION_TABLES = ("feedback", "queries", "decisions", "trajectories", "events")
+"""Tables whose rows belong to one session, deleted when its participant withdraws
+(children first, so that foreign keys hold at every step)."""
+
+
+def find_session_by_label(database: Database, study_id: str, label: str) -> dict[str, Any] | None:
+    """The newest session of the study's non-withdrawn participant called ``label``."""
+    rows = database.query(
+        "SELECT s.* FROM sessions s JOIN participants p ON p.id = s.participant_id "
+        "WHERE s.study_id = ? AND p.label = ? AND p.withdrawn = 0 "
+        "ORDER BY s.created_at DESC LIMIT 1",
+        (study_id, label),
+    )
+    return rows[0] if rows else None
+
+
+def replace_token_hash(database: Database, session_id: str, token_hash: str) -> None:
+    """Give a session a new link (the old one stops working), as an event."""
+    with database.transaction() as tx:
+        rows = list(tx.query("SELECT study_id FROM sessions WHERE id = ?", (session_id,)))
+        if not rows:
+            raise NotFound(f"session {session_id!r} not found")
+        tx.execute("UPDATE sessions SET token_hash = ? WHERE id = ?", (token_hash, session_id))
+        add_event(
+            tx, "session_link_renewed", {}, study_id=rows[0]["study_id"], session_id=session_id
+        )
+
+
+def record_consent(database: Database, session_id: str) -> None:
+    """Mark the session's participant as having consented (now)."""
+    with database.transaction() as tx:
+        rows = list(
+            tx.query("SELECT study_id, participant_id FROM sessions WHERE id = ?", (session_id,))
+        )
+        if not rows:
+            raise NotFound(f"session {session_id!r} not found")
+        tx.execute(
+            "UPDATE participants SET consent_at = COALESCE(consent_at, ?) WHERE id = ?",
+            (utc_now(), rows[0]["participant_id"]),
+        )
+        add_event(
+            tx,
+            "consent_given",
+            {"participant_id": rows[0]["participant_id"]},
+            study_id=rows[0]["study_id"],
+            session_id=session_id,
+        )
+
+
+def record_decline(
+    database: Database, study_id: str, participant_id: str, label: str | None
+) -> None:
+    """Store a declined consent: a participant row with its decline time, nothing else."""
+    now = utc_now()
+    with database.transaction() as tx:
+        if not list(tx.query("SELECT id FROM studies WHERE id = ?", (study_id,))):
+            raise NotFound(f"study {study_id!r} not found")
+        tx.table("participants").insert(
+            {
+                "id": participant_id,
+                "study_id": study_id,
+                "label": label,
+                "consent_at": None,
+                "declined_at": now,
+                "withdrawn": 0,
+                "created_at": now,
+            }
+        )
+        add_event(tx, "consent_declined", {"participant_id": participant_id}, study_id=study_id)
+
+
+def add_session_event(
+    database: Database, session_id: str, kind: str, payload: dict[str, Any]
+) -> None:
+    """Append an event of one session (page focus, practice done, prompt shown …)."""
+    with database.transaction() as tx:
+        rows = list(tx.query("SELECT study_id FROM sessions WHERE id = ?", (session_id,)))
+        if not rows:
+            raise NotFound(f"session {session_id!r} not found")
+        add_event(tx, kind, payload, study_id=rows[0]["study_id"], session_id=session_id)
+
+
+def has_session_event(database: Database, session_id: str, kind: str) -> bool:
+    rows = database.query(
+        "SELECT 1 FROM events WHERE session_id = ? AND kind = ? LIMIT 1", (session_id, kind)
+    )
+    return bool(rows)
+
+
+def withdraw_participant(database: Database, participant_id: str) -> dict[str, int]:
+    """Delete every row of a participant's sessions, keep an audit event.
+
+    The participant row stays as a withdrawn stub (no label) so the withdrawal is
+    on record; the event names the participant and how many rows went.
+
+    Returns:
+        Rows deleted per table.
+
+    Raises:
+        NotFound: no such participant.
+    """
+    with database.transaction() as tx:
+        found = list(tx.query("SELECT study_id FROM participants WHERE id = ?", (participant_id,)))
+        if not found:
+            raise NotFound(f"participant {participant_id!r} not found")
+        study_id = found[0]["study_id"]
+        sessions = [
+            r["id"]
+            for r in tx.query("SELECT id FROM sessions WHERE participant_id = ?", (participant_id,))
+        ]
+        deleted: dict[str, int] = {}
+        marks = ",".join("?" for _ in sessions)
+        for table in SESSION_TABLES:
+            if not sessions:
+                deleted[table] = 0
+                continue
+            cursor = tx.execute(f"DELETE FROM {table} WHERE session_id IN ({marks})", sessions)
+            deleted[table] = int(cursor.rowcount)
+        cursor = tx.execute("DELETE FROM sessions WHERE participant_id = ?", (participant_id,))
+        deleted["sessions"] = int(cursor.rowcount)
+        tx.execute(
+            "UPDATE participants SET withdrawn = 1, label = NULL WHERE id = ?", (participant_id,)
+        )
+        tx.table("events").insert(
+            {
+                "at": utc_now(),
+                "study_id": study_id,
+                "session_id": None,
+                "kind": "participant_withdrawn",
+                "payload": json.dumps(
+                    {"participant_id": participant_id, "deleted": deleted}, sort_keys=True
+                ),
+            }
+        )
+        return deleted
