@@ -21,12 +21,18 @@ JITTER = 1e-6
 class LatentGPs(gpytorch.models.ApproximateGP):  # type: ignore[misc]
     """``L`` independent GPs ``g_l`` with ``M`` inducing points each.
 
+    The kernel of ``g_l`` is ``s_l exp(-½‖(x − x')/ℓ_l‖²)`` plus, with
+    ``linear_kernel``, ``v_l xᵀx'``: a Bayesian linear part whose weights are
+    updated by data like ridge regression, so that in an unseen environment
+    new answers move the linear trend and not only a local bump.
+
     Args:
         inducing: ``(L, M, D)`` initial inducing inputs (standardised).
         linear_mean: use a linear prior mean ``a_lᵀ x + b_l`` instead of zero.
+        linear_kernel: add the linear kernel ``v_l xᵀx'``.
     """
 
-    def __init__(self, inducing: Tensor, *, linear_mean: bool) -> None:
+    def __init__(self, inducing: Tensor, *, linear_mean: bool, linear_kernel: bool = False) -> None:
         num_latents, num_inducing, num_features = inducing.shape
         batch = torch.Size([num_latents])
         dist = gpytorch.variational.CholeskyVariationalDistribution(num_inducing, batch_shape=batch)
@@ -43,10 +49,15 @@ class LatentGPs(gpytorch.models.ApproximateGP):  # type: ignore[misc]
             self.mean_module = gpytorch.means.LinearMean(num_features, batch_shape=batch)
         else:
             self.mean_module = gpytorch.means.ZeroMean(batch_shape=batch)
-        self.covar_module = gpytorch.kernels.ScaleKernel(
+        self.se_kernel = gpytorch.kernels.ScaleKernel(
             gpytorch.kernels.RBFKernel(ard_num_dims=num_features, batch_shape=batch),
             batch_shape=batch,
         )
+        self.lin_kernel: gpytorch.kernels.LinearKernel | None = None
+        self.covar_module: gpytorch.kernels.Kernel = self.se_kernel
+        if linear_kernel:
+            self.lin_kernel = gpytorch.kernels.LinearKernel(batch_shape=batch)
+            self.covar_module = self.se_kernel + self.lin_kernel
 
     def forward(self, x: Tensor) -> gpytorch.distributions.MultivariateNormal:
         return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
@@ -55,7 +66,16 @@ class LatentGPs(gpytorch.models.ApproximateGP):  # type: ignore[misc]
 def prior_mean(latents: LatentGPs, x: Tensor) -> Tensor:
     """``(L, n)`` prior mean of each latent at ``x (n, D)``."""
     out: Tensor = latents.mean_module(x)
-    return out.expand(latents.covar_module.outputscale.shape[0], x.shape[0])
+    return out.expand(latents.se_kernel.outputscale.shape[0], x.shape[0])
+
+
+def linear_variance(latents: LatentGPs) -> Tensor:
+    """``(L,)`` variance ``v_l`` of the linear kernel (zeros without one)."""
+    num_latents = latents.se_kernel.outputscale.shape[0]
+    if latents.lin_kernel is None:
+        return torch.zeros(num_latents, dtype=latents.se_kernel.outputscale.dtype)
+    out: Tensor = latents.lin_kernel.variance.reshape(num_latents)
+    return out
 
 
 def elbo(

@@ -47,6 +47,7 @@ class PreferenceGP:
         linear_mean: linear (True) or zero (False) prior mean of the latents.
         heteroscedastic: learn ``β`` (True) or keep the noise constant (False).
         refresh_every: closed-form ``q(u)`` refresh every this many iterations.
+        linear_kernel: add a Bayesian linear kernel to each latent's SE kernel.
     """
 
     min_rows: ClassVar[int] = 2
@@ -65,6 +66,7 @@ class PreferenceGP:
         linear_mean: bool = True,
         heteroscedastic: bool = True,
         refresh_every: int = 50,
+        linear_kernel: bool = False,
     ) -> None:
         for name, value in (
             ("num_inducing", num_inducing),
@@ -91,6 +93,7 @@ class PreferenceGP:
             "linear_mean": bool(linear_mean),
             "heteroscedastic": bool(heteroscedastic),
             "refresh_every": int(refresh_every),
+            "linear_kernel": bool(linear_kernel),
         }
         self._lock = threading.RLock()
         self._cache: CachedPredictor | None = None
@@ -102,6 +105,7 @@ class PreferenceGP:
         self._Y: Array = np.zeros((0, 0))
         self._mask: NDArray[np.bool_] = np.zeros((0, 0), dtype=bool)
         self._rng = np.random.default_rng(seed)
+        self._n_fit = 0
 
     # ----------------------------------------------------------------- state
     @property
@@ -149,6 +153,7 @@ class PreferenceGP:
             latents, lik = self._init_modules(xs, ys, Ma, torch_gen)
             self._std, self._latents, self._lik = std, latents, lik
             self._X, self._Y, self._mask = Xa, Ya, Ma
+            self._n_fit = Xa.shape[0]
             self._opts = self._make_optimisers()
             self._train(self.config["iterations"], full=True)
             self._finish()
@@ -196,7 +201,11 @@ class PreferenceGP:
         num_latents = self.config["num_latents"] or d
         m = min(self.config["num_inducing"], n)
         z = np.stack([xs[self._rng.choice(n, size=m, replace=False)] for _ in range(num_latents)])
-        latents = LatentGPs(torch.from_numpy(z), linear_mean=self.config["linear_mean"])
+        latents = LatentGPs(
+            torch.from_numpy(z),
+            linear_mean=self.config["linear_mean"],
+            linear_kernel=self.config["linear_kernel"],
+        )
         latents = latents.double()
         lik = HeteroscedasticMixingLikelihood(
             num_outputs=d,
@@ -207,10 +216,14 @@ class PreferenceGP:
         with torch.no_grad():
             eye = torch.eye(d, num_latents, dtype=torch.float64)
             lik.mixing.copy_(eye + 0.1 * torch.randn(d, num_latents, generator=gen).double())
-            latents.covar_module.base_kernel.lengthscale = torch.full(
+            latents.se_kernel.base_kernel.lengthscale = torch.full(
                 (num_latents, 1, num_features), float(np.sqrt(num_features))
             ).double()
-            latents.covar_module.outputscale = torch.full((num_latents,), 0.5).double()
+            latents.se_kernel.outputscale = torch.full((num_latents,), 0.5).double()
+            if latents.lin_kernel is not None:
+                latents.lin_kernel.variance = torch.full(
+                    (num_latents, 1, 1), 0.1 / num_features
+                ).double()
             coef = _ridge(xs, ys, mask)  # (D + 1, d) on standardised data
             resid = np.where(mask, ys - np.c_[xs, np.ones(n)] @ coef, 0.0)
             resid_var = (resid**2).sum(0) / np.maximum(mask.sum(0), 1)
@@ -238,6 +251,7 @@ class PreferenceGP:
         latents, lik = self._latents, self._lik
         # Adam runs in float32 (twice as fast here); the closed-form q(u), the
         # cache and every check run in float64 after training.
+        lik.set_noise_bounds(None)
         latents.float().train()
         lik.float().train()
         n = self.num_data
@@ -276,12 +290,18 @@ class PreferenceGP:
         """Closed-form q(u) on all data, then swap in a new cached predictor."""
         assert self._latents is not None and self._lik is not None and self._std is not None
         xs, ys, ms = self._tensors()
+        self._lik.set_noise_bounds(xs[: self._n_fit])
         refresh_posterior(self._latents, self._lik, xs, ys, ms)
-        cache = build_cache(self._latents, self._lik, self._std)
+        cache = build_cache(self._latents, self._lik, self._std, self._train_sq())
         probe_mean, probe_var, _ = cache.predict(self._X[:1])
         if not (np.all(np.isfinite(probe_mean)) and np.all(np.isfinite(probe_var))):
             raise FloatingPointError("PreferenceGP training diverged (non-finite prediction)")
         self._cache = cache  # atomic swap: readers see the old or the new predictor
+
+    def _train_sq(self) -> float:
+        assert self._std is not None
+        xs = self._std.x(self._X[: max(self._n_fit, 1)])
+        return float(np.mean(np.einsum("nd,nd->n", xs, xs)))
 
     # -------------------------------------------------------------- prediction
     def predict(self, X: ArrayLike) -> Prediction:
@@ -337,6 +357,7 @@ class PreferenceGP:
                 "X": torch.from_numpy(self._X),
                 "Y": torch.from_numpy(self._Y),
                 "mask": torch.from_numpy(self._mask),
+                "n_fit": self._n_fit,
             }
             torch.save(state, Path(path))
 
@@ -349,8 +370,13 @@ class PreferenceGP:
         model._X = state["X"].numpy().copy()
         model._Y = state["Y"].numpy().copy()
         model._mask = state["mask"].numpy().copy()
+        model._n_fit = int(state["n_fit"])
         z = state["latents"]["variational_strategy.inducing_points"]
-        model._latents = LatentGPs(z.clone(), linear_mean=model.config["linear_mean"]).double()
+        model._latents = LatentGPs(
+            z.clone(),
+            linear_mean=model.config["linear_mean"],
+            linear_kernel=model.config["linear_kernel"],
+        ).double()
         model._latents.load_state_dict(state["latents"])
         d, num_latents = state["lik"]["mixing"].shape
         model._lik = HeteroscedasticMixingLikelihood(
@@ -361,7 +387,7 @@ class PreferenceGP:
         )
         model._lik.load_state_dict(state["lik"])
         model._opts = model._make_optimisers()
-        model._cache = build_cache(model._latents, model._lik, model._std)
+        model._cache = build_cache(model._latents, model._lik, model._std, model._train_sq())
         return model
 
 

@@ -46,6 +46,12 @@ class HeteroscedasticMixingLikelihood(gpytorch.likelihoods.Likelihood):  # type:
             torch.zeros(num_outputs, num_features, dtype=torch.float64),
             requires_grad=heteroscedastic,
         )
+        # Bounds on the input-dependent part βᵀx (±inf while training). After a
+        # fit they are set to its range over the training inputs, so the noise
+        # in an unseen environment is not extrapolated beyond what was seen.
+        inf = torch.full((num_outputs,), float("inf"), dtype=torch.float64)
+        self.register_buffer("beta_x_lo", -inf.clone())
+        self.register_buffer("beta_x_hi", inf.clone())
 
     def noise_parameters(self) -> list[torch.nn.Parameter]:
         """The parameters ``α``, ``β`` that the noise optimiser owns."""
@@ -54,8 +60,20 @@ class HeteroscedasticMixingLikelihood(gpytorch.likelihoods.Likelihood):  # type:
         return [self.noise_alpha]
 
     def log_noise(self, x: Tensor) -> Tensor:
-        """``(n, d)`` log noise variance ``α + x βᵀ`` at standardised inputs ``x (n, D)``."""
-        return self.noise_alpha + x @ self.noise_beta.T
+        """``(n, d)`` log noise variance ``α + clamp(x βᵀ)`` at standardised ``x (n, D)``."""
+        beta_x = torch.clamp(x @ self.noise_beta.T, self.beta_x_lo, self.beta_x_hi)
+        return self.noise_alpha + beta_x
+
+    @torch.no_grad()  # type: ignore[misc]
+    def set_noise_bounds(self, x: Tensor | None) -> None:
+        """Bound ``βᵀx`` to its range over ``x (n, D)``; ``None`` removes the bounds."""
+        if x is None:
+            self.beta_x_lo.fill_(-float("inf"))
+            self.beta_x_hi.fill_(float("inf"))
+            return
+        beta_x = x.to(self.noise_beta.dtype) @ self.noise_beta.T
+        self.beta_x_lo.copy_(beta_x.min(dim=0).values)
+        self.beta_x_hi.copy_(beta_x.max(dim=0).values)
 
     def mix(self, g_mean: Tensor, g_var: Tensor) -> tuple[Tensor, Tensor]:
         """Mean and variance ``(n, d)`` of f from latent ``(L, n)`` mean and variance."""

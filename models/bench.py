@@ -1,0 +1,175 @@
+"""Benchmark of the preference model: ``python -m models.bench --json``.
+
+One synthetic heteroscedastic problem (N = 1764, D = 16, d = 5, L = 3,
+M = 64), the project's :class:`~models.PreferenceGP` against a reference built
+from stock GPyTorch (:mod:`models._reference`), plus the two baselines.
+Progress goes to stderr; the last stdout line is one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from models._reference import (
+    PlainHeteroscedasticLikelihood,
+    ReferenceLMC,
+    predict_reference,
+    train_reference,
+)
+from models.gp import PreferenceGP
+from models.linear import LinearPreference
+from models.neural import NeuralPreference
+
+Array = NDArray[np.float64]
+
+
+def make_problem(n: int, *, seed: int, num_features: int = 16) -> tuple[Array, Array, Array, Array]:
+    """``X (n, D)``, noisy ``Y (n, 5)``, noiseless ``F (n, 5)``, true log noise ``(n, 5)``.
+
+    Three smooth latent functions mixed into five outputs; log noise linear in
+    two features, with a different slope per output (synthetic, fixed by seed 0).
+    """
+    shape_rng = np.random.default_rng(0)
+    mixing = shape_rng.normal(size=(5, 3))
+    slopes = shape_rng.normal(scale=0.8, size=(5, 2))
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(-1.5, 1.5, size=(n, num_features))
+    g = np.stack(
+        [
+            np.sin(2.0 * X[:, 0]) + 0.5 * X[:, 1],
+            np.cos(1.5 * X[:, 2] + X[:, 3]),
+            np.tanh(X[:, 4] * X[:, 5]) + 0.3 * X[:, 6] ** 2,
+        ],
+        axis=1,
+    )
+    F = g @ mixing.T
+    log_noise = -2.5 + X[:, [0, 7]] @ slopes.T
+    Y = F + rng.standard_normal(F.shape) * np.exp(0.5 * log_noise)
+    return X, Y, F, log_noise
+
+
+def _rmse(pred: Array, truth: Array) -> float:
+    return float(np.sqrt(np.mean((pred - truth) ** 2)))
+
+
+def _nlpd(mean: Array, var_y: Array, y: Array) -> float:
+    return float(np.mean(0.5 * np.log(2 * np.pi * var_y) + (y - mean) ** 2 / (2 * var_y)))
+
+
+def _p50_us(fn: Callable[[], object], repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times) * 1e6)
+
+
+def run(*, iterations: int = 300, repeats: int = 300, seed: int = 0) -> dict[str, Any]:
+    """All benchmark numbers as a dict (times in s, ms or µs as the keys say)."""
+    X, Y, _, _ = make_problem(1764, seed=seed)
+    X_test, Y_test, F_test, log_noise_test = make_problem(1000, seed=seed + 1)
+    out: dict[str, Any] = {"n": 1764, "D": 16, "d": 5, "L": 3, "M": 64, "iterations": iterations}
+    steps = tqdm(total=7, desc="models.bench", file=sys.stderr)
+
+    model = PreferenceGP(num_latents=3, num_inducing=64, iterations=iterations, seed=seed)
+    start = time.perf_counter()
+    model.fit(X, Y)
+    out["train_s"] = time.perf_counter() - start
+    pred = model.predict(X_test)
+    out["rmse"] = _rmse(pred.mean, F_test)
+    out["nlpd"] = _nlpd(pred.mean, pred.var_y, Y_test)
+    learned = np.log(pred.var_y - pred.var_f)
+    corr = [np.corrcoef(learned[:, i], log_noise_test[:, i])[0, 1] for i in range(5)]
+    out["noise_log_corr"] = float(np.mean(corr))
+    one = X_test[:1]
+    out["predict_one_us_p50"] = _p50_us(lambda: model.predict(one), repeats)
+    out["predict_1000_ms"] = _p50_us(lambda: model.predict(X_test), 20) / 1e3
+    steps.update()
+
+    update_ms = []
+    for i in range(20):
+        start = time.perf_counter()
+        model.update(X_test[i : i + 1], Y_test[i : i + 1])
+        update_ms.append((time.perf_counter() - start) * 1e3)
+    out["update_ms_p50"] = float(np.median(update_ms))
+    steps.update()
+
+    homo = PreferenceGP(
+        num_latents=3, num_inducing=64, iterations=iterations, seed=seed, heteroscedastic=False
+    )
+    homo.fit(X, Y)
+    hp = homo.predict(X_test)
+    out["homo_nlpd"] = _nlpd(hp.mean, hp.var_y, Y_test)
+    out["homo_rmse"] = _rmse(hp.mean, F_test)
+    steps.update()
+
+    out.update(_reference(X, Y, X_test, F_test, iterations=iterations, repeats=repeats, seed=seed))
+    steps.update(2)
+
+    linear = LinearPreference()
+    linear.fit(X, Y)
+    out["linear_rmse"] = _rmse(linear.predict(X_test).mean, F_test)
+    nn = NeuralPreference(seed=seed)
+    nn.fit(X, Y)
+    out["nn_rmse"] = _rmse(nn.predict(X_test).mean, F_test)
+    steps.update(2)
+    steps.close()
+    out["torch_threads"] = torch.get_num_threads()
+    out["predict_speedup"] = out["ref_predict_one_us_p50"] / out["predict_one_us_p50"]
+    out["train_ratio"] = out["train_s"] / out["ref_train_s"]
+    return out
+
+
+def _reference(
+    X: Array, Y: Array, X_test: Array, F_test: Array, *, iterations: int, repeats: int, seed: int
+) -> dict[str, float]:
+    """Train and time the stock-GPyTorch reference on the same data (float32, as stock)."""
+    x_mean, x_sd = X.mean(0), X.std(0)
+    y_mean, y_sd = Y.mean(0), Y.std(0)
+    x = torch.from_numpy((X - x_mean) / x_sd).float()
+    y = torch.from_numpy((Y - y_mean) / y_sd).float()
+    gen = torch.Generator().manual_seed(seed)
+    inducing = torch.stack([x[torch.randperm(x.shape[0], generator=gen)[:64]] for _ in range(3)])
+    ref = ReferenceLMC(inducing.clone(), num_tasks=5)
+    lik = PlainHeteroscedasticLikelihood(5, x.shape[1])
+    start = time.perf_counter()
+    train_reference(ref, lik, x, y, iterations=iterations)
+    train_s = time.perf_counter() - start
+    xt = torch.from_numpy((X_test - x_mean) / x_sd).float()
+    mean, _, _ = predict_reference(ref, lik, xt)
+    rmse = _rmse(mean.double().numpy() * y_sd + y_mean, F_test)
+    one = xt[:1]
+    return {
+        "ref_train_s": train_s,
+        "ref_rmse": rmse,
+        "ref_predict_one_us_p50": _p50_us(lambda: predict_reference(ref, lik, one), repeats),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m models.bench", description=__doc__)
+    parser.add_argument("--json", action="store_true", help="print one JSON object last")
+    parser.add_argument("--iterations", type=int, default=300)
+    parser.add_argument("--repeats", type=int, default=300)
+    args = parser.parse_args(argv)
+    result = run(iterations=args.iterations, repeats=args.repeats)
+    if not args.json:
+        for key, value in result.items():
+            print(f"{key:>24s}: {value}")
+    print(json.dumps(result, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
