@@ -160,6 +160,14 @@ def expire_query(database: Database, session_id: str, query_id: str) -> bool:
         return True
 
 
+def expire_all_pending(database: Database, session_id: str) -> int:
+    """Expire every pending query of a session (its mission is gone); returns how many."""
+    pending = database.query(
+        "SELECT id FROM queries WHERE session_id = ? AND state = 'pending'", (session_id,)
+    )
+    return sum(expire_query(database, session_id, row["id"]) for row in pending)
+
+
 def get_feedback(database: Database, query_id: str) -> dict[str, Any]:
     rows = database.query("SELECT * FROM feedback WHERE query_id = ?", (query_id,))
     if not rows:

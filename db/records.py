@@ -196,6 +196,17 @@ def set_session_state(
         )
 
 
+def add_session_event(
+    database: Database, session_id: str, kind: str, payload: dict[str, Any] | None = None
+) -> None:
+    """Record an event about one session (e.g. the participant's page lost focus)."""
+    with database.transaction() as tx:
+        row = list(tx.query("SELECT study_id FROM sessions WHERE id = ?", (session_id,)))
+        if not row:
+            raise NotFound(f"session {session_id!r} not found")
+        add_event(tx, kind, payload, study_id=row[0]["study_id"], session_id=session_id)
+
+
 def update_sim_time(database: Database, session_id: str, sim_time_s: float) -> None:
     """Record how far a running session's mission has come (no event: it is progress)."""
     with database.transaction() as tx:

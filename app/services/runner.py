@@ -271,25 +271,30 @@ class SessionRunner:
             self._pending = pending
         if self.view is not None:
             self.view.show_prompt(pending)
-        answered = pending.answered.wait(self._config.query_timeout_s)
+        pending.answered.wait(self._config.query_timeout_s)
         with self._pending_lock:
             self._pending = None
         self._pending_resumed = True
         if self.view is not None:
             self.view.clear_prompt()
-        if not answered and store.expire_query(self._database, self.session_id, query_id):
-            if self.view is not None:
-                self.view.notify("No answer in time", "The swarm keeps its safest behaviour.")
-            return None
         preferred = pending.preferred
-        if preferred is None:  # answered just as it expired, or stopped while waiting
-            if self._stop.is_set():
+        if preferred is None:
+            # Timed out, or the mission is stopping: the query expires unless an
+            # answer reached the database first.
+            if store.expire_query(self._database, self.session_id, query_id):
+                if self.view is not None and not self._stop.is_set():
+                    self.view.notify("No answer in time", "The swarm keeps its safest behaviour.")
                 return None
             feedback = store.get_feedback(self._database, query_id)
             preferred = Behaviour.from_array(
                 [feedback[f"pref_{n}"] for n in records.BEHAVIOUR_COLUMNS]
             )
-        self._learner.learn(query.features, preferred)
+        try:
+            self._learner.learn(query.features, preferred)
+        except (ValueError, RuntimeError):
+            # The answer is stored and flown; a model that cannot learn it must not
+            # end the participant's session.
+            logger.exception("session %s: the learner rejected an answer", self.session_id)
         if self.view is not None:
             self.view.notify("The swarm has adapted", "It now flies the behaviour you chose.")
         return preferred

@@ -44,5 +44,7 @@ def test_session_token_opens_only_its_own_session(client: TestClient) -> None:
 
 
 def test_participant_page_refuses_a_wrong_link(client: TestClient) -> None:
-    assert client.get("/s/not-a-token").status_code == 401
+    page = client.get("/s/not-a-token")
+    assert page.status_code == 401
+    assert "not valid" in page.text, "a readable page, not a bare error"
     assert client.get("/s/not-a-token/view/").status_code == 401

@@ -3,12 +3,20 @@
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
 
-from tests.app.conftest import VALID_ANSWER, create_session, create_study, wait_for, wait_pending
+from tests.app.conftest import (
+    VALID_ANSWER,
+    create_session,
+    create_study,
+    make_client,
+    wait_for,
+    wait_pending,
+)
 
 
 def _feedback_count(client: TestClient) -> int:
@@ -172,3 +180,23 @@ def test_finish_returns_a_code_once_and_for_all(client: TestClient) -> None:
         200,
         204,
     )
+
+
+def test_restart_expires_the_open_query_and_resumes_the_session(tmp_path: Path) -> None:
+    """A process restart under a running session: same link, fresh mission, old query expired."""
+    with make_client(tmp_path) as first:
+        study_id = create_study(first)
+        session_id, auth = create_session(first, study_id)
+        old = wait_pending(first, session_id, auth)
+    with make_client(tmp_path) as second:
+        status = second.get(f"/api/sessions/{session_id}", headers=auth)
+        assert status.status_code == 200
+        assert status.json()["queries_expired"] >= 1
+        late = second.post(
+            f"/api/sessions/{session_id}/queries/{old['query_id']}/answer",
+            json=VALID_ANSWER,
+            headers=auth,
+        )
+        assert late.status_code == 409
+        fresh = wait_pending(second, session_id, auth)
+        assert fresh["query_id"] != old["query_id"]

@@ -32,7 +32,7 @@ def participant_page(token: str, state: StateDep) -> HTMLResponse:
             "This link is not valid or has expired",
             "If you opened it from the study page, open the study link again to resume; "
             "otherwise please contact the researcher.",
-            status_code=status.HTTP_404_NOT_FOUND,
+            status_code=status.HTTP_401_UNAUTHORIZED,
         )
     session_id = str(row["id"])
     state.manager.ensure_running(session_id)
