@@ -113,8 +113,7 @@ def _one_sample(
         region = local_region(
             local,
             centre_xy,
-            height_z_m=z,
-            safety_m=1.0,
+            band_m=(z - behaviour.safety_m, z + behaviour.safety_m),
             half_m=window_half_m(n, behaviour),
             site_bounds_m=site.bounds_m,
         )

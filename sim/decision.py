@@ -14,6 +14,10 @@ from sim.occupancy import ObstacleSet
 from sim.regions import ConvexRegion, bounds_region, largest_free_region
 
 
+SWITCH_MARGIN_M2 = 25.0
+"""A prototype other than the one flown must lower the loss by this much to replace it."""
+
+
 def window_half_m(n: int, behaviour: Behaviour) -> float:
     """Half side of the local IRIS window: room for the formation plus the safety margin."""
     return float(np.clip(0.6 * n * behaviour.inner_m + behaviour.safety_m + 20.0, 40.0, 160.0))
@@ -23,16 +27,16 @@ def local_region(
     obstacles: ObstacleSet,
     seed_xy_m: NDArray[np.float64],
     *,
-    height_z_m: float,
-    safety_m: float,
+    band_m: tuple[float, float],
     half_m: float,
     site_bounds_m: tuple[float, float, float, float],
 ) -> ConvexRegion | None:
-    """IRIS region around ``seed_xy_m`` at world height ``height_z_m``; ``None`` if the seed
-    is inside an obstacle footprint.
+    """IRIS region around ``seed_xy_m`` for flight in the height band ``band_m``
+    ``(z_lo, z_hi)`` (world z, metres; the flying heights widened by the safety
+    distance); ``None`` if the seed is inside an obstacle footprint.
 
-    Obstacles of the band ``[z − safety, z + safety]`` whose footprints meet the window
-    enter as polygons; the window is clipped to the site.
+    Obstacles reaching into the band whose footprints meet the window enter as
+    polygons; the window is clipped to the site.
     """
     x, y = float(seed_xy_m[0]), float(seed_xy_m[1])
     sx0, sy0, sx1, sy1 = site_bounds_m
@@ -47,7 +51,7 @@ def local_region(
     near = obstacles.local(np.array([x, y]), half_m * math.sqrt(2.0))
     polys = [
         p
-        for p in near.polygons(height_z_m - safety_m, height_z_m + safety_m)
+        for p in near.polygons(*band_m)
         if p[:, 0].max() >= bounds[0]
         and p[:, 0].min() <= bounds[2]
         and p[:, 1].max() >= bounds[1]
@@ -90,6 +94,7 @@ def adjust(
     *,
     path_point_m: NDArray[np.float64],
     heading_rad: float,
+    current: str | None = None,
 ) -> Adjustment:
     """Algorithm 1's adjustment: best feasible prototype in ``region`` → H''.
 
@@ -106,6 +111,8 @@ def adjust(
             inner_m=preferred.inner_m,
             safety_m=preferred.safety_m,
             preferred_code=preferred.formation,
+            current=current,
+            switch_margin_m2=SWITCH_MARGIN_M2,
         )
     rot = np.array(
         [

@@ -106,7 +106,8 @@ def flocking_velocity(
     Args:
         positions_m, velocities_mps: ``(n, 3)`` drone states.
         slots_m: ``(n, 3)`` formation slot of each drone (already assigned).
-        direction: ``(3,)`` unit path tangent (zero to hover).
+        direction: ``(3,)`` path tangent scaled to the share of the cap to travel at
+            (unit: full speed; zero: hover).
         behaviour: H'' (inner, height, speed cap, safety, formation).
         obstacle_dist_m: ``(n, m)`` distance from each drone to each nearby obstacle.
         obstacle_point_m: ``(n, m, 3)`` the closest obstacle points (shill positions).

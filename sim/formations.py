@@ -181,9 +181,17 @@ class FormationAdjuster:
         inner_m: float,
         safety_m: float,
         preferred_code: float,
+        current: str | None = None,
+        switch_margin_m2: float = 0.0,
     ) -> Placement | None:
-        """Algorithm 1's loop: the feasible prototype with the lowest loss, or ``None``."""
+        """Algorithm 1's loop: the feasible prototype with the lowest loss, or ``None``.
+
+        With ``current`` set, another prototype replaces it only when its loss is lower
+        by more than ``switch_margin_m2`` (hysteresis, so that two near-equal prototypes
+        do not alternate from one decision to the next).
+        """
         best: Placement | None = None
+        placements: dict[str, Placement] = {}
         for name in PROTOTYPE_CODES:
             placed = self.place(
                 name,
@@ -194,8 +202,13 @@ class FormationAdjuster:
                 safety_m=safety_m,
                 preferred_code=preferred_code,
             )
-            if placed is not None and (best is None or placed.loss < best.loss):
-                best = placed
+            if placed is not None:
+                placements[name] = placed
+                if best is None or placed.loss < best.loss:
+                    best = placed
+        kept = placements.get(current) if current is not None else None
+        if best is not None and kept is not None and kept.loss <= best.loss + switch_margin_m2:
+            return kept
         return best
 
 

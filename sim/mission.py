@@ -38,6 +38,10 @@ from sim.world import DroneDynamics, World
 log = logging.getLogger(__name__)
 
 MAX_TURN_RATE_RAD_S = math.radians(40.0)
+MAX_HEIGHT_M = 80.0
+CARROT_FRACTION = 0.85
+"""The formation centre travels at this share of the speed cap, so drones behind their
+slots can catch up without exceeding the cap."""
 
 
 class Mission:
@@ -241,8 +245,7 @@ class Mission:
     ) -> DecisionRecord:
         n = self.config.num_drones
         water = self._site.water_level_m
-        z_now = float(self._positions[:, 2].mean())
-        target = self._ensure_path(target, z_now)
+        target = self._ensure_path(target)
         z = water + target.height_m
         carrot = self._nav.carrot_m
         half = window_half_m(n, target)
@@ -262,13 +265,20 @@ class Mission:
         region = local_region(
             self._local,
             carrot,
-            height_z_m=z,
-            safety_m=target.safety_m,
+            band_m=(
+                min(float(self._positions[:, 2].min()), z) - target.safety_m,
+                max(float(self._positions[:, 2].max()), z) + target.safety_m,
+            ),
             half_m=half,
             site_bounds_m=self._site.bounds_m,
         )
         adjustment = adjust(
-            self._adjuster, region, target, path_point_m=carrot, heading_rad=self._heading
+            self._adjuster,
+            region,
+            target,
+            path_point_m=carrot,
+            heading_rad=self._heading,
+            current=self._adjustment.formation if self._adjustment else None,
         )
         if (
             self._adjustment is None
@@ -297,17 +307,22 @@ class Mission:
         self._next_decision_s = self._time_s + self.config.decision_period_s
         return record
 
-    def _ensure_path(self, target: Behaviour, z_now: float) -> Behaviour:
-        """Replan the leg in the band between now and the target height; climb if blocked."""
+    def _ensure_path(self, target: Behaviour) -> Behaviour:
+        """Replan the leg in the band of the target height; climb while it is blocked.
+
+        The swarm changes height before it travels (see :meth:`_control`), so the
+        leg only has to be free at the target height.
+        """
         water = self._site.water_level_m
         height = target.height_m
-        for _ in range(12):
+        while True:
             z = water + height
-            lo, hi = min(z_now, z) - target.safety_m, max(z_now, z) + target.safety_m
-            if self._nav.replan(lo, hi, target.safety_m):
+            if self._nav.replan(z - target.safety_m, z + target.safety_m, target.safety_m):
                 break
-            height = min(height + 10.0, 80.0)
-            z_now = max(z_now, water + height)
+            if height >= MAX_HEIGHT_M:
+                log.warning("no path to goal %d even at %.0f m", self._nav.goal_index, height)
+                break
+            height = min(height + 10.0, MAX_HEIGHT_M)
         if height != target.height_m:
             log.debug("no path at %.0f m; climbing to %.0f m", target.height_m, height)
             target = Behaviour(
@@ -319,11 +334,16 @@ class Mission:
         adj = self._adjustment
         if adj is None:
             return
-        turn = self._heading - adj.heading_rad
-        c, s = math.cos(turn), math.sin(turn)
-        rot = np.array([[c, -s], [s, c]])
-        center = self._nav.carrot_m + adj.center_offset_m @ rot.T
-        slots_xy = center + adj.slot_offsets_m @ rot.T
+        if adj.loss is None:
+            # no prototype fits: single file along the route just flown, which A* kept
+            # free at the safety distance
+            slots_xy = self._nav.trail(adj.behaviour.inner_m, len(adj.slot_offsets_m))
+        else:
+            turn = self._heading - adj.heading_rad
+            c, s = math.cos(turn), math.sin(turn)
+            rot = np.array([[c, -s], [s, c]])
+            center = self._nav.carrot_m + adj.center_offset_m @ rot.T
+            slots_xy = center + adj.slot_offsets_m @ rot.T
         if reassign:
             self._perm = assign_slots(self._positions, slots_xy)
         z = self._site.water_level_m + self._behaviour.height_m
@@ -336,23 +356,32 @@ class Mission:
         b = self._behaviour
         # carrot: advance along the path unless the swarm lags behind its slots
         lag = float(np.linalg.norm(self._slots[:, :2] - pos[:, :2], axis=1).max())
-        moving = lag < b.inner_m + b.safety_m
+        # change height on the spot before travelling: the leg is planned at the target
+        # height only, and the slots come from a region free over the whole transition
+        z_target = self._site.water_level_m + b.height_m
+        level = float(np.abs(pos[:, 2] - z_target).max()) < max(2.0, 0.5 * b.safety_m)
+        moving = lag < b.inner_m + b.safety_m and level
         if moving:
-            self._nav.advance(b.speed_mps * dt)
+            self._nav.advance(CARROT_FRACTION * b.speed_mps * dt)
         tangent = self._nav.tangent()
         want = math.atan2(tangent[1], tangent[0])
         diff = (want - self._heading + math.pi) % (2.0 * math.pi) - math.pi
         self._heading += float(np.clip(diff, -MAX_TURN_RATE_RAD_S * dt, MAX_TURN_RATE_RAD_S * dt))
         self._update_slots(reassign=self._steps % 10 == 0)
         direction = (
-            np.array([tangent[0], tangent[1], 0.0])
+            CARROT_FRACTION * np.array([tangent[0], tangent[1], 0.0])
             if moving and not self._nav.done
             else np.zeros(3)
         )
         dist, close = self._near.closest_points(pos)
         # the state read at the end of the previous step is accounted here, once
         clearance = dist.min(axis=1) if dist.shape[1] else np.full(len(pos), np.inf)
-        settled = self._time_s - self._last_change_s >= cfg.settle_s
+        # settled: the behaviour has held for settle_s and every drone is near its slot
+        slot_err = np.abs(self._slots - pos)
+        settled = (
+            self._time_s - self._last_change_s >= cfg.settle_s
+            and float(np.hypot(slot_err[:, 0], slot_err[:, 1]).max()) <= 0.25 * b.inner_m + 0.5
+        )
         self._monitor.update(pos, vel, clearance, b, self._contacts, dt=dt, settled=settled)
         v_cmd = flocking_velocity(
             pos,

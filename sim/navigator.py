@@ -22,6 +22,8 @@ log = logging.getLogger(__name__)
 
 GRID_CELL_M = 2.0
 BAND_STEP_M = 5.0
+TRAIL_STEP_M = 1.0
+TRAIL_POINTS = 2000
 
 
 class Navigator:
@@ -50,6 +52,7 @@ class Navigator:
         self._band: tuple[float, float, float] | None = None
         self._leg_key: tuple[tuple[float, float, float], int] | None = None
         self._labels: dict[tuple[float, float, float], NDArray[np.int32]] = {}
+        self._trail: list[NDArray[np.float64]] = []
 
     @staticmethod
     def band_key(z_lo_m: float, z_hi_m: float, inflate_m: float) -> tuple[float, float, float]:
@@ -149,8 +152,33 @@ class Navigator:
         self._set_path(path)
         return True
 
+    def trail(self, spacing_m: float, n: int) -> NDArray[np.float64]:
+        """``(n, 2)`` points along the route flown, ``spacing_m`` apart, the first at the
+        carrot (straight back along the heading where the trail is shorter)."""
+        keep = int(n * spacing_m / TRAIL_STEP_M) + 3
+        pts = np.array(self._trail[-keep:][::-1]) if self._trail else np.zeros((0, 2))
+        pts = np.vstack([self.carrot_m[None], pts])
+        cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+        want = np.arange(n) * spacing_m
+        out = np.empty((n, 2))
+        back = -self.tangent()
+        for k, a in enumerate(want):
+            if a <= cum[-1] and len(pts) > 1:
+                i = min(int(np.searchsorted(cum, a, side="right")) - 1, len(pts) - 2)
+                seg = cum[i + 1] - cum[i]
+                t = 0.0 if seg < 1e-12 else (a - cum[i]) / seg
+                out[k] = pts[i] + t * (pts[i + 1] - pts[i])
+            else:
+                out[k] = pts[-1] + back * (a - cum[-1])
+        return out
+
     def advance(self, distance_m: float) -> None:
         """Move the carrot ``distance_m`` along the route, starting new legs at goals."""
+        before = self.carrot_m
+        if not self._trail or np.linalg.norm(before - self._trail[-1]) >= TRAIL_STEP_M:
+            self._trail.append(before)
+            if len(self._trail) > TRAIL_POINTS:
+                del self._trail[: len(self._trail) - TRAIL_POINTS]
         self.arc_m += distance_m
         while not self.done and self.arc_m >= self._cum[-1] - 1e-9:
             self.goal_index += 1

@@ -27,7 +27,8 @@ class MissionConfig:
         max_duration_s: the mission ends after this much simulated time.
         size_m: side of the site.
         lane_spacing_m: distance between the lanes of the coverage route.
-        settle_s: time after a behaviour change before the formation counts as settled.
+        settle_s: time after a behaviour change before the formation can count as settled
+            (it also needs every drone within a quarter of ``inner`` of its slot).
     """
 
     seed: int = 0
@@ -39,7 +40,7 @@ class MissionConfig:
     max_duration_s: float = 600.0
     size_m: float = 400.0
     lane_spacing_m: float = 40.0
-    settle_s: float = 8.0
+    settle_s: float = 3.0
 
     def __post_init__(self) -> None:
         if self.num_drones < 1:
