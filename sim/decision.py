@@ -13,7 +13,6 @@ from sim.formations import PROTOTYPE_CODES, FormationAdjuster, prototype_offsets
 from sim.occupancy import ObstacleSet
 from sim.regions import ConvexRegion, bounds_region, largest_free_region
 
-
 SWITCH_MARGIN_M2 = 25.0
 """A prototype other than the one flown must lower the loss by this much to replace it."""
 
