@@ -112,7 +112,7 @@ TABLES: Final[dict[str, dict[str, Column]]] = {
     },
     "model_versions": {
         "version": _c("model version number within the study", "-", ">=1"),
-        "kind": _c("how the version was made", "-", "fit|update"),
+        "kind": _c("how the version was made", "-", "fit|update|refit"),
         "num_data": _c("feedback rows the model was trained on", "-", ">=0"),
         "metrics": _c("model metrics (JSON)"),
     },

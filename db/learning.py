@@ -175,15 +175,19 @@ def get_feedback(database: Database, query_id: str) -> dict[str, Any]:
     return rows[0]
 
 
-def study_training_rows(database: Database, study_id: str) -> list[dict[str, Any]]:
-    """Every answered query of a study's non-withdrawn participants, with its features."""
+def study_training_rows(
+    database: Database, study_id: str, condition: str | None = None
+) -> list[dict[str, Any]]:
+    """Every answered query of a study's non-withdrawn participants, with its features,
+    oldest first; only the sessions of ``condition`` when given."""
     rows = database.query(
         "SELECT q.features, f.* FROM feedback f "
         "JOIN queries q ON q.id = f.query_id "
         "JOIN sessions s ON s.id = f.session_id "
         "JOIN participants p ON p.id = s.participant_id "
-        "WHERE s.study_id = ? AND p.withdrawn = 0 ORDER BY f.id",
-        (study_id,),
+        "WHERE s.study_id = :study AND p.withdrawn = 0 "
+        "AND (:condition IS NULL OR s.condition = :condition) ORDER BY f.id",
+        {"study": study_id, "condition": condition},
     )
     return [{**r, "features": json.loads(r["features"])} for r in rows]
 
@@ -202,9 +206,9 @@ def add_model_version(
     database: Database,
     *,
     study_id: str,
-    kind: Literal["fit", "update"],
+    kind: Literal["fit", "update", "refit"],
     num_data: int,
-    metrics: dict[str, float],
+    metrics: dict[str, Any],
     params: bytes | None,
 ) -> int:
     """Store a new model version of a study; returns its version number."""

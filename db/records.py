@@ -196,6 +196,14 @@ def set_session_state(
         )
 
 
+def add_study_event(
+    database: Database, study_id: str, kind: str, payload: dict[str, Any] | None = None
+) -> None:
+    """Record an event about a study as a whole (e.g. a rejected model refit)."""
+    with database.transaction() as tx:
+        add_event(tx, kind, payload, study_id=study_id)
+
+
 def add_session_event(
     database: Database, session_id: str, kind: str, payload: dict[str, Any] | None = None
 ) -> None:

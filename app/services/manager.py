@@ -17,7 +17,7 @@ from typing import Any, Literal
 from app.core.config import Settings
 from app.core.security import hash_token, new_token
 from app.schemas import StudyConfig
-from app.services.learner import ModelKind, StudyLearner
+from app.services.learner import ModelKind, StudyLearner, model_factory
 from app.services.runner import RunnerConfig, SessionRunner, new_id
 from db import Database, NotFound, records
 from db import learning as store
@@ -129,7 +129,7 @@ class SessionManager:
         learner = self._learners.get(key)
         if learner is None:
             kind: ModelKind = condition if condition in ("plba", "linear", "fixed") else "plba"  # type: ignore[assignment]
-            learner = StudyLearner(self._database, study_id, kind)
+            learner = StudyLearner(self._database, study_id, condition, model_factory(kind))
             learner.load()
             self._learners[key] = learner
         return learner
