@@ -82,9 +82,15 @@ def braking_curve(r: NDArray[np.float64] | float, a: float, p: float) -> NDArray
     return np.asarray(np.where(rr <= 0.0, 0.0, out), dtype=np.float64)
 
 
+def shill_range_m(params: FlockingParams, speed_mps: float) -> float:
+    """Beyond ``safety`` plus this distance obstacles are ignored: the braking distance at
+    ``speed_mps`` with the shill deceleration plus 5 m, capped at ``params.shill_range_m``."""
+    return min(params.shill_range_m, speed_mps**2 / (2.0 * params.a_shill_mps2) + 5.0)
+
+
 def cap_speed(v: NDArray[np.float64], speed_mps: float) -> NDArray[np.float64]:
     """Paper eq. 11: rows of ``v`` ``(n, 3)`` longer than ``speed_mps`` scaled down to it."""
-    norm = np.linalg.norm(v, axis=1, keepdims=True)
+    norm = np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
     scale = np.where(norm > speed_mps, speed_mps / np.maximum(norm, 1e-12), 1.0)
     return np.asarray(v * scale, dtype=np.float64)
 
@@ -124,7 +130,7 @@ def flocking_velocity(
     v_fmt = params.p_fmt_per_s * err
     v_fmt = cap_speed(v_fmt, params.v_fmt_max_mps)
     rel = positions_m[:, None, :] - positions_m[None, :, :]  # i minus j
-    dist = np.linalg.norm(rel, axis=2)
+    dist = _norm3(rel)
     np.fill_diagonal(dist, np.inf)
     unit = rel / np.maximum(dist, 1e-9)[..., None]
     # short-range linear repulsion
@@ -138,7 +144,7 @@ def flocking_velocity(
     v_att = -np.sum(pull[..., None] * unit, axis=1) / max(n - 1, 1)
     # velocity alignment with the braking curve
     dv = velocities_mps[:, None, :] - velocities_mps[None, :, :]
-    dv_norm = np.linalg.norm(dv, axis=2)
+    dv_norm = _norm3(dv)
     r0_frict = params.r0_frict_factor * behaviour.inner_m
     finite = np.where(np.isfinite(dist), dist, 0.0)
     allowed = np.maximum(
@@ -151,14 +157,14 @@ def flocking_velocity(
     v_saf = np.zeros((n, 3))
     if obstacle_dist_m.size:
         away = positions_m[:, None, :] - obstacle_point_m
-        away_norm = np.maximum(np.linalg.norm(away, axis=2), 1e-9)
+        away_norm = np.maximum(_norm3(away), 1e-9)
         shill_v = params.v_shill_mps * away / away_norm[..., None]
         rel_v = velocities_mps[:, None, :] - shill_v
-        rel_norm = np.linalg.norm(rel_v, axis=2)
+        rel_norm = _norm3(rel_v)
         allowed_s = braking_curve(
             obstacle_dist_m - behaviour.safety_m, params.a_shill_mps2, params.p_shill_per_s
         )
-        near = obstacle_dist_m < behaviour.safety_m + params.shill_range_m
+        near = obstacle_dist_m < behaviour.safety_m + shill_range_m(params, speed)
         excess_s = np.where(near & (rel_norm > allowed_s), rel_norm - allowed_s, 0.0)
         v_saf = -np.sum((excess_s / np.maximum(rel_norm, 1e-9))[..., None] * rel_v, axis=1)
     # height
@@ -167,3 +173,8 @@ def flocking_velocity(
     v_hei[:, 2] = np.clip(params.p_hei_per_s * dz, -params.v_hei_max_mps, params.v_hei_max_mps)
     total = v_flock + v_fmt + v_rep + v_att + v_saf + v_hei + v_ali
     return cap_speed(total, speed)
+
+
+def _norm3(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Euclidean norm over the last axis of a 3D array (cheaper than ``np.linalg.norm``)."""
+    return np.asarray(np.sqrt(np.einsum("ijk,ijk->ij", v, v)), dtype=np.float64)

@@ -183,16 +183,38 @@ class FormationAdjuster:
         preferred_code: float,
         current: str | None = None,
         switch_margin_m2: float = 0.0,
+        exhaustive: bool = False,
     ) -> Placement | None:
         """Algorithm 1's loop: the feasible prototype with the lowest loss, or ``None``.
 
         With ``current`` set, another prototype replaces it only when its loss is lower
         by more than ``switch_margin_m2`` (hysteresis, so that two near-equal prototypes
         do not alternate from one decision to the next).
+
+        Every program's value is at least its formation-code term
+        ``code_weight (code − preferred)²``, so prototypes are tried in order of that
+        bound and a prototype whose bound cannot beat the best loss found is not
+        solved (branch and bound; the result is the one of solving all five, which
+        ``exhaustive=True`` does).
         """
+
+        def bound(name: str) -> float:
+            return self.code_weight_m2 * (PROTOTYPE_CODES[name] - preferred_code) ** 2
+
+        order = sorted(PROTOTYPE_CODES, key=bound)
+        if current in PROTOTYPE_CODES:
+            order.remove(current)
+            order.insert(0, current)
         best: Placement | None = None
-        placements: dict[str, Placement] = {}
-        for name in PROTOTYPE_CODES:
+        kept: Placement | None = None
+        for name in order:
+            # a challenger must beat the best so far, and the kept prototype by the margin
+            target = min(
+                best.loss if best is not None else np.inf,
+                kept.loss - switch_margin_m2 if kept is not None else np.inf,
+            )
+            if not exhaustive and bound(name) >= target:
+                continue
             placed = self.place(
                 name,
                 region,
@@ -202,11 +224,12 @@ class FormationAdjuster:
                 safety_m=safety_m,
                 preferred_code=preferred_code,
             )
-            if placed is not None:
-                placements[name] = placed
-                if best is None or placed.loss < best.loss:
-                    best = placed
-        kept = placements.get(current) if current is not None else None
+            if placed is None:
+                continue
+            if name == current:
+                kept = placed
+            if best is None or placed.loss < best.loss:
+                best = placed
         if best is not None and kept is not None and kept.loss <= best.loss + switch_margin_m2:
             return kept
         return best

@@ -24,7 +24,7 @@ from sim.behaviour import CONSERVATIVE, DEFAULT, Behaviour
 from sim.coverage import CoverageTracker
 from sim.decision import Adjustment, adjust, local_region, window_half_m
 from sim.features import compute_features
-from sim.flocking import FlockingParams, flocking_velocity
+from sim.flocking import FlockingParams, flocking_velocity, shill_range_m
 from sim.formations import FormationAdjuster, assign_slots
 from sim.navigator import Navigator
 from sim.occupancy import ObstacleSet
@@ -254,11 +254,10 @@ class Mission:
         # of anywhere the swarm can get (formation extent plus two periods of flight)
         extent = float(np.max(np.linalg.norm(self._positions[:, :2] - carrot, axis=1)))
         reach = (
-            extent
+            max(extent, 0.6 * n * target.inner_m)
             + target.speed_mps * self.config.decision_period_s * 2.0
-            + target.inner_m * n
             + target.safety_m
-            + self._params.shill_range_m
+            + shill_range_m(self._params, target.speed_mps)
             + 5.0
         )
         self._near = self._obstacles.local(carrot, reach)

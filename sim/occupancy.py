@@ -66,13 +66,28 @@ class OccupancyGrid:
         return OccupancyGrid(occupied=occ, origin_m=self.origin_m, cell_m=self.cell_m)
 
     def nearest_free(self, cell: tuple[int, int]) -> tuple[int, int]:
-        """The free cell nearest to ``cell``; ValueError when the grid is full."""
+        """The free cell nearest to ``cell``; ValueError when the grid is full.
+
+        Searches growing windows: a free cell at distance ``d`` inside a window of
+        half side ``r ≥ d`` is nearer than anything outside it.
+        """
         if not self.occupied[cell]:
             return cell
-        if self.occupied.all():
-            raise ValueError("the grid has no free cell")
-        _, (rows, cols) = ndimage.distance_transform_edt(self.occupied, return_indices=True)
-        return int(rows[cell]), int(cols[cell])
+        ny, nx = self.shape
+        r0, c0 = cell
+        radius = 4
+        while True:
+            rlo, rhi = max(r0 - radius, 0), min(r0 + radius + 1, ny)
+            clo, chi = max(c0 - radius, 0), min(c0 + radius + 1, nx)
+            rows, cols = np.nonzero(~self.occupied[rlo:rhi, clo:chi])
+            if len(rows):
+                d2 = (rows + rlo - r0) ** 2 + (cols + clo - c0) ** 2
+                k = int(np.argmin(d2))
+                if d2[k] <= radius * radius or (rlo == 0 and clo == 0 and rhi == ny and chi == nx):
+                    return int(rows[k] + rlo), int(cols[k] + clo)
+            elif rlo == 0 and clo == 0 and rhi == ny and chi == nx:
+                raise ValueError("the grid has no free cell")
+            radius *= 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -146,11 +161,11 @@ class ObstacleSet:
         # boxes
         rel = p - self.box_center_m[None]
         q = np.abs(rel) - self.box_half_m[None]
-        bdist = np.linalg.norm(np.maximum(q, 0.0), axis=2) + np.minimum(q.max(axis=2), 0.0)
+        bdist = _norm3(np.maximum(q, 0.0)) + np.minimum(q.max(axis=2), 0.0)
         bclose = self.box_center_m[None] + np.clip(rel, -self.box_half_m, self.box_half_m)
         # vertical cylinders
         relc = p - self.cyl_center_m[None]
-        rho = np.linalg.norm(relc[..., :2], axis=2)
+        rho = np.hypot(relc[..., 0], relc[..., 1])
         dr = rho - self.cyl_radius_m[None]
         dz = np.abs(relc[..., 2]) - self.cyl_half_height_m[None]
         cdist = np.hypot(np.maximum(dr, 0.0), np.maximum(dz, 0.0)) + np.minimum(
@@ -164,7 +179,7 @@ class ObstacleSet:
         )
         # spheres
         rels = p - self.sph_center_m[None]
-        norm = np.linalg.norm(rels, axis=2)
+        norm = _norm3(rels)
         sdist = norm - self.sph_radius_m[None]
         sclose = (
             self.sph_center_m[None]
@@ -223,3 +238,8 @@ class ObstacleSet:
             if c0 <= c1 and r0 <= r1:
                 occ[r0 : r1 + 1, c0 : c1 + 1] = True
         return OccupancyGrid(occupied=occ, origin_m=(x0, y0), cell_m=cell_m)
+
+
+def _norm3(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Euclidean norm over the last axis of a 3D array (cheaper than ``np.linalg.norm``)."""
+    return np.asarray(np.sqrt(np.einsum("ijk,ijk->ij", v, v)), dtype=np.float64)

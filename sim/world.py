@@ -55,9 +55,10 @@ class DroneDynamics:
         """
         dt = 1.0 / self.physics_hz
         err = v_cmd_mps - v_mps
+        err_norm = np.sqrt(np.einsum("ij,ij->i", err, err))[:, None]
+        norm = err_norm / self.tau_s
         acc = err / self.tau_s
-        norm = np.linalg.norm(acc, axis=1, keepdims=True)
-        limit = np.minimum(self.a_max_mps2, np.linalg.norm(err, axis=1, keepdims=True) / dt)
+        limit = np.minimum(self.a_max_mps2, err_norm / dt)
         scale = np.where(norm > limit, limit / np.maximum(norm, 1e-12), 1.0)
         return np.asarray(acc * scale, dtype=np.float64)
 

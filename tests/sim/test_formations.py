@@ -140,3 +140,32 @@ def test_hungarian_assignment_is_optimal(seed: int) -> None:
         float(np.sum((pos - slots[list(p)]) ** 2)) for p in itertools.permutations(range(5))
     )
     assert cost == pytest.approx(brute)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 100_000), st.floats(0.0, 1.0), st.sampled_from([None, *PROTOTYPE_CODES]))
+def test_pruned_search_equals_solving_every_prototype(
+    seed: int, code: float, current: str | None
+) -> None:
+    rng = np.random.default_rng(seed)
+    obstacles = [
+        c + SQUARE * rng.uniform(1.0, 5.0, 2)
+        for c in rng.uniform(-40.0, 40.0, (30, 2))
+        if np.linalg.norm(c) > 10.0
+    ]
+    region = largest_free_region(obstacles, np.zeros(2), (-40.0, -40.0, 40.0, 40.0))
+    kwargs = dict(
+        path_point_m=np.zeros(2),
+        heading_rad=0.4,
+        inner_m=float(rng.uniform(2, 9)),
+        safety_m=1.5,
+        preferred_code=code,
+        current=current,
+        switch_margin_m2=25.0,
+    )
+    pruned = ADJUSTER.best(region, **kwargs)  # type: ignore[arg-type]
+    full = ADJUSTER.best(region, exhaustive=True, **kwargs)  # type: ignore[arg-type]
+    assert (pruned is None) == (full is None)
+    if pruned is not None and full is not None:
+        assert pruned.prototype == full.prototype
+        assert pruned.loss == pytest.approx(full.loss, rel=1e-6, abs=1e-6)

@@ -74,3 +74,20 @@ def test_coverage_route_is_a_boustrophedon() -> None:
     assert goals.shape == (10, 2)
     assert np.all(goals >= 10.0) and np.all(goals <= 90.0)
     assert goals[0, 0] == 10.0 and goals[1, 0] == 90.0 and goals[2, 0] == 90.0
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 100_000), st.integers(1, 40))
+def test_nearest_free_is_the_nearest(seed: int, n_rects: int) -> None:
+    grid = _grid(seed, n_rects)
+    if grid.occupied.all():
+        with pytest.raises(ValueError):
+            grid.nearest_free((0, 0))
+        return
+    rng = np.random.default_rng(seed)
+    cell = (int(rng.integers(0, 60)), int(rng.integers(0, 60)))
+    found = grid.nearest_free(cell)
+    assert not grid.occupied[found]
+    rows, cols = np.nonzero(~grid.occupied)
+    best = np.min((rows - cell[0]) ** 2 + (cols - cell[1]) ** 2)
+    assert (found[0] - cell[0]) ** 2 + (found[1] - cell[1]) ** 2 == best
