@@ -127,6 +127,11 @@ def pack_obstacles(obstacles: Sequence[NDArray[np.float64]]) -> NDArray[np.float
         raise ValueError(f"obstacles must be (k, 2) vertex arrays, got {packed.shape[1:]}")
     if not np.all(np.isfinite(packed)):
         raise ValueError("obstacle vertices must be finite")
+    # already counter-clockwise convex (the usual case) needs no sorting
+    e = np.roll(packed, -1, axis=1) - packed
+    turn = e[..., 0] * np.roll(e[..., 1], -1, axis=1) - e[..., 1] * np.roll(e[..., 0], -1, axis=1)
+    if np.all(turn >= 0.0):
+        return packed
     centroid = packed.mean(axis=1, keepdims=True)
     angle = np.arctan2(packed[..., 1] - centroid[..., 1], packed[..., 0] - centroid[..., 0])
     order = np.argsort(angle, axis=1)
@@ -247,26 +252,33 @@ def inscribed_ellipsoid(
     Cs = 0.5 * (C0 + C0.T) * sigma
     z = np.array([Cs[0, 0], Cs[0, 1], Cs[1, 1], d0[0], d0[1]])
     a1, a2 = A[:, 0], A[:, 1]
-    # ‖C a‖ = ‖J c‖ with c = (C11, C12, C22) and J = [[a1, a2, 0], [0, a1, a2]]
+    # Per plane, q = (w1, w2, r) = L z + (0, 0, b) with (w1, w2) = C a and r = b − aᵀd, and
+    # φ = r² − ‖C a‖² = qᵀ S q with S = diag(−1, −1, 1): ∇φ = 2 Lᵀ S q, ∇²φ = 2 Lᵀ S L.
     zero = np.zeros(m)
-    JtJ = np.stack(
-        [a1 * a1, a1 * a2, zero, a1 * a2, a1 * a1 + a2 * a2, a1 * a2, zero, a1 * a2, a2 * a2],
+    L = np.stack(
+        [
+            np.stack([a1, a2, zero, zero, zero], axis=1),
+            np.stack([zero, a1, a2, zero, zero], axis=1),
+            np.stack([zero, zero, zero, -a1, -a2], axis=1),
+        ],
         axis=1,
-    )
-    AAt = np.stack([a1 * a1, a1 * a2, a1 * a2, a2 * a2], axis=1)
+    )  # (m, 3, 5)
+    L_flat = L.reshape(3 * m, 5)
+    S = np.array([-1.0, -1.0, 1.0])
+    q0 = np.zeros((m, 3))
+    q0[:, 2] = b
+    hess_phi = (2.0 * np.einsum("mjk,j,mjl->mkl", L, S, L)).reshape(m, 25)
+    LS2 = 2.0 * L * S[None, :, None]  # (m, 3, 5): ∇φ = einsum(LS2, q)
     hess_det = np.array([[0.0, 0.0, 1.0], [0.0, -2.0, 0.0], [1.0, 0.0, 0.0]])
-    grad_phi = np.empty((m, 5))
     nu = 2.0 * m + 2.0
 
     def objective(zz: NDArray[np.float64], tt: float) -> float:
         dt_ = zz[0] * zz[2] - zz[1] * zz[1]
-        rr = b - a1 * zz[3] - a2 * zz[4]
-        ww1 = zz[0] * a1 + zz[1] * a2
-        ww2 = zz[1] * a1 + zz[2] * a2
-        ph = rr * rr - ww1 * ww1 - ww2 * ww2
-        if zz[0] <= 0.0 or dt_ <= 0.0 or np.any(ph <= 0.0) or np.any(rr <= 0.0):
+        qq = (L_flat @ zz).reshape(m, 3) + q0
+        ph = qq[:, 2] * qq[:, 2] - qq[:, 0] * qq[:, 0] - qq[:, 1] * qq[:, 1]
+        if zz[0] <= 0.0 or dt_ <= 0.0 or ph.min() <= 0.0 or qq[:, 2].min() <= 0.0:
             return np.inf
-        return float(-tt * np.log(dt_) - np.sum(np.log(ph)))
+        return float(-tt * np.log(dt_) - np.log(ph).sum())
 
     # a warm start (the previous IRIS ellipsoid, nearly touching) begins near the end
     # of the central path; a cold one (a small ball) at its start
@@ -276,24 +288,14 @@ def inscribed_ellipsoid(
         while newton < max_newton:
             newton += 1
             c1, c2, c3 = z[0], z[1], z[2]
-            w1 = c1 * a1 + c2 * a2
-            w2 = c2 * a1 + c3 * a2
-            r = b - a1 * z[3] - a2 * z[4]
-            phi = r * r - w1 * w1 - w2 * w2
-            inv = 1.0 / phi
-            grad_phi[:, 0] = -2.0 * a1 * w1
-            grad_phi[:, 1] = -2.0 * (a2 * w1 + a1 * w2)
-            grad_phi[:, 2] = -2.0 * a2 * w2
-            grad_phi[:, 3] = -2.0 * r * a1
-            grad_phi[:, 4] = -2.0 * r * a2
-            u = grad_phi * inv[:, None]
+            q = (L_flat @ z).reshape(m, 3) + q0
+            inv = 1.0 / (q[:, 2] * q[:, 2] - q[:, 0] * q[:, 0] - q[:, 1] * q[:, 1])
+            u = np.einsum("mjk,mj->mk", LS2, q) * inv[:, None]  # ∇φ / φ
             det = c1 * c3 - c2 * c2
             grad_det = np.array([c3, -2.0 * c2, c1])
             grad = -u.sum(axis=0)
             grad[:3] -= (t / det) * grad_det
-            H = u.T @ u
-            H[:3, :3] += 2.0 * (inv @ JtJ).reshape(3, 3)
-            H[3:, 3:] -= 2.0 * (inv @ AAt).reshape(2, 2)
+            H = u.T @ u - (inv @ hess_phi).reshape(5, 5)
             H[:3, :3] += t * (np.outer(grad_det, grad_det) / (det * det) - hess_det / det)
             try:
                 step = np.linalg.solve(H, -grad)
