@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sim.behaviour import Behaviour
+from sim.flocking import FlockingParams, shill_range_m
 from sim.formations import PROTOTYPE_CODES, FormationAdjuster, prototype_offsets
 from sim.occupancy import ObstacleSet
+from sim.protocols import PreferenceEstimate
 from sim.regions import ConvexRegion, bounds_region, largest_free_region
 
 SWITCH_MARGIN_M2 = 25.0
@@ -85,6 +88,23 @@ class Adjustment:
     heading_rad: float
     loss: float | None
 
+    def slots_xy(
+        self,
+        carrot_m: NDArray[np.float64],
+        heading_rad: float,
+        trail: Callable[[float, int], NDArray[np.float64]],
+    ) -> NDArray[np.float64]:
+        """World slots ``(n, 2)`` with the formation centred on the carrot and turned to
+        ``heading_rad``; for the fallback, single file along ``trail(spacing, n)`` (the
+        route just flown, which A* kept free at the safety distance)."""
+        if self.loss is None:
+            return trail(self.behaviour.inner_m, len(self.slot_offsets_m))
+        turn = heading_rad - self.heading_rad
+        c, s = math.cos(turn), math.sin(turn)
+        rot = np.array([[c, -s], [s, c]])
+        center = carrot_m[:2] + self.center_offset_m @ rot.T
+        return np.asarray(center + self.slot_offsets_m @ rot.T, dtype=np.float64)
+
 
 def adjust(
     adjuster: FormationAdjuster,
@@ -148,3 +168,38 @@ def adjust(
         heading_rad=heading_rad,
         loss=placed.loss,
     )
+
+
+def obstacle_windows(
+    obstacles: ObstacleSet,
+    carrot_m: NDArray[np.float64],
+    positions_m: NDArray[np.float64],
+    target: Behaviour,
+    *,
+    half_m: float,
+    period_s: float,
+    params: FlockingParams,
+) -> tuple[ObstacleSet, ObstacleSet]:
+    """Obstacles for this decision: those around the IRIS window and features, and those the
+    control loop must watch until the next decision (within shill range of anywhere the
+    swarm can get: its formation extent plus two periods of flight)."""
+    n = len(positions_m)
+    local = obstacles.local(carrot_m, half_m * 1.5 + target.speed_mps * 2.0 + 40.0)
+    extent = float(np.max(np.linalg.norm(positions_m[:, :2] - carrot_m[:2], axis=1)))
+    reach = (
+        max(extent, 0.6 * n * target.inner_m)
+        + target.speed_mps * period_s * 2.0
+        + target.safety_m
+        + shill_range_m(params, target.speed_mps)
+        + 5.0
+    )
+    return local, obstacles.local(carrot_m, reach)
+
+
+def check_estimate(estimate: PreferenceEstimate) -> None:
+    """ValueError unless the variances of ``estimate`` are finite ``(5,)`` arrays (the mean
+    is a :class:`Behaviour`, finite by construction)."""
+    for name in ("var_f", "var_norm"):
+        arr = np.asarray(getattr(estimate, name), dtype=np.float64)
+        if arr.shape != (5,) or not np.all(np.isfinite(arr)):
+            raise ValueError(f"preference estimate {name} must be a finite (5,) array, got {arr}")

@@ -22,9 +22,16 @@ from numpy.typing import NDArray
 
 from sim.behaviour import CONSERVATIVE, DEFAULT, Behaviour
 from sim.coverage import CoverageTracker
-from sim.decision import Adjustment, adjust, local_region, window_half_m
+from sim.decision import (
+    Adjustment,
+    adjust,
+    check_estimate,
+    local_region,
+    obstacle_windows,
+    window_half_m,
+)
 from sim.features import compute_features
-from sim.flocking import FlockingParams, flocking_velocity, shill_range_m
+from sim.flocking import FlockingParams, flocking_velocity
 from sim.formations import FormationAdjuster, assign_slots
 from sim.navigator import Navigator
 from sim.occupancy import ObstacleSet
@@ -205,7 +212,7 @@ class Mission:
                 region_area_m2=area,
             )
             estimate = self._preference.predict(x)
-            _check_estimate(estimate)
+            check_estimate(estimate)
             scene = self._site.scene_at(pos.mean(axis=0)[:2])
             query = GuidanceQuery(
                 decision_index=self._decisions,
@@ -249,18 +256,15 @@ class Mission:
         z = water + target.height_m
         carrot = self._nav.carrot_m
         half = window_half_m(n, target)
-        self._local = self._obstacles.local(carrot, half * 1.5 + target.speed_mps * 2 + 40.0)
-        # obstacles the control loop looks at until the next decision: within shill range
-        # of anywhere the swarm can get (formation extent plus two periods of flight)
-        extent = float(np.max(np.linalg.norm(self._positions[:, :2] - carrot, axis=1)))
-        reach = (
-            max(extent, 0.6 * n * target.inner_m)
-            + target.speed_mps * self.config.decision_period_s * 2.0
-            + target.safety_m
-            + shill_range_m(self._params, target.speed_mps)
-            + 5.0
+        self._local, self._near = obstacle_windows(
+            self._obstacles,
+            carrot,
+            self._positions,
+            target,
+            half_m=half,
+            period_s=self.config.decision_period_s,
+            params=self._params,
         )
-        self._near = self._obstacles.local(carrot, reach)
         region = local_region(
             self._local,
             carrot,
@@ -307,42 +311,21 @@ class Mission:
         return record
 
     def _ensure_path(self, target: Behaviour) -> Behaviour:
-        """Replan the leg in the band of the target height; climb while it is blocked.
-
-        The swarm changes height before it travels (see :meth:`_control`), so the
-        leg only has to be free at the target height.
-        """
-        water = self._site.water_level_m
-        height = target.height_m
-        while True:
-            z = water + height
-            if self._nav.replan(z - target.safety_m, z + target.safety_m, target.safety_m):
-                break
-            if height >= MAX_HEIGHT_M:
-                log.warning("no path to goal %d even at %.0f m", self._nav.goal_index, height)
-                break
-            height = min(height + 10.0, MAX_HEIGHT_M)
-        if height != target.height_m:
-            log.debug("no path at %.0f m; climbing to %.0f m", target.height_m, height)
-            target = Behaviour(
-                target.inner_m, height, target.speed_mps, target.safety_m, target.formation
-            )
-        return target
+        """Replan the leg at the target height, climbing while it is blocked (the swarm
+        changes height before it travels, see :meth:`_control`)."""
+        height = self._nav.ensure_leg(target.height_m, target.safety_m, max_height_m=MAX_HEIGHT_M)
+        if height == target.height_m:
+            return target
+        log.debug("no path at %.0f m; climbing to %.0f m", target.height_m, height)
+        return Behaviour(
+            target.inner_m, height, target.speed_mps, target.safety_m, target.formation
+        )
 
     def _update_slots(self, *, reassign: bool) -> None:
         adj = self._adjustment
         if adj is None:
             return
-        if adj.loss is None:
-            # no prototype fits: single file along the route just flown, which A* kept
-            # free at the safety distance
-            slots_xy = self._nav.trail(adj.behaviour.inner_m, len(adj.slot_offsets_m))
-        else:
-            turn = self._heading - adj.heading_rad
-            c, s = math.cos(turn), math.sin(turn)
-            rot = np.array([[c, -s], [s, c]])
-            center = self._nav.carrot_m + adj.center_offset_m @ rot.T
-            slots_xy = center + adj.slot_offsets_m @ rot.T
+        slots_xy = adj.slots_xy(self._nav.carrot_m, self._heading, self._nav.trail)
         if reassign:
             self._perm = assign_slots(self._positions, slots_xy)
         z = self._site.water_level_m + self._behaviour.height_m
@@ -423,10 +406,3 @@ class Mission:
         tb: TracebackType | None,
     ) -> None:
         self.close()
-
-
-def _check_estimate(estimate: PreferenceEstimate) -> None:
-    for name in ("var_f", "var_norm"):
-        arr = np.asarray(getattr(estimate, name), dtype=np.float64)
-        if arr.shape != (5,) or not np.all(np.isfinite(arr)):
-            raise ValueError(f"preference estimate {name} must be a finite (5,) array, got {arr}")

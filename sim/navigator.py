@@ -172,6 +172,18 @@ class Navigator:
                 out[k] = pts[-1] + back * (a - cum[-1])
         return out
 
+    def ensure_leg(self, height_m: float, safety_m: float, *, max_height_m: float) -> float:
+        """Plan the current leg in the band ``height ± safety`` above the water, raising the
+        height by 10 m while the goal is unreachable; returns the height used."""
+        while True:
+            z = self.water_level_m + height_m
+            if self.replan(z - safety_m, z + safety_m, safety_m):
+                return height_m
+            if height_m >= max_height_m:
+                log.warning("no path to goal %d even at %.0f m", self.goal_index, height_m)
+                return height_m
+            height_m = min(height_m + 10.0, max_height_m)
+
     def advance(self, distance_m: float) -> None:
         """Move the carrot ``distance_m`` along the route, starting new legs at goals."""
         before = self.carrot_m
