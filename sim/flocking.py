@@ -31,24 +31,28 @@ class FlockingParams:
     ≈ v_flock, shill slope ≈ 3.5 1/s, shill acceleration ≈ 3 m/s²); the distance
     scales they optimised (r0_rep, r0_shill) are replaced by the preferences
     ``inner`` and ``safety`` of H. Their repulsion slope (≈ 0.13 1/s) is raised
-    because five drones here hold slots a few metres apart rather than tens.
+    because five drones here must hold ``inner`` while their slots move.
 
     Attributes:
-        p_rep_per_s: repulsion slope below ``inner``.
-        p_fmt_per_s: slot attraction slope; ``v_fmt_max_mps`` caps it.
+        p_rep_per_s: repulsion slope below ``r0_rep_factor × inner`` (starting a little
+            outside the slot spacing, so neighbours resist closing in before ``inner``).
+        p_fmt_per_s: slot attraction slope; ``v_fmt_max_mps`` and ``h_speed`` cap it.
         p_att_per_s: long-range attraction slope beyond ``att_factor × inner``
             plus the formation's radius.
         c_frict: velocity alignment gain.
         v_frict_mps: velocity difference always tolerated.
         p_frict_per_s, a_frict_mps2: braking curve of the alignment term.
         r0_frict_factor: alignment starts at this multiple of ``inner``.
-        v_shill_mps: speed of the shill agents, pointing out of the obstacle.
+        v_shill_mps: least speed of the shill agents, pointing out of the obstacle; they
+            move at ``shill_speed_factor × h_speed`` when that is more, so that the slot
+            and path terms (at most ``h_speed``) cannot push a drone into an obstacle.
         p_shill_per_s, a_shill_mps2: braking curve toward shill agents.
         shill_range_m: obstacles beyond ``safety + shill_range_m`` are ignored.
         p_hei_per_s: height slope; ``v_hei_max_mps`` caps the vertical term.
     """
 
-    p_rep_per_s: float = 1.2
+    p_rep_per_s: float = 3.0
+    r0_rep_factor: float = 1.05
     p_fmt_per_s: float = 0.8
     v_fmt_max_mps: float = 8.0
     p_att_per_s: float = 0.08
@@ -59,6 +63,7 @@ class FlockingParams:
     a_frict_mps2: float = 4.16
     r0_frict_factor: float = 1.0
     v_shill_mps: float = 6.0
+    shill_speed_factor: float = 1.5
     p_shill_per_s: float = 3.55
     a_shill_mps2: float = 3.02
     shill_range_m: float = 25.0
@@ -128,13 +133,13 @@ def flocking_velocity(
     err = slots_m - positions_m
     err[:, 2] = 0.0
     v_fmt = params.p_fmt_per_s * err
-    v_fmt = cap_speed(v_fmt, params.v_fmt_max_mps)
+    v_fmt = cap_speed(v_fmt, min(params.v_fmt_max_mps, speed))
     rel = positions_m[:, None, :] - positions_m[None, :, :]  # i minus j
     dist = _norm3(rel)
     np.fill_diagonal(dist, np.inf)
     unit = rel / np.maximum(dist, 1e-9)[..., None]
     # short-range linear repulsion
-    r0_rep = behaviour.inner_m
+    r0_rep = params.r0_rep_factor * behaviour.inner_m
     push = np.where(dist < r0_rep, params.p_rep_per_s * (r0_rep - dist), 0.0)
     v_rep = np.sum(push[..., None] * unit, axis=1)
     # long-range attraction toward teammates beyond the formation's natural extent
@@ -158,7 +163,9 @@ def flocking_velocity(
     if obstacle_dist_m.size:
         away = positions_m[:, None, :] - obstacle_point_m
         away_norm = np.maximum(_norm3(away), 1e-9)
-        shill_v = params.v_shill_mps * away / away_norm[..., None]
+        # shill agents move out of the obstacle faster than slots can pull a drone in
+        v_shill = max(params.v_shill_mps, params.shill_speed_factor * speed)
+        shill_v = v_shill * away / away_norm[..., None]
         rel_v = velocities_mps[:, None, :] - shill_v
         rel_norm = _norm3(rel_v)
         allowed_s = braking_curve(

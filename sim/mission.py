@@ -362,7 +362,7 @@ class Mission:
         slot_err = np.abs(self._slots - pos)
         settled = (
             self._time_s - self._last_change_s >= cfg.settle_s
-            and float(np.hypot(slot_err[:, 0], slot_err[:, 1]).max()) <= 0.25 * b.inner_m + 0.5
+            and float(np.hypot(slot_err[:, 0], slot_err[:, 1]).max()) <= 0.1 * b.inner_m + 0.5
         )
         self._monitor.update(pos, vel, clearance, b, self._contacts, dt=dt, settled=settled)
         v_cmd = flocking_velocity(

@@ -153,24 +153,27 @@ class Navigator:
         return True
 
     def trail(self, spacing_m: float, n: int) -> NDArray[np.float64]:
-        """``(n, 2)`` points along the route flown, ``spacing_m`` apart, the first at the
-        carrot (straight back along the heading where the trail is shorter)."""
+        """``(n, 2)`` points ``spacing_m`` apart along the route flown, the first at the
+        carrot; where the trail is too short the rest continue along the leg ahead (both
+        were planned free at the safety distance)."""
         keep = int(n * spacing_m / TRAIL_STEP_M) + 3
         pts = np.array(self._trail[-keep:][::-1]) if self._trail else np.zeros((0, 2))
         pts = np.vstack([self.carrot_m[None], pts])
         cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-        want = np.arange(n) * spacing_m
-        out = np.empty((n, 2))
-        back = -self.tangent()
-        for k, a in enumerate(want):
-            if a <= cum[-1] and len(pts) > 1:
-                i = min(int(np.searchsorted(cum, a, side="right")) - 1, len(pts) - 2)
-                seg = cum[i + 1] - cum[i]
-                t = 0.0 if seg < 1e-12 else (a - cum[i]) / seg
-                out[k] = pts[i] + t * (pts[i + 1] - pts[i])
-            else:
-                out[k] = pts[-1] + back * (a - cum[-1])
-        return out
+        out: list[NDArray[np.float64]] = []
+        for k in range(n):
+            a = k * spacing_m
+            if a > cum[-1] or len(pts) < 2:
+                break
+            i = min(int(np.searchsorted(cum, a, side="right")) - 1, len(pts) - 2)
+            seg = cum[i + 1] - cum[i]
+            t = 0.0 if seg < 1e-12 else (a - cum[i]) / seg
+            out.append(pts[i] + t * (pts[i + 1] - pts[i]))
+        if not out:
+            out.append(self.carrot_m)
+        for k in range(1, n - len(out) + 1):
+            out.append(self._point_at(self.arc_m + k * spacing_m))
+        return np.array(out)
 
     def ensure_leg(self, height_m: float, safety_m: float, *, max_height_m: float) -> float:
         """Plan the current leg in the band ``height ± safety`` above the water, raising the

@@ -28,7 +28,7 @@ class MissionConfig:
         size_m: side of the site.
         lane_spacing_m: distance between the lanes of the coverage route.
         settle_s: time after a behaviour change before the formation can count as settled
-            (it also needs every drone within a quarter of ``inner`` of its slot).
+            (it also needs every drone within ``0.1 inner + 0.5 m`` of its slot).
     """
 
     seed: int = 0
