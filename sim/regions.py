@@ -192,31 +192,34 @@ def separating_planes(
     best = np.argmin(dist2, axis=1)
     n = len(packed)
     y_star = near[np.arange(n), best]  # (n, 2)
-    order = np.argsort(dist2[np.arange(n), best])
-    flat = packed.reshape(-1, 2)
-    alive = np.ones(n, dtype=bool)
-    A_rows: list[NDArray[np.float64]] = []
-    b_rows: list[float] = []
+    r2 = dist2[np.arange(n), best]
+    if np.any(r2 < 1e-24):
+        raise ValueError("the seed touches an obstacle")
+    order = np.argsort(r2).tolist()
+    # exclusion tests in ellipsoid coordinates: y is beyond the plane through y* with
+    # normal y* when y·y* ≥ |y*|²
+    y_flat = y.reshape(-1, 2)
     k = packed.shape[1]
+    alive = np.ones(n, dtype=bool)
+    chosen: list[int] = []
     for i in order:
         if not alive[i]:
             continue
-        a = Cinv.T @ y_star[i]
-        norm = float(np.linalg.norm(a))
-        if norm < 1e-15:
-            raise ValueError("the seed touches an obstacle")
-        a = a / norm
-        bi = float(a @ d + (y_star[i] @ y_star[i]) / norm)
-        A_rows.append(a)
-        b_rows.append(bi)
-        beyond = (flat @ a >= bi - 1e-9).reshape(n, k).all(axis=1)
+        chosen.append(i)
+        ys = y_star[i]
+        beyond = (y_flat @ ys >= r2[i] * (1.0 - 1e-12)).reshape(n, k).all(axis=1)
         alive &= ~beyond
         alive[i] = False
         if not alive.any():
             break
+    ys = y_star[chosen]
+    a_raw = ys @ Cinv  # rows Cinv.T @ y*
+    norm = np.linalg.norm(a_raw, axis=1)
+    A_rows = a_raw / norm[:, None]
+    b_rows = A_rows @ d + r2[chosen] / norm
     Ab, bb = bounds_halfspaces(bounds)
-    A = np.vstack([np.array(A_rows).reshape(-1, 2), Ab])
-    b = np.concatenate([np.array(b_rows), bb])
+    A = np.vstack([A_rows.reshape(-1, 2), Ab])
+    b = np.concatenate([b_rows, bb])
     return A, b
 
 
