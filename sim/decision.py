@@ -10,7 +10,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim.behaviour import Behaviour
-from sim.flocking import FlockingParams, shill_range_m
 from sim.formations import PROTOTYPE_CODES, FormationAdjuster, prototype_offsets
 from sim.occupancy import ObstacleSet
 from sim.protocols import PreferenceEstimate
@@ -170,30 +169,11 @@ def adjust(
     )
 
 
-def obstacle_windows(
-    obstacles: ObstacleSet,
-    carrot_m: NDArray[np.float64],
-    positions_m: NDArray[np.float64],
-    target: Behaviour,
-    *,
-    half_m: float,
-    period_s: float,
-    params: FlockingParams,
-) -> tuple[ObstacleSet, ObstacleSet]:
-    """Obstacles for this decision: those around the IRIS window and features, and those the
-    control loop must watch until the next decision (within shill range of anywhere the
-    swarm can get: its formation extent plus two periods of flight)."""
-    n = len(positions_m)
-    local = obstacles.local(carrot_m, half_m * 1.5 + target.speed_mps * 2.0 + 40.0)
-    extent = float(np.max(np.linalg.norm(positions_m[:, :2] - carrot_m[:2], axis=1)))
-    reach = (
-        max(extent, 0.6 * n * target.inner_m)
-        + target.speed_mps * period_s * 2.0
-        + target.safety_m
-        + shill_range_m(params, target.speed_mps)
-        + 5.0
-    )
-    return local, obstacles.local(carrot_m, reach)
+def obstacle_window(
+    obstacles: ObstacleSet, carrot_m: NDArray[np.float64], target: Behaviour, *, half_m: float
+) -> ObstacleSet:
+    """Obstacles around the IRIS window and the feature scan of this decision."""
+    return obstacles.local(carrot_m, half_m * 1.5 + target.speed_mps * 2.0 + 40.0)
 
 
 def check_estimate(estimate: PreferenceEstimate) -> None:

@@ -27,15 +27,16 @@ from sim.decision import (
     adjust,
     check_estimate,
     local_region,
-    obstacle_windows,
+    obstacle_window,
     window_half_m,
 )
 from sim.features import compute_features
-from sim.flocking import FlockingParams, flocking_velocity
+from sim.flocking import FlockingParams, flocking_velocity, shill_range_m
 from sim.formations import FormationAdjuster, assign_slots
 from sim.navigator import Navigator
 from sim.occupancy import ObstacleSet
 from sim.protocols import Guidance, GuidanceQuery, PreferenceEstimate, PreferenceSource
+from sim.proximity import ProximityIndex
 from sim.records import DecisionRecord, MissionConfig, MissionMetrics, SwarmSnapshot
 from sim.regions import ConvexRegion
 from sim.site import Site, generate_site
@@ -47,6 +48,7 @@ log = logging.getLogger(__name__)
 MAX_TURN_RATE_RAD_S = math.radians(40.0)
 MAX_HEIGHT_M = 80.0
 CARROT_FRACTION = 0.85
+CANDIDATE_STEPS = 10
 """The formation centre travels at this share of the speed cap, so drones behind their
 slots can catch up without exceeding the cap."""
 
@@ -92,7 +94,8 @@ class Mission:
         self._perm = np.arange(n)
         self._heading = math.atan2(*self._nav.tangent()[::-1])
         self._local = self._obstacles.local(start, 200.0)
-        self._near = self._local
+        self._prox = ProximityIndex(self._obstacles)
+        self._candidates = self._prox.candidates(positions, 0.0)
         self._contacts: set[tuple[int, int]] = set()
         self._time_s = 0.0
         self._steps = 0
@@ -256,15 +259,7 @@ class Mission:
         z = water + target.height_m
         carrot = self._nav.carrot_m
         half = window_half_m(n, target)
-        self._local, self._near = obstacle_windows(
-            self._obstacles,
-            carrot,
-            self._positions,
-            target,
-            half_m=half,
-            period_s=self.config.decision_period_s,
-            params=self._params,
-        )
+        self._local = obstacle_window(self._obstacles, carrot, target, half_m=half)
         region = local_region(
             self._local,
             carrot,
@@ -355,7 +350,13 @@ class Mission:
             if moving and not self._nav.done
             else np.zeros(3)
         )
-        dist, close = self._near.closest_points(pos)
+        # obstacles within shill range: candidates refreshed every CANDIDATE_STEPS steps
+        # with a margin for the flight in between, exact closest points every step
+        radius = b.safety_m + shill_range_m(self._params, b.speed_mps) + 1.0
+        if self._steps % CANDIDATE_STEPS == 0:
+            margin = b.speed_mps * CANDIDATE_STEPS * dt + 2.0
+            self._candidates = self._prox.candidates(pos, radius + margin)
+        dist, close = self._prox.closest_points(pos, radius, self._candidates)
         # the state read at the end of the previous step is accounted here, once
         clearance = dist.min(axis=1) if dist.shape[1] else np.full(len(pos), np.inf)
         # settled: the behaviour has held for settle_s and every drone is near its slot

@@ -1,0 +1,134 @@
+"""Nearest obstacle surfaces for many drones at once, through a k-d tree of footprints.
+
+The control loop needs, every step, the closest point of every obstacle within a
+few tens of metres of each drone (shill agents, clearance). Testing every drone
+against every obstacle of a wide window costs ``n × m``; here a k-d tree over the
+obstacle centres (world xy) gives each drone its candidates, and the exact 3D
+closest points are computed only for those.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from sim.occupancy import ObstacleSet
+
+_BOX, _CYL, _SPH = 0, 1, 2
+
+
+class ProximityIndex:
+    """All obstacles of a site, indexed for radius queries (immutable after construction)."""
+
+    def __init__(self, obstacles: ObstacleSet) -> None:
+        o = obstacles
+        self.center_m = np.vstack([o.box_center_m, o.cyl_center_m, o.sph_center_m])
+        self.kind = np.concatenate(
+            [
+                np.full(len(o.box_half_m), _BOX),
+                np.full(len(o.cyl_radius_m), _CYL),
+                np.full(len(o.sph_radius_m), _SPH),
+            ]
+        )
+        # box half extents; cylinders (r, r, half height); spheres (r, r, r)
+        self.half_m = np.vstack(
+            [
+                o.box_half_m,
+                np.column_stack([o.cyl_radius_m, o.cyl_radius_m, o.cyl_half_height_m]),
+                np.repeat(o.sph_radius_m[:, None], 3, axis=1),
+            ]
+        ).reshape(-1, 3)
+        reach = np.hypot(self.half_m[:, 0], self.half_m[:, 1])
+        self._max_reach_m = float(reach.max()) if len(reach) else 0.0
+        self._tree = cKDTree(self.center_m[:, :2]) if len(self.center_m) else None
+
+    @property
+    def count(self) -> int:
+        return len(self.kind)
+
+    def candidates(
+        self, points_m: NDArray[np.float64], radius_m: float
+    ) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+        """Obstacles whose footprint comes within ``radius_m`` (horizontally) of each point.
+
+        Returns ``idx (n, K)`` obstacle indices and ``valid (n, K)`` (False in padding);
+        a superset of the obstacles within ``radius_m`` in 3D, to be reused for a few
+        control steps with a radius that covers the motion in between.
+        """
+        p = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+        n = len(p)
+        if self._tree is None or n == 0:
+            return np.zeros((n, 0), dtype=np.int64), np.zeros((n, 0), dtype=bool)
+        lists = self._tree.query_ball_point(p[:, :2], radius_m + self._max_reach_m)
+        rows: list[NDArray[np.int64]] = []
+        for i, ix in enumerate(lists):
+            ix_arr = np.asarray(ix, dtype=np.int64)
+            if len(ix_arr):
+                # exact footprint test: box rectangle / circle distance in xy
+                rel = np.abs(p[i, :2] - self.center_m[ix_arr, :2])
+                h = self.half_m[ix_arr, :2]
+                box = np.hypot(*np.maximum(rel - h, 0.0).T)
+                disc = np.hypot(rel[:, 0], rel[:, 1]) - h[:, 0]
+                foot = np.where(self.kind[ix_arr] == _BOX, box, disc)
+                ix_arr = ix_arr[foot <= radius_m]
+            rows.append(ix_arr)
+        width = max((len(r) for r in rows), default=0)
+        idx = np.zeros((n, width), dtype=np.int64)
+        valid = np.zeros((n, width), dtype=bool)
+        for i, r in enumerate(rows):
+            idx[i, : len(r)] = r
+            valid[i, : len(r)] = True
+        return idx, valid
+
+    def closest_points(
+        self,
+        points_m: NDArray[np.float64],
+        radius_m: float,
+        candidates: tuple[NDArray[np.int64], NDArray[np.bool_]] | None = None,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Obstacles within ``radius_m`` (3D surface distance) of each point.
+
+        Args:
+            points_m: ``(n, 3)`` query points, world frame.
+            radius_m: search radius, metres.
+            candidates: from :meth:`candidates` (computed here when ``None``).
+
+        Returns:
+            ``dist_m (n, K)`` signed surface distances (``inf`` in padding and beyond
+            the radius) and ``closest_m (n, K, 3)`` closest surface points (the query
+            point itself in padding).
+        """
+        p = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+        n = len(p)
+        idx, valid = candidates if candidates is not None else self.candidates(p, radius_m)
+        if idx.shape[1] == 0:
+            return np.full((n, 0), np.inf), np.zeros((n, 0, 3))
+        c, h, kind = self.center_m[idx], self.half_m[idx], self.kind[idx]
+        rel = p[:, None, :] - c
+        # boxes
+        q = np.abs(rel) - h
+        box_d = np.sqrt(np.einsum("ijk,ijk->ij", np.maximum(q, 0.0), np.maximum(q, 0.0)))
+        box_d += np.minimum(q.max(axis=2), 0.0)
+        box_c = c + np.clip(rel, -h, h)
+        # vertical cylinders
+        rho = np.hypot(rel[..., 0], rel[..., 1])
+        dr, dz = rho - h[..., 0], np.abs(rel[..., 2]) - h[..., 2]
+        cyl_d = np.hypot(np.maximum(dr, 0.0), np.maximum(dz, 0.0)) + np.minimum(
+            np.maximum(dr, dz), 0.0
+        )
+        scale = np.minimum(1.0, h[..., 0] / np.maximum(rho, 1e-9))
+        cyl_c = np.empty_like(rel)
+        cyl_c[..., :2] = c[..., :2] + rel[..., :2] * scale[..., None]
+        cyl_c[..., 2] = c[..., 2] + np.clip(rel[..., 2], -h[..., 2], h[..., 2])
+        # spheres
+        norm = np.sqrt(np.einsum("ijk,ijk->ij", rel, rel))
+        sph_d = norm - h[..., 0]
+        sph_c = c + rel * (h[..., 0] / np.maximum(norm, 1e-9))[..., None]
+        dist = np.where(kind == _BOX, box_d, np.where(kind == _CYL, cyl_d, sph_d))
+        sel = kind[..., None]
+        close = np.where(sel == _BOX, box_c, np.where(sel == _CYL, cyl_c, sph_c))
+        keep = valid & (dist <= radius_m)
+        dist = np.where(keep, dist, np.inf)
+        close = np.where(keep[..., None], close, p[:, None, :])
+        return dist, close
