@@ -21,7 +21,7 @@ def test_radius_query_matches_brute_force(seed: int, radius: float) -> None:
     rng = np.random.default_rng(seed)
     pts = np.column_stack([rng.uniform(0, 400, (8, 2)), rng.uniform(0.0, 50.0, 8)])
     dist, close = INDEX.closest_points(pts, radius)
-    brute, brute_close = OBSTACLES.closest_points(pts)
+    brute, _ = OBSTACLES.closest_points(pts)
     for i in range(len(pts)):
         want = np.sort(brute[i][brute[i] <= radius])
         got = np.sort(dist[i][np.isfinite(dist[i])])
