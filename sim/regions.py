@@ -233,17 +233,24 @@ def inscribed_ellipsoid(
     max_newton: int = 60,
     t_factor: float = 10.0,
     warm_gap: float = 0.05,
+    cold_gap: float = 1.0,
+    final_tol: float = 1e-3,
+    line_search: int = 3,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """IRIS step 2: maximum-area ellipse ``{C u + d}`` inside ``{x : A x ≤ b}``.
 
     Path-following barrier method on ``z = (C11, C12, C22, d1, d2)``: minimise
     ``t (−log det C) − Σ log((b_i − a_iᵀ d)² − ‖C a_i‖²)``, i.e. the self-concordant
-    second-order-cone barrier of ``‖C a_i‖ ≤ b_i − a_iᵀ d``, by damped Newton steps
-    (step ``1 / (1 + λ)`` with Newton decrement ``λ``, which keeps the iterate
-    feasible without a line search), raising ``t`` until the duality gap
-    ``ν / t`` (``ν = 2m + 2``) is below ``gap_tol`` in log det, so the area is
-    within about ``gap_tol`` relative of the optimum. The start ``(C0, d0)`` is
-    rescaled to 90 % of its largest feasible copy; ``d0`` must be inside.
+    second-order-cone barrier of ``‖C a_i‖ ≤ b_i − a_iᵀ d``, by Newton steps with
+    analytic gradient and Hessian. A step is the longest of ``line_search`` lengths
+    (1, 0.3, 0.09, …) that passes an Armijo test, else the damped step
+    ``1 / (1 + λ)`` (``λ`` the Newton decrement) that self-concordance guarantees to
+    stay feasible and decrease. Between stages ``t`` grows by ``t_factor`` with a
+    predictor step along the central path, until the duality gap ``ν / t``
+    (``ν = 2m + 2``) is below ``gap_tol`` in log det, so the area is within about
+    ``gap_tol`` relative of the optimum. The start ``(C0, d0)`` is rescaled to 90 % of
+    its largest feasible copy; a warm start (scale < 2, the previous IRIS ellipse)
+    begins at gap ``warm_gap``, a cold one at ``cold_gap``. ``d0`` must be inside.
     """
     m = len(b)
     A = np.ascontiguousarray(A, dtype=np.float64)
@@ -285,7 +292,7 @@ def inscribed_ellipsoid(
 
     # a warm start (the previous IRIS ellipsoid, nearly touching) begins near the end
     # of the central path; a cold one (a small ball) at its start
-    t = nu / (warm_gap if sigma < 2.0 else 1.0)
+    t = nu / (warm_gap if sigma < 2.0 else cold_gap)
     newton = 0
     while newton < max_newton:
         while newton < max_newton:
@@ -311,13 +318,20 @@ def inscribed_ellipsoid(
             if lam <= 0.25:
                 z = z + step
             else:
-                # a full step when it stays feasible and decreases enough, else the
-                # damped step 1 / (1 + λ) that self-concordance guarantees
-                full = z + step
-                f_full = objective(full, t)
-                z = full if f_full <= objective(z, t) - 0.25 * lam2 else z + step / (1.0 + lam)
+                # the longest of a few step lengths that stays feasible and decreases
+                # enough (Armijo), else the damped step 1 / (1 + λ) that
+                # self-concordance guarantees
+                f0 = objective(z, t)
+                alpha = 1.0
+                for _ in range(line_search):
+                    if objective(z + alpha * step, t) <= f0 - 0.25 * alpha * lam2:
+                        break
+                    alpha *= 0.3
+                else:
+                    alpha = 1.0 / (1.0 + lam)
+                z = z + alpha * step
             final = nu / t < gap_tol
-            if lam2 < (1e-3 if final else 0.1):
+            if lam2 < (final_tol if final else 0.1):
                 break  # near enough to the central path at this t
         if nu / t < gap_tol:
             break
