@@ -22,7 +22,7 @@ from app.services.runner import PendingQuery
 from app.viewer.overlays import SwarmOverlays
 from sim.behaviour import BEHAVIOUR_NAMES, BEHAVIOUR_RANGES, BEHAVIOUR_UNITS, Behaviour
 from sim.records import SwarmSnapshot
-from sim.site import Site
+from sim.site import Site, SiteBody
 
 logger = logging.getLogger(__name__)
 
@@ -163,46 +163,29 @@ class SessionViewer:
             dimensions=(site.size_m, site.size_m, 0.05),
             position=(half, half, site.water_level_m),
         )
-        box_v, box_f = _unit_box()
-        cyl_v, cyl_f = _unit_cylinder()
         sphere = trimesh.creation.icosphere(subdivisions=1, radius=1.0)
-        sph_v = np.asarray(sphere.vertices, dtype=np.float32)
-        sph_f = np.asarray(sphere.faces, dtype=np.uint32)
+        # Per shape: the unit mesh and each body's scale (per-axis, or uniform).
+        meshes: dict[str, tuple[Any, Any, Callable[[SiteBody], Any]]] = {
+            "box": (*_unit_box(), lambda b: 2.0 * np.asarray(b.half_extents_m)),
+            "cylinder": (*_unit_cylinder(), lambda b: [b.radius_m, b.radius_m, b.height_m]),
+            "sphere": (
+                np.asarray(sphere.vertices, dtype=np.float32),
+                np.asarray(sphere.faces, dtype=np.uint32),
+                lambda b: [b.radius_m] * 3,
+            ),
+        }
         for kind, colour in _COLOURS.items():
-            bodies = [b for b in site.bodies if b.kind == kind]
-            if not bodies:
-                continue
-            boxes = [b for b in bodies if b.shape == "box"]
-            rounds = [b for b in bodies if b.shape == "cylinder"]
-            spheres = [b for b in bodies if b.shape == "sphere"]
-            if boxes:
+            for shape, (vertices, faces, scale) in meshes.items():
+                bodies = [b for b in site.bodies if b.kind == kind and b.shape == shape]
+                if not bodies:
+                    continue
                 scene.add_batched_meshes_simple(
-                    f"/site/{kind}_boxes",
-                    vertices=box_v,
-                    faces=box_f,
-                    batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(boxes), 1)),
-                    batched_positions=np.array([b.center_m for b in boxes]),
-                    batched_scales=np.array([2.0 * np.asarray(b.half_extents_m) for b in boxes]),
-                    batched_colors=colour,
-                )
-            if rounds:
-                scene.add_batched_meshes_simple(
-                    f"/site/{kind}_rounds",
-                    vertices=cyl_v,
-                    faces=cyl_f,
-                    batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(rounds), 1)),
-                    batched_positions=np.array([b.center_m for b in rounds]),
-                    batched_scales=np.array([[b.radius_m, b.radius_m, b.height_m] for b in rounds]),
-                    batched_colors=colour,
-                )
-            if spheres:
-                scene.add_batched_meshes_simple(
-                    f"/site/{kind}_spheres",
-                    vertices=sph_v,
-                    faces=sph_f,
-                    batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(spheres), 1)),
-                    batched_positions=np.array([b.center_m for b in spheres]),
-                    batched_scales=np.array([b.radius_m for b in spheres]),
+                    f"/site/{kind}_{shape}s",
+                    vertices=vertices,
+                    faces=faces,
+                    batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(bodies), 1)),
+                    batched_positions=np.array([b.center_m for b in bodies]),
+                    batched_scales=np.array([scale(b) for b in bodies], dtype=np.float64),
                     batched_colors=colour,
                 )
 

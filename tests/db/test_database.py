@@ -51,6 +51,18 @@ def _open(db: Database, query_id: str = "q1", session_id: str = "s1") -> None:
     )
 
 
+def _answer(db: Database, query_id: str, *, session_id: str = "s1", quality: int = 5) -> None:
+    store.answer_query(
+        db,
+        session_id=session_id,
+        query_id=query_id,
+        ratings={"quality": quality, "progress": 4, "safety": 6},
+        preferred=PREF,
+        source="rest",
+        response_time_s=2.0,
+    )
+
+
 def test_migrate_is_idempotent_and_versioned(tmp_path: Path) -> None:
     db = Database(tmp_path / "x.sqlite")
     assert db.migrate() == 1
@@ -61,26 +73,10 @@ def test_migrate_is_idempotent_and_versioned(tmp_path: Path) -> None:
 
 def test_answer_then_second_answer_conflicts(database: Database) -> None:
     _open(database)
-    store.answer_query(
-        database,
-        session_id="s1",
-        query_id="q1",
-        ratings={"quality": 5, "progress": 4, "safety": 6},
-        preferred=PREF,
-        source="rest",
-        response_time_s=2.0,
-    )
+    _answer(database, "q1", session_id="s1")
     assert store.get_query(database, "q1")["state"] == "answered"
     with pytest.raises(store.QueryConflict, match="answered"):
-        store.answer_query(
-            database,
-            session_id="s1",
-            query_id="q1",
-            ratings={"quality": 5, "progress": 4, "safety": 6},
-            preferred=PREF,
-            source="rest",
-            response_time_s=2.0,
-        )
+        _answer(database, "q1", session_id="s1")
     assert len(database.query("SELECT * FROM feedback")) == 1
 
 
@@ -89,15 +85,7 @@ def test_expired_query_cannot_be_answered(database: Database) -> None:
     assert store.expire_query(database, "s1", "q1")
     assert not store.expire_query(database, "s1", "q1")
     with pytest.raises(store.QueryConflict, match="expired"):
-        store.answer_query(
-            database,
-            session_id="s1",
-            query_id="q1",
-            ratings={"quality": 5, "progress": 4, "safety": 6},
-            preferred=PREF,
-            source="rest",
-            response_time_s=1.0,
-        )
+        _answer(database, "q1", session_id="s1")
 
 
 def test_other_sessions_query_conflicts(database: Database) -> None:
@@ -113,30 +101,14 @@ def test_other_sessions_query_conflicts(database: Database) -> None:
     )
     _open(database, "q2", "s2")
     with pytest.raises(store.QueryConflict, match="not a query of this session"):
-        store.answer_query(
-            database,
-            session_id="s1",
-            query_id="q2",
-            ratings={"quality": 5, "progress": 4, "safety": 6},
-            preferred=PREF,
-            source="rest",
-            response_time_s=1.0,
-        )
+        _answer(database, "q2", session_id="s1")
 
 
 def test_failed_write_leaves_nothing_half_written(database: Database) -> None:
     """A rating outside 1-7 violates the CHECK after the query update: both roll back."""
     _open(database)
     with pytest.raises(Exception, match="CHECK"):
-        store.answer_query(
-            database,
-            session_id="s1",
-            query_id="q1",
-            ratings={"quality": 9, "progress": 4, "safety": 6},
-            preferred=PREF,
-            source="rest",
-            response_time_s=1.0,
-        )
+        _answer(database, "q1", session_id="s1", quality=9)
     assert store.get_query(database, "q1")["state"] == "pending"
     assert database.query("SELECT * FROM feedback") == []
 
@@ -170,15 +142,7 @@ def test_model_versions_count_up(database: Database) -> None:
 @pytest.mark.parametrize("fmt", ["csv", "jsonl"])
 def test_export_has_every_table_and_a_complete_codebook(database: Database, fmt: str) -> None:
     _open(database)
-    store.answer_query(
-        database,
-        session_id="s1",
-        query_id="q1",
-        ratings={"quality": 5, "progress": 4, "safety": 6},
-        preferred=PREF,
-        source="rest",
-        response_time_s=2.0,
-    )
+    _answer(database, "q1", session_id="s1")
     archive = zipfile.ZipFile(io.BytesIO(export_study(database, "st1", fmt)))  # type: ignore[arg-type]
     names = set(archive.namelist())
     assert "codebook.json" in names and f"feedback.{fmt}" in names
