@@ -177,39 +177,58 @@ def bounds_region(seed: NDArray[np.float64], bounds: Bounds) -> ConvexRegion:
 
 
 def separating_planes(
-    packed: NDArray[np.float64], C: NDArray[np.float64], d: NDArray[np.float64], bounds: Bounds
+    packed: NDArray[np.float64],
+    C: NDArray[np.float64],
+    d: NDArray[np.float64],
+    bounds: Bounds,
+    *,
+    edges: NDArray[np.float64] | None = None,
+    batch: int = 8,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """IRIS step 1: unit-normal half-planes ``(A, b)`` excluding every obstacle and the outside
-    of ``bounds``, tangent to scaled copies of the ellipsoid ``(C, d)``."""
+    of ``bounds``, tangent to scaled copies of the ellipsoid ``(C, d)``.
+
+    In ellipsoid coordinates ``y = C⁻¹(x − d)`` the closest point ``y*`` of each obstacle
+    gives the plane ``{y : y·y* = |y*|²}``; obstacles are taken nearest first and
+    every obstacle wholly beyond a chosen plane is dropped. The exclusion tests for
+    the next ``batch`` candidates are one matrix product. ``edges`` (``(n, k, 2)``,
+    next vertex minus vertex) may be passed precomputed.
+    """
+    n, k, _ = packed.shape
     Cinv = np.linalg.inv(C)
-    y = (packed - d) @ Cinv.T  # (n, k, 2) in ellipsoid coordinates
-    p, q = y, np.roll(y, -1, axis=1)
-    e = q - p
+    flat = packed.reshape(-1, 2)
+    y_flat = (flat - d) @ Cinv.T
+    y = y_flat.reshape(n, k, 2)
+    if edges is None:
+        edges = np.roll(packed, -1, axis=1) - packed
+    e = (edges.reshape(-1, 2) @ Cinv.T).reshape(n, k, 2)
     ee = np.einsum("nki,nki->nk", e, e)
-    t = np.clip(-np.einsum("nki,nki->nk", p, e) / np.maximum(ee, 1e-18), 0.0, 1.0)
-    near = p + t[..., None] * e
+    t = np.minimum(np.maximum(-np.einsum("nki,nki->nk", y, e) / np.maximum(ee, 1e-18), 0.0), 1.0)
+    near = y + t[..., None] * e
     dist2 = np.einsum("nki,nki->nk", near, near)
     best = np.argmin(dist2, axis=1)
-    n = len(packed)
-    y_star = near[np.arange(n), best]  # (n, 2)
-    r2 = dist2[np.arange(n), best]
+    rows = np.arange(n)
+    y_star = near[rows, best]  # (n, 2)
+    r2 = dist2[rows, best]
     if np.any(r2 < 1e-24):
         raise ValueError("the seed touches an obstacle")
-    order = np.argsort(r2).tolist()
-    # exclusion tests in ellipsoid coordinates: y is beyond the plane through y* with
-    # normal y* when y·y* ≥ |y*|²
-    y_flat = y.reshape(-1, 2)
-    k = packed.shape[1]
+    order = np.argsort(r2)
     alive = np.ones(n, dtype=bool)
     chosen: list[int] = []
-    for i in order:
-        if not alive[i]:
+    for start in range(0, n, batch):
+        cand = order[start : start + batch]
+        cand = cand[alive[cand]]
+        if len(cand) == 0:
             continue
-        chosen.append(i)
-        ys = y_star[i]
-        beyond = (y_flat @ ys >= r2[i] * (1.0 - 1e-12)).reshape(n, k).all(axis=1)
-        alive &= ~beyond
-        alive[i] = False
+        # beyond[j, c]: every vertex of obstacle j lies beyond the plane of candidate c
+        proj = (y_flat @ y_star[cand].T).reshape(n, k, len(cand)).min(axis=1)
+        beyond = proj >= r2[cand] * (1.0 - 1e-12)
+        for c_pos, i in enumerate(cand.tolist()):
+            if not alive[i]:
+                continue
+            chosen.append(i)
+            alive &= ~beyond[:, c_pos]
+            alive[i] = False
         if not alive.any():
             break
     ys = y_star[chosen]
@@ -374,8 +393,9 @@ def iris(
     C, d = np.eye(2) * r0, s.copy()
     best: ConvexRegion | None = None
     area = np.pi * r0 * r0
+    edges = np.roll(packed, -1, axis=1) - packed
     for it in range(1, max_iterations + 1):
-        A, b = separating_planes(packed, C, d, bounds)
+        A, b = separating_planes(packed, C, d, bounds, edges=edges)
         if np.any(A @ s > b + 1e-9) and best is not None:
             return best  # IRIS "require containment": keep the last region holding the seed
         C_new, d_new = ellipsoid_solver(A, b, C, d)
