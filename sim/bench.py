@@ -91,20 +91,27 @@ def bench_iris(rng: np.random.Generator, *, trials: int, ref_trials: int) -> dic
     return result
 
 
-def bench_astar(repeats: int = 5) -> float:
+def bench_astar() -> dict[str, float]:
+    """A* across the whole site (2 m cells, band 15–30 m, inflated 5 m): corner to corner,
+    edge to edge; median and worst of the six."""
     site = generate_site(0)
     grid = (
-        ObstacleSet.from_site(site)
-        .grid(15.0, 30.0, bounds_m=site.bounds_m, cell_m=2.0)
-        .inflated(5.0)
-    )
+        ObstacleSet.from_site(site).grid(15.0, 30.0, bounds_m=site.bounds_m, cell_m=2.0)
+    ).inflated(5.0)
+    pairs = [
+        ((3.0, 3.0), (397.0, 397.0)),
+        ((3.0, 397.0), (397.0, 3.0)),
+        ((3.0, 200.0), (397.0, 200.0)),
+        ((200.0, 3.0), (200.0, 397.0)),
+        ((50.0, 15.0), (350.0, 385.0)),
+        ((397.0, 397.0), (3.0, 3.0)),
+    ]
     times = []
-    for k in range(repeats):
-        a, b = ((3.0, 3.0), (397.0, 397.0)) if k % 2 == 0 else ((3.0, 397.0), (397.0, 3.0))
+    for a, b in pairs:
         t0 = time.perf_counter()
         astar(grid, np.array(a), np.array(b))
         times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
+    return {"astar_ms": 1e3 * float(np.median(times)), "astar_ms_max": 1e3 * float(np.max(times))}
 
 
 def bench_rtf(num_drones: int, duration_s: float) -> tuple[float, list[float]]:
@@ -144,11 +151,15 @@ def run(*, quick: bool = False) -> dict[str, Any]:
     out["decision_ms_p95"] = float(np.percentile(decisions, 95))
     out["rtf_50"], _ = bench_rtf(50, 10.0 if quick else 30.0)
     out.update(bench_iris(rng, trials=10 if quick else 30, ref_trials=3 if quick else 10))
-    out["astar_ms"] = bench_astar()
+    out.update(bench_astar())
     out.update(bench_safety(seeds=2 if quick else 10, duration_s=20.0 if quick else 40.0))
     out["collisions"] = int(out["collisions"])
     out["speed_violations"] = int(out["speed_violations"])
-    return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in out.items()}
+    # JSON has no infinity: a ratio that never had a settled formation to measure is null
+    return {
+        k: (round(v, 4) if math.isfinite(v) else None) if isinstance(v, float) else v
+        for k, v in out.items()
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
