@@ -27,7 +27,9 @@ DRONE_MASS_KG: Final = 1.5
 GRAVITY_MPS2: Final = 9.81
 KIND_WATER: Final = "water"
 KIND_DRONE: Final = "drone"
-_ORIGIN: Final = [0.0, 0.0, 0.0]
+DRONE_GROUP: Final = 4
+RAY_MASK: Final = 3
+"""Collision groups the scan's rays test: the static bodies (1, 2), not the drones (4)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,6 +126,9 @@ class World:
                 physicsClientId=cid,
             )
             pb.changeDynamics(uid, -1, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
+            # drones in their own collision group: they still collide with everything,
+            # but the environment scan's rays pass through them
+            pb.setCollisionFilterGroupMask(uid, -1, DRONE_GROUP, -1, physicsClientId=cid)
             self.drone_ids.append(uid)
             self.kind_of[uid] = KIND_DRONE
         self._drone_set = set(self.drone_ids)
@@ -148,16 +153,19 @@ class World:
         cid = self.client
         steps = max(1, round(duration_s * self.dynamics.physics_hz))
         dt = 1.0 / self.dynamics.physics_hz
-        _, vel = self.state()
+        pos, vel = self.state()
         for _ in range(steps):
             acc = self.dynamics.acceleration(vel, v_cmd_mps)
             force = DRONE_MASS_KG * (acc + np.array([0.0, 0.0, GRAVITY_MPS2]))
-            for uid, f in zip(self.drone_ids, force.tolist(), strict=True):
-                pb.applyExternalForce(uid, -1, f, _ORIGIN, pb.LINK_FRAME, physicsClientId=cid)
+            # world-frame force through the centre of mass: no torque, and the direction
+            # does not depend on how a contact may have spun the sphere
+            for uid, f, x in zip(self.drone_ids, force.tolist(), pos.tolist(), strict=True):
+                pb.applyExternalForce(uid, -1, f, x, pb.WORLD_FRAME, physicsClientId=cid)
             pb.stepSimulation(physicsClientId=cid)
             # Bullet's semi-implicit Euler gives v + a dt exactly unless a contact acted;
             # contacts are picked up when the state is read at the next control step.
             vel = vel + acc * dt
+            pos = pos + vel * dt
         return steps
 
     def contacts(self) -> set[tuple[int, int]]:
@@ -174,9 +182,14 @@ class World:
     def cast_rays(
         self, from_m: NDArray[np.float64], to_m: NDArray[np.float64]
     ) -> tuple[list[str], NDArray[np.float64]]:
-        """Cast rays ``(r, 3) → (r, 3)``; the class hit by each (``""`` for none, drones
-        ignored) and the hit fraction along the ray ``(r,)`` (1 for none)."""
-        results = pb.rayTestBatch(from_m.tolist(), to_m.tolist(), physicsClientId=self.client)
+        """Cast rays ``(r, 3) → (r, 3)``; the class hit by each (``""`` for none; rays pass
+        through drones) and the hit fraction along the ray ``(r,)`` (1 for none)."""
+        results = pb.rayTestBatch(
+            from_m.tolist(),
+            to_m.tolist(),
+            collisionFilterMask=RAY_MASK,
+            physicsClientId=self.client,
+        )
         kinds: list[str] = []
         frac = np.ones(len(results))
         for i, res in enumerate(results):
