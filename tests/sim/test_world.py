@@ -30,7 +30,7 @@ def test_velocity_response_is_acceleration_limited_then_first_order() -> None:
 def test_contact_with_a_building_is_reported_and_rays_see_it() -> None:
     building = max((b for b in SITE.bodies if b.kind == "building"), key=lambda b: b.height_m)
     top = building.center_m[2] + building.height_m / 2
-    start = building.center_m + [0.0, 0.0, building.height_m / 2 + 3.0]
+    start = building.center_m + np.array([0.0, 0.0, building.height_m / 2 + 3.0])
     world = World(SITE, start[None, :])
     try:
         kinds, frac = world.cast_rays(start[None, :] + [0.0, 0.0, 0.5], start[None, :] - [0, 0, 20])
