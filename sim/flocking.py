@@ -43,9 +43,7 @@ class FlockingParams:
         v_frict_mps: velocity difference always tolerated.
         p_frict_per_s, a_frict_mps2: braking curve of the alignment term.
         r0_frict_factor: alignment starts at this multiple of ``inner``.
-        v_shill_mps: least speed of the shill agents, pointing out of the obstacle; they
-            move at ``shill_speed_factor × h_speed`` when that is more, so that the slot
-            and path terms (at most ``h_speed``) cannot push a drone into an obstacle.
+        v_shill_mps: speed of the shill agents, pointing out of the obstacle.
         p_shill_per_s, a_shill_mps2: braking curve toward shill agents.
         shill_range_m: obstacles beyond ``safety + shill_range_m`` are ignored.
         p_hei_per_s: height slope; ``v_hei_max_mps`` caps the vertical term.
@@ -63,7 +61,6 @@ class FlockingParams:
     a_frict_mps2: float = 4.16
     r0_frict_factor: float = 1.0
     v_shill_mps: float = 6.0
-    shill_speed_factor: float = 1.5
     p_shill_per_s: float = 3.55
     a_shill_mps2: float = 3.02
     shill_range_m: float = 25.0
@@ -163,9 +160,7 @@ def flocking_velocity(
     if obstacle_dist_m.size:
         away = positions_m[:, None, :] - obstacle_point_m
         away_norm = np.maximum(_norm3(away), 1e-9)
-        # shill agents move out of the obstacle faster than slots can pull a drone in
-        v_shill = max(params.v_shill_mps, params.shill_speed_factor * speed)
-        shill_v = v_shill * away / away_norm[..., None]
+        shill_v = params.v_shill_mps * away / away_norm[..., None]
         rel_v = velocities_mps[:, None, :] - shill_v
         rel_norm = _norm3(rel_v)
         allowed_s = braking_curve(
@@ -179,7 +174,53 @@ def flocking_velocity(
     dz = ground_z_m + behaviour.height_m - positions_m[:, 2]
     v_hei[:, 2] = np.clip(params.p_hei_per_s * dz, -params.v_hei_max_mps, params.v_hei_max_mps)
     total = v_flock + v_fmt + v_rep + v_att + v_saf + v_hei + v_ali
+    if obstacle_dist_m.size:
+        total = brake_toward_obstacles(
+            total, positions_m, obstacle_dist_m, obstacle_point_m, behaviour.safety_m, params
+        )
     return cap_speed(total, speed)
+
+
+def brake_toward_obstacles(
+    v: NDArray[np.float64],
+    positions_m: NDArray[np.float64],
+    obstacle_dist_m: NDArray[np.float64],
+    obstacle_point_m: NDArray[np.float64],
+    safety_m: float,
+    params: FlockingParams,
+    *,
+    nearest: int = 3,
+) -> NDArray[np.float64]:
+    """Limit the approach speed toward the ``nearest`` obstacles to the braking curve.
+
+    For each obstacle at distance ``r`` in direction ``n`` the velocity component
+    ``v·n`` may be at most ``D(r − safety, a_shill, p_shill)`` (Vásárhelyi's optimal
+    braking, so a drone can always stop at ``safety``), and inside ``safety`` at most
+    ``−p_shill (safety − r)`` (move out). The shill term shapes the flow around
+    obstacles; this projection makes the safety distance a hard limit that the slot
+    and path terms cannot override. Shapes as in :func:`flocking_velocity`.
+    """
+    out = v.copy()
+    k = min(nearest, obstacle_dist_m.shape[1])
+    order = np.argsort(obstacle_dist_m, axis=1)[:, :k]
+    rows = np.arange(len(v))[:, None]
+    dist = obstacle_dist_m[rows, order]
+    toward = obstacle_point_m[rows, order] - positions_m[:, None, :]
+    norm = np.sqrt(np.einsum("ijk,ijk->ij", toward, toward))
+    unit = toward / np.maximum(norm, 1e-9)[..., None]
+    gap = dist - safety_m
+    limit = np.where(
+        gap > 0.0,
+        braking_curve(gap, params.a_shill_mps2, params.p_shill_per_s),
+        params.p_shill_per_s * gap,
+    )
+    limit = np.where(np.isfinite(dist) & (norm > 1e-9), limit, np.inf)
+    for _ in range(2):  # a second sweep repairs what one projection undid for another
+        for j in range(k):
+            approach = np.einsum("ij,ij->i", out, unit[:, j])
+            excess = np.maximum(approach - limit[:, j], 0.0)
+            out -= excess[:, None] * unit[:, j]
+    return out
 
 
 def _norm3(v: NDArray[np.float64]) -> NDArray[np.float64]:

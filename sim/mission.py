@@ -86,7 +86,7 @@ class Mission:
             start_m=start,
         )
         self._coverage = CoverageTracker(config.size_m, self._site.victims_m, seed=config.seed)
-        self._monitor = SafetyMonitor(n, a_max_mps2=self._world.dynamics.a_max_mps2)
+        self._monitor = SafetyMonitor(n, dynamics=self._world.dynamics)
         self._adjuster = FormationAdjuster(n)
         self._behaviour = DEFAULT
         self._adjustment: Adjustment | None = None

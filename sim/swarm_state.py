@@ -11,6 +11,7 @@ from scipy import ndimage
 from sim.behaviour import Behaviour
 from sim.occupancy import ObstacleSet
 from sim.site import Site
+from sim.world import DroneDynamics
 
 SPAWN_SPACING_M = 4.0
 SPEED_TOLERANCE_MPS = 0.05
@@ -60,9 +61,9 @@ def spawn_positions(
 class SafetyMonitor:
     """Running minima and counters over a mission's control steps."""
 
-    def __init__(self, n: int, *, a_max_mps2: float) -> None:
+    def __init__(self, n: int, *, dynamics: DroneDynamics) -> None:
         self.n = n
-        self.a_max_mps2 = a_max_mps2
+        self.dynamics = dynamics
         self.min_inter_m = math.inf
         self.min_clearance_m = math.inf
         self.collisions = 0
@@ -95,10 +96,10 @@ class SafetyMonitor:
         self.min_clearance_m = min(self.min_clearance_m, clear)
         self.collisions += len(contacts - self._contacts)
         self._contacts = contacts
-        # the cap may drop faster than a drone can brake: allow braking at a_max
+        # the cap may drop faster than a drone can brake: allow the braking envelope
         if self._cap_mps is None:
             self._cap_mps = behaviour.speed_mps
-        self._cap_mps = max(behaviour.speed_mps, self._cap_mps - self.a_max_mps2 * dt)
+        self._cap_mps = self.dynamics.braking_envelope(self._cap_mps, behaviour.speed_mps, dt)
         speed = np.linalg.norm(velocities_mps, axis=1)
         self.speed_violations += int(np.sum(speed > self._cap_mps + SPEED_TOLERANCE_MPS))
         if settled:

@@ -51,18 +51,41 @@ class DroneDynamics:
     ) -> NDArray[np.float64]:
         """Commanded acceleration ``(n, 3)`` toward ``v_cmd`` from ``v`` (both ``(n, 3)``).
 
-        ``(v_cmd − v) / τ`` with its norm clipped to ``a_max`` and to what reaches
-        ``v_cmd`` within one physics step (no overshoot), so the speed never
-        exceeds ``max(|v|, |v_cmd|)``.
+        First order, ``(v_cmd − v) / τ``, split into the part along the current
+        velocity (speed change) and the rest (turning). The ``a_max`` budget goes to
+        the speed change first, so a drone above its command brakes at
+        ``min(a_max, (|v| − |v_cmd|) / τ)`` or harder; the turn gets what remains.
+        Either way the next velocity is a convex combination of ``v`` and a point no
+        faster than ``v_cmd``, so the speed never exceeds ``max(|v|, |v_cmd|)``.
         """
         dt = 1.0 / self.physics_hz
+        a_max = self.a_max_mps2
         err = v_cmd_mps - v_mps
-        err_norm = np.sqrt(np.einsum("ij,ij->i", err, err))[:, None]
-        norm = err_norm / self.tau_s
-        acc = err / self.tau_s
-        limit = np.minimum(self.a_max_mps2, err_norm / dt)
-        scale = np.where(norm > limit, limit / np.maximum(norm, 1e-12), 1.0)
-        return np.asarray(acc * scale, dtype=np.float64)
+        speed = np.sqrt(np.einsum("ij,ij->i", v_mps, v_mps))
+        v_hat = v_mps / np.maximum(speed, 1e-9)[:, None]
+        v_hat[speed < 1e-9] = 0.0
+        e_par = np.einsum("ij,ij->i", err, v_hat)
+        err_perp = err - e_par[:, None] * v_hat
+        # no overshoot within one physics step: at most the whole error per step
+        gain = min(1.0 / self.tau_s, 1.0 / dt)
+        a_par = np.clip(e_par * gain, -a_max, a_max)
+        a_perp = err_perp * gain
+        perp_norm = np.sqrt(np.einsum("ij,ij->i", a_perp, a_perp))
+        room = np.sqrt(np.maximum(a_max * a_max - a_par * a_par, 0.0))
+        shrink = np.where(perp_norm > room, room / np.maximum(perp_norm, 1e-12), 1.0)
+        return np.asarray(a_par[:, None] * v_hat + a_perp * shrink[:, None], dtype=np.float64)
+
+    def braking_envelope(self, speed_mps: float, cap_mps: float, duration_s: float) -> float:
+        """Speed bound ``duration_s`` after the cap fell to ``cap_mps`` from a bound of
+        ``speed_mps``: braking at ``min(a_max, (s − cap) / τ)``, integrated at the
+        physics rate (the slowest a drone above its cap slows down)."""
+        s = speed_mps
+        dt = 1.0 / self.physics_hz
+        for _ in range(max(1, round(duration_s * self.physics_hz))):
+            if s <= cap_mps:
+                return cap_mps
+            s -= min(self.a_max_mps2, (s - cap_mps) / self.tau_s) * dt
+        return max(s, cap_mps)
 
 
 class World:

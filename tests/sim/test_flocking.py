@@ -87,3 +87,41 @@ def test_dynamics_respect_acceleration_limit_and_speed(seed: int, cap: float) ->
 def test_bad_braking_parameters() -> None:
     with pytest.raises(ValueError):
         braking_curve(1.0, 0.0, 1.0)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10_000), st.floats(0.5, 12.0), st.floats(0.0, 12.0))
+def test_speed_stays_under_the_braking_envelope_when_the_cap_drops(
+    seed: int, cap: float, start_speed: float
+) -> None:
+    rng = np.random.default_rng(seed)
+    dyn = DroneDynamics()
+    direction = rng.normal(size=3)
+    v = (direction / np.linalg.norm(direction) * start_speed)[None, :]
+    bound = max(start_speed, cap)
+    for _ in range(120):  # 2 s of physics, commands turning at random under the new cap
+        cmd = cap_speed(rng.normal(0.0, 10.0, (1, 3)), cap)
+        v = v + dyn.acceleration(v, cmd) / dyn.physics_hz
+        bound = dyn.braking_envelope(bound, cap, 1.0 / dyn.physics_hz)
+        assert float(np.linalg.norm(v)) <= bound + 1e-9
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.floats(1.0, 15.0))
+def test_approach_to_a_single_obstacle_respects_the_braking_curve(seed: int, safety: float) -> None:
+    rng = np.random.default_rng(seed)
+    params = FlockingParams()
+    pos = rng.uniform(-5.0, 5.0, (1, 3))
+    point = pos + rng.normal(size=(1, 1, 3)) * rng.uniform(0.5, 30.0)
+    dist = np.linalg.norm(point - pos[:, None], axis=2)
+    from sim.flocking import brake_toward_obstacles
+
+    v = brake_toward_obstacles(rng.normal(0.0, 10.0, (1, 3)), pos, dist, point, safety, params)
+    n = (point[0, 0] - pos[0]) / dist[0, 0]
+    gap = float(dist[0, 0]) - safety
+    limit = (
+        braking_curve(gap, params.a_shill_mps2, params.p_shill_per_s)
+        if gap > 0
+        else (params.p_shill_per_s * gap)
+    )
+    assert float(v[0] @ n) <= float(limit) + 1e-9
