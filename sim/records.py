@@ -132,7 +132,8 @@ class MissionMetrics:
         min_clearance_m: smallest drone–obstacle distance seen.
         collisions: contact onsets between a drone and anything.
         speed_violations: control steps where a drone exceeded the speed cap
-            (allowing deceleration at ``a_max`` after the cap drops).
+            (after the cap drops, against the braking envelope of
+            :meth:`sim.world.DroneDynamics.braking_envelope`, plus 0.05 m/s).
         min_inner_ratio: smallest inter-drone distance over ``inner`` while settled.
         min_clearance_ratio: smallest clearance over ``safety`` while settled.
         sim_time_s: simulated time so far; ``decisions``: decision points run.
