@@ -8,6 +8,26 @@ prior mean by default, so it extrapolates like ridge away from its data),
 optimisers (noise α, β vs everything else); after every fit or update the
 whitened ``q(u)`` is set to its closed-form optimum and predictions come from
 a cached :class:`~models._cache.CachedPredictor`.
+
+Defaults (``L = d``, linear prior mean, linear + SE kernel, 300 iterations,
+closed-form online updates without Adam steps) were chosen on held-out
+environments (:mod:`models.experiments`; complex participants, 3 people × 4
+unseen targets, L2 loss in population-sd units after 0 / 1 / 5 / 10 updates):
+
+| variant | 0 | 1 | 5 | 10 |
+|---|---|---|---|---|
+| L = 3, linear mean, 10 update steps | 0.139 | 0.101 | 0.058 | 0.041 |
+| L = 5, zero mean, 10 update steps | 0.244 | 0.149 | 0.056 | 0.029 |
+| L = 5, linear mean, 10 update steps | 0.104 | 0.073 | 0.047 | 0.024 |
+| L = 5, linear mean, 0 update steps | 0.104 | 0.081 | 0.041 | 0.030 |
+| L = 5, linear mean + linear kernel, 0 steps | 0.104 | 0.074 | 0.034 | 0.024 |
+| ridge baseline | 0.233 | 0.098 | 0.042 | 0.029 |
+| MLP-ensemble baseline | 0.235 | 0.071 | 0.047 | 0.041 |
+
+Adam steps on a handful of new answers move the hyperparameters towards
+noise; the closed-form refresh of ``q(u)`` is the exact Bayesian update for
+the current hyperparameters, so :meth:`PreferenceGP.update` does only that
+by default (``update_steps`` > 0 adds warm-started Adam steps first).
 """
 
 from __future__ import annotations
@@ -42,7 +62,8 @@ class PreferenceGP:
         iterations: Adam steps in :meth:`fit`.
         lr: learning rate of the kernel / variational / mixing optimiser.
         noise_lr: learning rate of the noise (α, β) optimiser.
-        update_steps: warm-started Adam steps per :meth:`update`.
+        update_steps: warm-started Adam steps per :meth:`update` before the closed-form
+            refresh (default 0: the refresh alone, see the module docstring).
         update_batch: old rows sampled per update step (all new rows are always used).
         linear_mean: linear (True) or zero (False) prior mean of the latents.
         heteroscedastic: learn ``β`` (True) or keep the noise constant (False).
@@ -61,12 +82,12 @@ class PreferenceGP:
         iterations: int = 300,
         lr: float = 0.03,
         noise_lr: float = 0.03,
-        update_steps: int = 10,
+        update_steps: int = 0,
         update_batch: int = 256,
         linear_mean: bool = True,
         heteroscedastic: bool = True,
         refresh_every: int = 50,
-        linear_kernel: bool = False,
+        linear_kernel: bool = True,
     ) -> None:
         for name, value in (
             ("num_inducing", num_inducing),
