@@ -24,6 +24,8 @@ REGION_HEADROOM_M = 5.0
 """How far the drawn region reaches above the highest drone."""
 UNRATED_RGB = (120, 140, 210)
 """Trail colour before the first answer."""
+CAMERA_OFFSET_M = np.array([-70.0, -70.0, 60.0])
+"""Camera position relative to the swarm's centre until the person moves it (metres)."""
 
 
 def rating_rgb(ratings: dict[str, int]) -> tuple[int, int, int]:
@@ -74,6 +76,8 @@ class SwarmOverlays:
         self._colour = UNRATED_RGB
         self._centre: NDArray[np.float64] | None = None
         self._last_follow = 0.0
+        self._offsets: dict[int, NDArray[np.float64]] = {}
+        self._look_ats: dict[int, NDArray[np.float64]] = {}
         self.follow = server.gui.add_checkbox(
             "Camera follows the swarm",
             initial_value=True,
@@ -149,10 +153,21 @@ class SwarmOverlays:
             self._ribbon.colors = colours
 
     def _move_cameras(self, centre: NDArray[np.float64]) -> None:
-        """Keep each viewer's camera offset from the swarm while the swarm moves."""
-        for client in self._server.get_clients().values():
+        """Keep each viewer's camera at its offset from the swarm while the swarm moves.
+
+        A client reports its camera late, so its offset is taken from its report only
+        when that report shows the look-at point we last set (the person has orbited
+        or zoomed around it); otherwise the stored offset stays.
+        """
+        for client_id, client in self._server.get_clients().items():
             camera = client.camera
-            offset = np.asarray(camera.position) - np.asarray(camera.look_at)
+            offset = self._offsets.get(client_id, CAMERA_OFFSET_M)
+            last = self._look_ats.get(client_id)
+            look_at = np.asarray(camera.look_at, dtype=np.float64)
+            if last is not None and np.linalg.norm(look_at - last) < 0.5:
+                offset = np.asarray(camera.position, dtype=np.float64) - look_at
+            self._offsets[client_id] = offset
+            self._look_ats[client_id] = centre.copy()
             with client.atomic():
                 camera.look_at = tuple(centre)
                 camera.position = tuple(centre + offset)

@@ -1,0 +1,171 @@
+"""A participant's whole journey in Chromium: study link, consent, practice, a prompt
+answered in the 3D view's form, the adaptation notice, the completion code, and
+the answer in the export."""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+import re
+import time
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from tests.browser.conftest import LiveConsole
+
+pytestmark = pytest.mark.browser
+logger = logging.getLogger(__name__)
+
+WAIT_MS = 120_000
+"""Generous: a loaded 2-core machine starts pybullet, viser and software WebGL slowly."""
+
+STUDY = {
+    "scene_types": ["city_block", "park"],
+    "query_threshold": 0.05,
+    "query_interval_s": 0.0,
+    "query_timeout_s": 300.0,
+    "speed": 5.0,
+    "consent_text": "Browser-test consent: you watch drones and answer questions.",
+    "prolific_return_url": "https://app.prolific.com/submissions/complete?cc={code}",
+}
+
+
+def _study(console: LiveConsole) -> str:
+    response = httpx.post(
+        f"{console.base_url}/api/studies",
+        json={"name": "Participant journey", "config": STUDY},
+        headers={"Authorization": f"Bearer {console.admin_token}"},
+    )
+    assert response.status_code == 201, response.text
+    return str(response.json()["id"])
+
+
+def _export_rows(console: LiveConsole, study_id: str, table: str) -> list[dict[str, str]]:
+    response = httpx.get(
+        f"{console.base_url}/api/studies/{study_id}/export?format=csv",
+        headers={"Authorization": f"Bearer {console.admin_token}"},
+        timeout=60,
+    )
+    assert response.status_code == 200
+    with zipfile.ZipFile(io.BytesIO(response.content)) as archive:
+        return list(csv.DictReader(io.StringIO(archive.read(f"{table}.csv").decode())))
+
+
+def _press(slider: Any, key: str, times: int) -> None:
+    slider.focus()
+    for _ in range(times):
+        slider.press(key)
+
+
+def test_participant_journey(console: LiveConsole, browser: Any, artifacts: Path) -> None:
+    study_id = _study(console)
+    link = f"{console.base_url}/join/{study_id}?PROLIFIC_PID=pid42&STUDY_ID=s1&SESSION_ID=x9"
+    page = browser.new_page(viewport={"width": 1280, "height": 860})
+    started = time.monotonic()
+    try:
+        page.goto(link)
+        page.get_by_text("Browser-test consent").wait_for(timeout=WAIT_MS)
+        page.screenshot(path=str(artifacts / "participant-01-consent.png"))
+        logger.warning("%s at %.1f s", "participant-01-consent", time.monotonic() - started)
+
+        # The page validates before it asks the server: agreeing needs the box ticked.
+        page.get_by_role("button", name="I agree, continue").click()
+        assert "tick the box" in page.locator("#agree-error").inner_text()
+        page.get_by_label("I have read the information above").check()
+        page.get_by_role("button", name="I agree, continue").click()
+
+        page.get_by_role("heading", name="Practice question").wait_for(timeout=WAIT_MS)
+        quality = page.get_by_label("Task quality (1 very poor … 7 excellent)")
+        _press(quality, "ArrowRight", 2)
+        assert quality.input_value() == "6"
+        page.screenshot(path=str(artifacts / "participant-02-instructions.png"), full_page=True)
+        logger.warning("%s at %.1f s", "participant-02-instructions", time.monotonic() - started)
+        page.get_by_role("button", name="Submit practice answer").click()
+
+        page.wait_for_url(re.compile(r"/s/[^/]+$"), timeout=WAIT_MS)
+        view = page.frame_locator("#view")
+        view.get_by_text("How should the swarm behave here?").wait_for(timeout=WAIT_MS)
+        page.screenshot(path=str(artifacts / "participant-03-prompt.png"))
+        logger.warning("%s at %.1f s", "participant-03-prompt", time.monotonic() - started)
+
+        # Answer in the viser form by keyboard: ratings 1..7, then the behaviour sliders.
+        sliders = view.get_by_role("slider")
+        assert sliders.count() == 8
+        _press(sliders.nth(0), "ArrowRight", 2)  # task quality 4 -> 6
+        _press(sliders.nth(2), "ArrowLeft", 1)  # robot safety 4 -> 3
+        height_before = float(sliders.nth(4).get_attribute("aria-valuenow") or "nan")
+        _press(sliders.nth(4), "ArrowRight", 5)  # flying height +5 m
+        assert sliders.nth(0).get_attribute("aria-valuenow") == "6"
+        assert sliders.nth(2).get_attribute("aria-valuenow") == "3"
+        height = float(sliders.nth(4).get_attribute("aria-valuenow") or "nan")
+        assert height == pytest.approx(height_before + 5.0)
+        # viser sends slider changes on a short client-side throttle; give them time to
+        # reach the server before Submit (a person takes longer than that anyway).
+        page.wait_for_timeout(2000)
+        submit = view.get_by_role("button", name="Submit")
+        submit.focus()
+        submit.press("Enter", no_wait_after=True)
+
+        view.get_by_text("The swarm has adapted").wait_for(timeout=WAIT_MS)
+        page.screenshot(path=str(artifacts / "participant-04-adapted.png"))
+        logger.warning("%s at %.1f s", "participant-04-adapted", time.monotonic() - started)
+
+        page.get_by_role("button", name="Finish").click()
+        page.get_by_role("button", name="Finish and get my code").click()
+        code = page.locator("#code")
+        code.wait_for(state="visible", timeout=WAIT_MS)
+        completion = code.inner_text().strip()
+        assert re.fullmatch(r"[A-Z0-9]{10}", completion)
+        assert page.get_by_role("link", name="Return to Prolific").get_attribute("href") == (
+            f"https://app.prolific.com/submissions/complete?cc={completion}"
+        )
+        page.screenshot(path=str(artifacts / "participant-05-debrief.png"))
+        logger.warning("%s at %.1f s", "participant-05-debrief", time.monotonic() - started)
+
+        feedback = _export_rows(console, study_id, "feedback")
+        assert len(feedback) == 1
+        row = feedback[0]
+        assert row["participant_label"] == "pid42/s1/x9"
+        assert (row["quality"], row["progress"], row["safety"]) == ("6", "4", "3")
+        assert float(row["pref_height"]) == pytest.approx(height)
+        assert row["source"] == "viewer"
+        assert float(row["response_time_s"]) > 0.0
+        sessions = _export_rows(console, study_id, "sessions")
+        assert [s["completion_code"] for s in sessions] == [completion]
+        kinds = {e["kind"] for e in _export_rows(console, study_id, "events")}
+        assert {"consent_given", "practice_done", "query_answered", "session_finished"} <= kinds
+
+        # Reopening the study link resumes the same (now finished) session.
+        page.goto(link)
+        page.locator("#code").wait_for(state="visible", timeout=WAIT_MS)
+        assert page.locator("#code").inner_text().strip() == completion
+        page.screenshot(path=str(artifacts / "participant-06-reopened.png"))
+        logger.warning("%s at %.1f s", "participant-06-reopened", time.monotonic() - started)
+    finally:
+        page.close()
+
+
+def test_wrong_links_say_so(console: LiveConsole, browser: Any, artifacts: Path) -> None:
+    page = browser.new_page()
+    try:
+        page.goto(f"{console.base_url}/s/not-a-real-token")
+        page.get_by_role("heading", name="This link is not valid or has expired").wait_for()
+        page.goto(f"{console.base_url}/join/st_missing")
+        page.get_by_role("heading", name="This study link is not valid").wait_for()
+        page.screenshot(path=str(artifacts / "participant-wrong-link.png"))
+        study_id = _study(console)
+        page.goto(f"{console.base_url}/join/{study_id}?PROLIFIC_PID=has%20space")
+        page.get_by_role("alert").get_by_text("PROLIFIC_PID").wait_for()
+        page.goto(f"{console.base_url}/join/{study_id}")
+        page.get_by_role("button", name="I do not want to take part").click()
+        page.get_by_text("Only that choice was recorded").wait_for()
+        participants = _export_rows(console, study_id, "participants")
+        assert len(participants) == 1 and participants[0]["declined_at"]
+        assert _export_rows(console, study_id, "sessions") == []
+    finally:
+        page.close()
