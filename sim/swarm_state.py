@@ -96,12 +96,13 @@ class SafetyMonitor:
         self.min_clearance_m = min(self.min_clearance_m, clear)
         self.collisions += len(contacts - self._contacts)
         self._contacts = contacts
-        # the cap may drop faster than a drone can brake: allow the braking envelope
+        # the state was reached under the bound so far; from now on the (maybe lower) cap
+        # of ``behaviour`` applies, approached along the braking envelope
         if self._cap_mps is None:
             self._cap_mps = behaviour.speed_mps
-        self._cap_mps = self.dynamics.braking_envelope(self._cap_mps, behaviour.speed_mps, dt)
         speed = np.linalg.norm(velocities_mps, axis=1)
         self.speed_violations += int(np.sum(speed > self._cap_mps + SPEED_TOLERANCE_MPS))
+        self._cap_mps = self.dynamics.braking_envelope(self._cap_mps, behaviour.speed_mps, dt)
         if settled:
             self.min_inner_ratio = min(self.min_inner_ratio, inter / behaviour.inner_m)
             self.min_clearance_ratio = min(self.min_clearance_ratio, clear / behaviour.safety_m)
