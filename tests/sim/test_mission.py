@@ -145,3 +145,46 @@ def test_speed_cap_holds_in_flight() -> None:
             top = max(top, float(np.linalg.norm(m.snapshot().velocities_mps, axis=1).max()))
         assert m.metrics().speed_violations == 0
     assert 0.5 < top <= 2.0 + 0.05
+
+
+class BlockingGuidance:
+    """Asks once and waits until the test answers, like a person in the browser."""
+
+    def __init__(self) -> None:
+        self.asked = threading.Event()
+        self.release = threading.Event()
+        self.answer: Behaviour | None = None
+
+    def should_ask(self, query: GuidanceQuery) -> bool:
+        return query.decision_index == 1
+
+    def ask(self, query: GuidanceQuery) -> Behaviour | None:
+        self.asked.set()
+        assert self.release.wait(timeout=30.0)
+        return self.answer
+
+
+def test_swarm_hovers_while_a_person_is_asked() -> None:
+    guidance = BlockingGuidance()
+    guidance.answer = Behaviour(
+        inner_m=6.0, height_m=30.0, speed_mps=2.0, safety_m=4.0, formation=1.0
+    )
+    config = MissionConfig(seed=0, scene_types=("lake",), max_duration_s=3.0)
+    records: list[DecisionRecord] = []
+    with Mission(config, FixedPreference(DEFAULT), guidance, on_decision=records.append) as m:
+        worker = threading.Thread(target=m.run)
+        worker.start()
+        assert guidance.asked.wait(timeout=30.0)
+        first = m.snapshot()
+        second = m.snapshot()  # snapshots and metrics work while the stepping thread waits
+        assert first.sim_time_s == second.sim_time_s == pytest.approx(1.0)
+        np.testing.assert_array_equal(first.positions_m, second.positions_m)
+        assert m.metrics().decisions == 1
+        guidance.release.set()
+        worker.join(timeout=60.0)
+        assert not worker.is_alive()
+        assert m.finished
+        times, positions = m.trajectory()
+    assert records[1].asked and records[1].adjusted.speed_mps == 2.0
+    assert not records[2].asked and records[2].adjusted.speed_mps == DEFAULT.speed_mps
+    assert times.shape == (3,) and positions.shape == (3, 5, 3)
