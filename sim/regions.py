@@ -22,7 +22,21 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from sim.geometry2d import inside_convex, pack_obstacles, polygon_area, polytope_vertices
+
 Bounds = tuple[float, float, float, float]
+__all__ = [
+    "ConvexRegion",
+    "bounds_region",
+    "inscribed_ellipsoid",
+    "iris",
+    "largest_free_region",
+    "pack_obstacles",
+    "polygon_area",
+    "polytope_vertices",
+    "separating_planes",
+]
+
 EllipsoidSolver = Callable[
     [NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
     tuple[NDArray[np.float64], NDArray[np.float64]],
@@ -67,84 +81,6 @@ class ConvexRegion:
     @property
     def ellipse_area_m2(self) -> float:
         return float(np.pi * abs(np.linalg.det(self.C)))
-
-
-def polytope_vertices(A: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Vertices ``(k, 2)`` of the bounded polygon ``{x : A x ≤ b}`` by half-plane clipping."""
-    big = 1e7
-    poly = np.array([[-big, -big], [big, -big], [big, big], [-big, big]])
-    for a, bi in zip(A, b, strict=True):
-        if len(poly) == 0:
-            break
-        s = poly @ a - bi
-        keep = s <= 0.0
-        if keep.all():
-            continue
-        out: list[NDArray[np.float64]] = []
-        n = len(poly)
-        for i in range(n):
-            p, q, sp, sq = poly[i], poly[(i + 1) % n], s[i], s[(i + 1) % n]
-            if sp <= 0.0:
-                out.append(p)
-            if (sp <= 0.0) != (sq <= 0.0):
-                out.append(p + (q - p) * (sp / (sp - sq)))
-        poly = np.array(out).reshape(-1, 2)
-    return poly
-
-
-def polygon_area(vertices: NDArray[np.float64]) -> float:
-    """Area of a simple polygon ``(k, 2)`` (shoelace), square metres."""
-    if len(vertices) < 3:
-        return 0.0
-    x, y = vertices[:, 0], vertices[:, 1]
-    return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-
-
-def pack_obstacles(obstacles: Sequence[NDArray[np.float64]]) -> NDArray[np.float64]:
-    """Stack convex vertex arrays into ``(n, k, 2)``, each sorted counter-clockwise.
-
-    Shorter polygons repeat their last vertex. Raises ValueError on an empty
-    list or a malformed or non-finite polygon.
-    """
-    if len(obstacles) == 0:
-        raise ValueError("obstacles is empty; use bounds_region(bounds) for an empty window")
-    if isinstance(obstacles, np.ndarray) and obstacles.ndim == 3 and obstacles.shape[2] == 2:
-        packed = np.asarray(obstacles, dtype=np.float64)
-    else:
-        arrays = [np.asarray(o, dtype=np.float64) for o in obstacles]
-        shapes = {o.shape for o in arrays}
-        if len(shapes) == 1:
-            packed = np.stack(arrays)
-        else:
-            for i, o in enumerate(arrays):
-                if o.ndim != 2 or o.shape[1] != 2 or len(o) == 0:
-                    raise ValueError(f"obstacle {i} must be a (k, 2) vertex array, got {o.shape}")
-            k = max(len(o) for o in arrays)
-            packed = np.stack(
-                [np.concatenate([o, np.repeat(o[-1:], k - len(o), axis=0)]) for o in arrays]
-            )
-    if packed.ndim != 3 or packed.shape[2] != 2 or packed.shape[1] == 0:
-        raise ValueError(f"obstacles must be (k, 2) vertex arrays, got {packed.shape[1:]}")
-    if not np.all(np.isfinite(packed)):
-        raise ValueError("obstacle vertices must be finite")
-    # already counter-clockwise convex (the usual case) needs no sorting
-    e = np.roll(packed, -1, axis=1) - packed
-    turn = e[..., 0] * np.roll(e[..., 1], -1, axis=1) - e[..., 1] * np.roll(e[..., 0], -1, axis=1)
-    if np.all(turn >= 0.0):
-        return packed
-    centroid = packed.mean(axis=1, keepdims=True)
-    angle = np.arctan2(packed[..., 1] - centroid[..., 1], packed[..., 0] - centroid[..., 0])
-    order = np.argsort(angle, axis=1)
-    return np.take_along_axis(packed, order[..., None], axis=1)
-
-
-def _inside_convex(packed: NDArray[np.float64], point: NDArray[np.float64]) -> NDArray[np.bool_]:
-    """Whether ``point`` lies strictly inside each counter-clockwise polygon of ``packed``."""
-    p = packed - point
-    q = np.roll(p, -1, axis=1)
-    cross = p[..., 0] * q[..., 1] - p[..., 1] * q[..., 0]
-    degenerate = np.linalg.norm(q - p, axis=2) < 1e-12
-    return np.asarray(np.all((cross > 1e-12) | degenerate, axis=1) & ~np.all(degenerate, axis=1))
 
 
 def bounds_halfspaces(bounds: Bounds) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -386,7 +322,7 @@ def iris(
     """IRIS with an exchangeable ellipsoid step (see :func:`largest_free_region`)."""
     s = _check_inputs(seed, bounds)
     packed = pack_obstacles(obstacles)
-    if _inside_convex(packed, s).any():
+    if inside_convex(packed, s).any():
         raise ValueError(f"seed {tuple(s)} lies inside an obstacle")
     xmin, ymin, xmax, ymax = bounds
     r0 = 1e-3 * min(xmax - xmin, ymax - ymin)
