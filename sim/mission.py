@@ -149,21 +149,9 @@ class Mission:
             )
 
     def metrics(self) -> MissionMetrics:
+        """Objective measures so far (coverage, victims, safety); see :class:`MissionMetrics`."""
         with self._lock:
-            m = self._monitor
-            return MissionMetrics(
-                coverage_pct=100.0 * self._coverage.progress,
-                victims_detected=int(self._coverage.detected.sum()),
-                victims_total=len(self._coverage.detected),
-                min_inter_drone_m=m.min_inter_m,
-                min_clearance_m=m.min_clearance_m,
-                collisions=m.collisions,
-                speed_violations=m.speed_violations,
-                min_inner_ratio=m.min_inner_ratio,
-                min_clearance_ratio=m.min_clearance_ratio,
-                sim_time_s=self._time_s,
-                decisions=self._decisions,
-            )
+            return self._monitor.metrics(self._coverage, self._time_s, self._decisions)
 
     def trajectory(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Trajectory log at 1 Hz: times ``(T,)`` and positions ``(T, N, 3)``."""

@@ -9,7 +9,9 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from sim.behaviour import Behaviour
+from sim.coverage import CoverageTracker
 from sim.occupancy import ObstacleSet
+from sim.records import MissionMetrics
 from sim.site import Site
 from sim.world import DroneDynamics
 
@@ -106,3 +108,21 @@ class SafetyMonitor:
         if settled:
             self.min_inner_ratio = min(self.min_inner_ratio, inter / behaviour.inner_m)
             self.min_clearance_ratio = min(self.min_clearance_ratio, clear / behaviour.safety_m)
+
+    def metrics(
+        self, coverage: CoverageTracker, sim_time_s: float, decisions: int
+    ) -> MissionMetrics:
+        """The mission's metrics from this monitor and the coverage tracker."""
+        return MissionMetrics(
+            coverage_pct=100.0 * coverage.progress,
+            victims_detected=int(coverage.detected.sum()),
+            victims_total=len(coverage.detected),
+            min_inter_drone_m=self.min_inter_m,
+            min_clearance_m=self.min_clearance_m,
+            collisions=self.collisions,
+            speed_violations=self.speed_violations,
+            min_inner_ratio=self.min_inner_ratio,
+            min_clearance_ratio=self.min_clearance_ratio,
+            sim_time_s=sim_time_s,
+            decisions=decisions,
+        )
