@@ -129,7 +129,9 @@ class MissionMetrics:
         coverage_pct: share of the site seen by a drone's camera footprint, percent.
         victims_detected: victims found; ``victims_total`` on the site.
         min_inter_drone_m: smallest distance between two drones seen.
-        min_clearance_m: smallest drone–obstacle distance seen.
+        min_clearance_m: smallest drone–obstacle distance seen; obstacles are only
+            looked for within ``safety`` plus the shill range, so ``inf`` means none
+            came that close (the minima and ratios are ``inf`` until observed).
         collisions: contact onsets between a drone and anything.
         speed_violations: control steps where a drone exceeded the speed cap
             (after the cap drops, against the braking envelope of
