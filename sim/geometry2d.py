@@ -51,17 +51,19 @@ def pack_obstacles(obstacles: Sequence[NDArray[np.float64]]) -> NDArray[np.float
         packed = np.asarray(obstacles, dtype=np.float64)
     else:
         arrays = [np.asarray(o, dtype=np.float64) for o in obstacles]
-        shapes = {o.shape for o in arrays}
-        if len(shapes) == 1:
-            packed = np.stack(arrays)
-        else:
-            for i, o in enumerate(arrays):
-                if o.ndim != 2 or o.shape[1] != 2 or len(o) == 0:
-                    raise ValueError(f"obstacle {i} must be a (k, 2) vertex array, got {o.shape}")
-            k = max(len(o) for o in arrays)
-            packed = np.stack(
-                [np.concatenate([o, np.repeat(o[-1:], k - len(o), axis=0)]) for o in arrays]
-            )
+        shapes = [o.shape for o in arrays]
+        for i, sh in enumerate(shapes):
+            if len(sh) != 2 or sh[1] != 2 or sh[0] == 0:
+                raise ValueError(f"obstacle {i} must be a (k, 2) vertex array, got {sh}")
+        lengths = np.array([sh[0] for sh in shapes])
+        k = int(lengths.max())
+        packed = np.empty((len(arrays), k, 2))
+        for length in np.unique(lengths).tolist():
+            # one stack per vertex count; shorter polygons repeat their last vertex
+            idx = np.flatnonzero(lengths == length)
+            block = np.stack([arrays[i] for i in idx.tolist()])
+            packed[idx, :length] = block
+            packed[idx, length:] = block[:, -1:, :]
     if packed.ndim != 3 or packed.shape[2] != 2 or packed.shape[1] == 0:
         raise ValueError(f"obstacles must be (k, 2) vertex arrays, got {packed.shape[1:]}")
     if not np.all(np.isfinite(packed)):

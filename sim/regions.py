@@ -240,7 +240,7 @@ def inscribed_ellipsoid(
     def objective(zz: NDArray[np.float64], tt: float) -> float:
         dt_ = zz[0] * zz[2] - zz[1] * zz[1]
         qq = (L_flat @ zz).reshape(m, 3) + q0
-        ph = qq[:, 2] * qq[:, 2] - qq[:, 0] * qq[:, 0] - qq[:, 1] * qq[:, 1]
+        ph = (qq * qq) @ S
         if zz[0] <= 0.0 or dt_ <= 0.0 or ph.min() <= 0.0 or qq[:, 2].min() <= 0.0:
             return np.inf
         return float(-tt * np.log(dt_) - np.log(ph).sum())
@@ -254,14 +254,14 @@ def inscribed_ellipsoid(
             newton += 1
             c1, c2, c3 = z[0], z[1], z[2]
             q = (L_flat @ z).reshape(m, 3) + q0
-            inv = 1.0 / (q[:, 2] * q[:, 2] - q[:, 0] * q[:, 0] - q[:, 1] * q[:, 1])
+            inv = 1.0 / ((q * q) @ S)
             u = np.einsum("mjk,mj->mk", LS2, q) * inv[:, None]  # ∇φ / φ
             det = c1 * c3 - c2 * c2
             grad_det = np.array([c3, -2.0 * c2, c1])
             grad = -u.sum(axis=0)
             grad[:3] -= (t / det) * grad_det
             H = u.T @ u - (inv @ hess_phi).reshape(5, 5)
-            H[:3, :3] += t * (np.outer(grad_det, grad_det) / (det * det) - hess_det / det)
+            H[:3, :3] += t * (grad_det[:, None] * grad_det[None, :] / (det * det) - hess_det / det)
             try:
                 step = np.linalg.solve(H, -grad)
             except np.linalg.LinAlgError:
@@ -276,7 +276,7 @@ def inscribed_ellipsoid(
                 # the longest of a few step lengths that stays feasible and decreases
                 # enough (Armijo), else the damped step 1 / (1 + λ) that
                 # self-concordance guarantees
-                f0 = objective(z, t)
+                f0 = float(-t * np.log(det) + np.log(inv).sum())  # objective at z, reused
                 alpha = 1.0
                 for _ in range(line_search):
                     if objective(z + alpha * step, t) <= f0 - 0.25 * alpha * lam2:
