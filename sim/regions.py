@@ -184,12 +184,12 @@ def inscribed_ellipsoid(
     C0: NDArray[np.float64],
     d0: NDArray[np.float64],
     *,
-    gap_tol: float = 0.02,
+    gap_tol: float = 0.03,
     max_newton: int = 60,
     t_factor: float = 10.0,
-    warm_gap: float = 0.05,
+    warm_gap: float = 0.025,
     cold_gap: float = 1.0,
-    final_tol: float = 1e-3,
+    final_tol: float = 1e-2,
     line_search: int = 3,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """IRIS step 2: maximum-area ellipse ``{C u + d}`` inside ``{x : A x ≤ b}``.
