@@ -10,7 +10,9 @@ stderr). Keys:
 * ``iris_ms_p50_50``, ``iris_ms_p50_300``: :func:`sim.regions.largest_free_region`
   with 50 and 300 obstacles in a 100 m window;
 * ``ref_iris_ms_p50_300``, ``iris_area_ratio``: the plain cvxpy IRIS on the same
-  300-obstacle inputs, and the median ratio of region areas (ours / reference);
+  300-obstacle inputs, and the median ratio of region areas (ours / reference;
+  ``iris_area_ratio_min`` the worst, ``iris_speedup_300_paired`` the time ratio
+  measured on those same inputs);
 * ``astar_ms``: A* across the whole site (2 m cells, corner to corner);
 * ``collisions``, ``speed_violations``, ``min_inner_ratio``, ``min_clearance_ratio``:
   over 10 seeds × every scene type, preferences drawn across their ranges.
@@ -87,7 +89,7 @@ def bench_iris(rng: np.random.Generator, *, trials: int, ref_trials: int) -> dic
     result["ref_iris_ms_p50_300"] = 1e3 * float(np.median(ref))
     result["iris_area_ratio"] = float(np.median(ratios))
     result["iris_area_ratio_min"] = float(np.min(ratios))
-    result["iris_speedup_300"] = float(np.median(ref) / np.median(ours))
+    result["iris_speedup_300_paired"] = float(np.median(ref) / np.median(ours))
     return result
 
 
