@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, JsonValue
 
 from app.schemas import BehaviourOut, StudyConfig, _Request
 
@@ -83,7 +83,7 @@ class ModelVersion(BaseModel):
     version: int
     kind: str
     num_data: int
-    metrics: dict[str, float]
+    metrics: dict[str, JsonValue]
     created_at: str
 
 
