@@ -19,7 +19,7 @@ import torch
 from numpy.typing import NDArray
 
 from models._checks import Standardiser
-from models._core import JITTER, LatentGPs, linear_variance, prior_mean
+from models._core import JITTER, LatentGPs, prior_mean
 from models.likelihood import HeteroscedasticMixingLikelihood
 
 Array = NDArray[np.float64]
@@ -128,7 +128,7 @@ def build_cache(
     left = torch.linalg.solve_triangular(chol.mT, s - eye, upper=True)  # L⁻ᵀ (S − I)
     b = torch.linalg.solve_triangular(chol.mT, left.mT, upper=True)  # L⁻ᵀ (S − I) L⁻¹
     b = 0.5 * (b + b.mT)
-    ls = _np(latents.se_kernel.base_kernel.lengthscale)[:, 0, :]  # (L, D)
+    ls = _np(kern.lengthscale)[:, 0, :]  # (L, D)
     gain = 1.0 / (ls * std.x_sd[None, :])
     z_np = _np(z)
     z_scaled = z_np / ls[:, None, :]
@@ -138,14 +138,14 @@ def build_cache(
     eye_x = torch.eye(num_features, dtype=torch.float64)
     lin = _np(prior_mean(latents, eye_x)) - bias  # (L, D) on standardised x
     mix = _np(lik.mixing)
-    lin_var = _np(linear_variance(latents)).reshape(num_latents, 1)
+    lin_var = _np(kern.variance).reshape(num_latents, 1)
     return CachedPredictor(
         x_mean=std.x_mean.copy(),
         x_sd=std.x_sd.copy(),
         gain=gain,
         z_scaled=z_scaled,
         z_sq=np.einsum("lmd,lmd->lm", z_scaled, z_scaled),
-        outputscale=_np(latents.se_kernel.outputscale).reshape(num_latents, 1),
+        outputscale=_np(kern.outputscale).reshape(num_latents, 1),
         lin_var=lin_var,
         z_std=np.ascontiguousarray(z_np.transpose(0, 2, 1) / std.x_sd[None, :, None]),
         lin_prior=lin_var * train_sq,

@@ -12,6 +12,7 @@ import gpytorch
 import torch
 from torch import Tensor
 
+from models.kernels import SEPlusLinearKernel
 from models.likelihood import HeteroscedasticMixingLikelihood
 
 JITTER = 1e-6
@@ -49,15 +50,9 @@ class LatentGPs(gpytorch.models.ApproximateGP):  # type: ignore[misc]
             self.mean_module = gpytorch.means.LinearMean(num_features, batch_shape=batch)
         else:
             self.mean_module = gpytorch.means.ZeroMean(batch_shape=batch)
-        self.se_kernel = gpytorch.kernels.ScaleKernel(
-            gpytorch.kernels.RBFKernel(ard_num_dims=num_features, batch_shape=batch),
-            batch_shape=batch,
+        self.covar_module = SEPlusLinearKernel(
+            num_features=num_features, batch_shape=batch, linear=linear_kernel
         )
-        self.lin_kernel: gpytorch.kernels.LinearKernel | None = None
-        self.covar_module: gpytorch.kernels.Kernel = self.se_kernel
-        if linear_kernel:
-            self.lin_kernel = gpytorch.kernels.LinearKernel(batch_shape=batch)
-            self.covar_module = self.se_kernel + self.lin_kernel
 
     def forward(self, x: Tensor) -> gpytorch.distributions.MultivariateNormal:
         return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
@@ -66,16 +61,7 @@ class LatentGPs(gpytorch.models.ApproximateGP):  # type: ignore[misc]
 def prior_mean(latents: LatentGPs, x: Tensor) -> Tensor:
     """``(L, n)`` prior mean of each latent at ``x (n, D)``."""
     out: Tensor = latents.mean_module(x)
-    return out.expand(latents.se_kernel.outputscale.shape[0], x.shape[0])
-
-
-def linear_variance(latents: LatentGPs) -> Tensor:
-    """``(L,)`` variance ``v_l`` of the linear kernel (zeros without one)."""
-    num_latents = latents.se_kernel.outputscale.shape[0]
-    if latents.lin_kernel is None:
-        return torch.zeros(num_latents, dtype=latents.se_kernel.outputscale.dtype)
-    out: Tensor = latents.lin_kernel.variance.reshape(num_latents)
-    return out
+    return out.expand(latents.covar_module.outputscale.shape[0], x.shape[0])
 
 
 def elbo(

@@ -80,9 +80,15 @@ def run(*, iterations: int = 300, repeats: int = 300, seed: int = 0) -> dict[str
     X, Y, _, _ = make_problem(1764, seed=seed)
     X_test, Y_test, F_test, log_noise_test = make_problem(1000, seed=seed + 1)
     out: dict[str, Any] = {"n": 1764, "D": 16, "d": 5, "L": 3, "M": 64, "iterations": iterations}
+    out["kernel"] = "se"  # the reference is SE-only; the linear-kernel option is left out
     steps = tqdm(total=7, desc="models.bench", file=sys.stderr)
+    # The first torch.optim.Adam in a process pays a one-off import (~1-3 s
+    # here); pay it before either model is timed.
+    torch.optim.Adam([torch.zeros(1, requires_grad=True)])
 
-    model = PreferenceGP(num_latents=3, num_inducing=64, iterations=iterations, seed=seed)
+    model = PreferenceGP(
+        num_latents=3, num_inducing=64, iterations=iterations, seed=seed, linear_kernel=False
+    )
     start = time.perf_counter()
     model.fit(X, Y)
     out["train_s"] = time.perf_counter() - start
@@ -106,7 +112,12 @@ def run(*, iterations: int = 300, repeats: int = 300, seed: int = 0) -> dict[str
     steps.update()
 
     homo = PreferenceGP(
-        num_latents=3, num_inducing=64, iterations=iterations, seed=seed, heteroscedastic=False
+        num_latents=3,
+        num_inducing=64,
+        iterations=iterations,
+        seed=seed,
+        heteroscedastic=False,
+        linear_kernel=False,
     )
     homo.fit(X, Y)
     hp = homo.predict(X_test)

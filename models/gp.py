@@ -50,6 +50,8 @@ from models.likelihood import HeteroscedasticMixingLikelihood
 
 log = logging.getLogger(__name__)
 Array = NDArray[np.float64]
+INIT_LENGTHSCALE = 1.0
+"""Initial SE lengthscale on standardised inputs (before ARD learns per-feature ones)."""
 
 
 class PreferenceGP:
@@ -237,14 +239,12 @@ class PreferenceGP:
         with torch.no_grad():
             eye = torch.eye(d, num_latents, dtype=torch.float64)
             lik.mixing.copy_(eye + 0.1 * torch.randn(d, num_latents, generator=gen).double())
-            latents.se_kernel.base_kernel.lengthscale = torch.full(
-                (num_latents, 1, num_features), float(np.sqrt(num_features))
-            ).double()
-            latents.se_kernel.outputscale = torch.full((num_latents,), 0.5).double()
-            if latents.lin_kernel is not None:
-                latents.lin_kernel.variance = torch.full(
-                    (num_latents, 1, 1), 0.1 / num_features
-                ).double()
+            kern = latents.covar_module
+            kern.lengthscale = torch.full(
+                (num_latents, 1, num_features), INIT_LENGTHSCALE, dtype=torch.float64
+            )
+            kern.outputscale = torch.full((num_latents,), 0.5, dtype=torch.float64)
+            kern.variance = torch.full((num_latents,), 0.1 / num_features, dtype=torch.float64)
             coef = _ridge(xs, ys, mask)  # (D + 1, d) on standardised data
             resid = np.where(mask, ys - np.c_[xs, np.ones(n)] @ coef, 0.0)
             resid_var = (resid**2).sum(0) / np.maximum(mask.sum(0), 1)

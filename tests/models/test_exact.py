@@ -27,8 +27,8 @@ def _setup(n: int = 25, num_inducing: int | None = None, seed: int = 0):  # type
     y = np.sin(2 * x) + math.sqrt(NOISE) * rng.standard_normal((n, 1))
     z = x if num_inducing is None else x[rng.choice(n, num_inducing, replace=False)]
     latents = LatentGPs(torch.from_numpy(z).unsqueeze(0), linear_mean=False).double()
-    latents.se_kernel.base_kernel.lengthscale = torch.tensor([[[LENGTHSCALE]]]).double()
-    latents.se_kernel.outputscale = torch.tensor([OUTPUTSCALE]).double()
+    latents.covar_module.lengthscale = torch.tensor([[[LENGTHSCALE]]]).double()
+    latents.covar_module.outputscale = torch.tensor([OUTPUTSCALE]).double()
     lik = HeteroscedasticMixingLikelihood(
         num_outputs=1, num_latents=1, num_features=1, heteroscedastic=False
     )
