@@ -215,6 +215,8 @@ def brake_toward_obstacles(
         params.p_shill_per_s * gap,
     )
     limit = np.where(np.isfinite(dist) & (norm > 1e-9), limit, np.inf)
+    if np.all(np.einsum("ik,ijk->ij", out, unit) <= limit):
+        return out  # no approach faster than the braking curve allows (the usual case)
     for _ in range(2):  # a second sweep repairs what one projection undid for another
         for j in range(k):
             approach = np.einsum("ij,ij->i", out, unit[:, j])

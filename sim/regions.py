@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -74,9 +75,13 @@ class ConvexRegion:
         """``(k, 2)`` polygon vertices, counter-clockwise."""
         return polytope_vertices(self.A, self.b)
 
-    def area_m2(self) -> float:
-        """Area of the polytope, square metres."""
+    @cached_property
+    def _area_m2(self) -> float:
         return polygon_area(self.vertices())
+
+    def area_m2(self) -> float:
+        """Area of the polytope, square metres (computed once)."""
+        return self._area_m2
 
     @property
     def ellipse_area_m2(self) -> float:
