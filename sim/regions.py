@@ -124,7 +124,7 @@ def separating_planes(
     bounds: Bounds,
     *,
     edges: NDArray[np.float64] | None = None,
-    batch: int = 8,
+    batch: int = 16,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """IRIS step 1: unit-normal half-planes ``(A, b)`` excluding every obstacle and the outside
     of ``bounds``, tangent to scaled copies of the ellipsoid ``(C, d)``.
@@ -137,22 +137,25 @@ def separating_planes(
     """
     n, k, _ = packed.shape
     Cinv = np.linalg.inv(C)
-    flat = packed.reshape(-1, 2)
-    y_flat = (flat - d) @ Cinv.T
-    y = y_flat.reshape(n, k, 2)
+    (c00, c01), (c10, c11) = Cinv.tolist()
     if edges is None:
         edges = np.roll(packed, -1, axis=1) - packed
-    e = (edges.reshape(-1, 2) @ Cinv.T).reshape(n, k, 2)
-    ee = np.einsum("nki,nki->nk", e, e)
-    t = np.minimum(np.maximum(-np.einsum("nki,nki->nk", y, e) / np.maximum(ee, 1e-18), 0.0), 1.0)
-    near = y + t[..., None] * e
-    dist2 = np.einsum("nki,nki->nk", near, near)
+    # component arrays: einsum over a trailing axis of 2 is slower than plain products
+    px, py = packed[..., 0] - d[0], packed[..., 1] - d[1]
+    yx, yy = c00 * px + c01 * py, c10 * px + c11 * py
+    ex0, ey0 = edges[..., 0], edges[..., 1]
+    ex, ey = c00 * ex0 + c01 * ey0, c10 * ex0 + c11 * ey0
+    ee = np.maximum(ex * ex + ey * ey, 1e-18)
+    t = np.minimum(np.maximum(-(yx * ex + yy * ey) / ee, 0.0), 1.0)
+    nx, ny = yx + t * ex, yy + t * ey
+    dist2 = nx * nx + ny * ny
     best = np.argmin(dist2, axis=1)
     rows = np.arange(n)
-    y_star = near[rows, best]  # (n, 2)
+    y_star = np.stack([nx[rows, best], ny[rows, best]], axis=1)  # (n, 2)
     r2 = dist2[rows, best]
     if np.any(r2 < 1e-24):
         raise ValueError("the seed touches an obstacle")
+    y_flat = np.stack([yx.ravel(), yy.ravel()], axis=1)
     order = np.argsort(r2)
     alive = np.ones(n, dtype=bool)
     chosen: list[int] = []
