@@ -50,8 +50,9 @@ from models.likelihood import HeteroscedasticMixingLikelihood
 
 log = logging.getLogger(__name__)
 Array = NDArray[np.float64]
-INIT_LENGTHSCALE = 1.0
-"""Initial SE lengthscale on standardised inputs (before ARD learns per-feature ones)."""
+INIT_LENGTHSCALE_PER_SQRT_D = 1.0
+"""Initial SE lengthscale on standardised inputs, times sqrt(D) (the typical
+distance between two standardised points), before ARD learns per-feature ones."""
 
 
 class PreferenceGP:
@@ -241,7 +242,9 @@ class PreferenceGP:
             lik.mixing.copy_(eye + 0.1 * torch.randn(d, num_latents, generator=gen).double())
             kern = latents.covar_module
             kern.lengthscale = torch.full(
-                (num_latents, 1, num_features), INIT_LENGTHSCALE, dtype=torch.float64
+                (num_latents, 1, num_features),
+                INIT_LENGTHSCALE_PER_SQRT_D * float(np.sqrt(num_features)),
+                dtype=torch.float64,
             )
             kern.outputscale = torch.full((num_latents,), 0.5, dtype=torch.float64)
             kern.variance = torch.full((num_latents,), 0.1 / num_features, dtype=torch.float64)
