@@ -124,6 +124,17 @@ class FormationAdjuster:
         ]
         self._problem = cp.Problem(cp.Minimize(objective), constraints)
         assert self._problem.is_dpp()
+        self._compile()
+
+    def _compile(self) -> None:
+        """Solve once with placeholder values, so cvxpy compiles the parametrised program
+        here (tens of milliseconds) instead of at the first decision point."""
+        self._A.value = np.zeros((MAX_PLANES, 2))
+        self._G.value = np.zeros(MAX_PLANES)
+        self._h.value = np.ones(MAX_PLANES)
+        self._p.value = np.zeros(2)
+        self._inner.value = 1.0
+        self._problem.solve(solver=cp.CLARABEL)
 
     def place(
         self,
