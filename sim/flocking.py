@@ -131,30 +131,32 @@ def flocking_velocity(
     err[:, 2] = 0.0
     v_fmt = params.p_fmt_per_s * err
     v_fmt = cap_speed(v_fmt, min(params.v_fmt_max_mps, speed))
-    rel = positions_m[:, None, :] - positions_m[None, :, :]  # i minus j
-    dist = _norm3(rel)
+    # pairwise terms as n × n coefficient matrices c_ij applied to (x_i − x_j):
+    # Σ_j c_ij (x_i − x_j) = (Σ_j c_ij) x_i − (c x)_i, no n × n × 3 arrays
+    dist = _pairwise_dist(positions_m)
     np.fill_diagonal(dist, np.inf)
-    unit = rel / np.maximum(dist, 1e-9)[..., None]
+    inv_dist = 1.0 / np.maximum(dist, 1e-9)
     # short-range linear repulsion
     r0_rep = params.r0_rep_factor * behaviour.inner_m
-    push = np.where(dist < r0_rep, params.p_rep_per_s * (r0_rep - dist), 0.0)
-    v_rep = np.sum(push[..., None] * unit, axis=1)
+    coef = np.where(dist < r0_rep, params.p_rep_per_s * (r0_rep - dist), 0.0)
     # long-range attraction toward teammates beyond the formation's natural extent
     spread = float(np.max(np.linalg.norm(slots_m - slots_m.mean(axis=0), axis=1))) if n else 0.0
     r0_att = params.att_factor * behaviour.inner_m + 2.0 * spread
-    pull = np.where(np.isfinite(dist) & (dist > r0_att), params.p_att_per_s * (dist - r0_att), 0.0)
-    v_att = -np.sum(pull[..., None] * unit, axis=1) / max(n - 1, 1)
+    finite = np.isfinite(dist)
+    pull = np.where(finite & (dist > r0_att), params.p_att_per_s * (dist - r0_att), 0.0)
+    coef = (coef - pull / max(n - 1, 1)) * inv_dist
+    v_rep_att = _apply_pairwise(coef, positions_m)
     # velocity alignment with the braking curve
-    dv = velocities_mps[:, None, :] - velocities_mps[None, :, :]
-    dv_norm = _norm3(dv)
+    dv_norm = _pairwise_dist(velocities_mps)
     r0_frict = params.r0_frict_factor * behaviour.inner_m
-    finite = np.where(np.isfinite(dist), dist, 0.0)
     allowed = np.maximum(
         params.v_frict_mps,
-        braking_curve(finite - r0_frict, params.a_frict_mps2, params.p_frict_per_s),
+        braking_curve(
+            np.where(finite, dist, 0.0) - r0_frict, params.a_frict_mps2, params.p_frict_per_s
+        ),
     )
-    excess = np.where(np.isfinite(dist) & (dv_norm > allowed), dv_norm - allowed, 0.0)
-    v_ali = -params.c_frict * np.sum((excess / np.maximum(dv_norm, 1e-9))[..., None] * dv, axis=1)
+    excess = np.where(finite & (dv_norm > allowed), dv_norm - allowed, 0.0)
+    v_ali = -params.c_frict * _apply_pairwise(excess / np.maximum(dv_norm, 1e-9), velocities_mps)
     # obstacle safety through shill agents on the obstacle surfaces
     v_saf = np.zeros((n, 3))
     if obstacle_dist_m.size:
@@ -173,7 +175,7 @@ def flocking_velocity(
     v_hei = np.zeros((n, 3))
     dz = ground_z_m + behaviour.height_m - positions_m[:, 2]
     v_hei[:, 2] = np.clip(params.p_hei_per_s * dz, -params.v_hei_max_mps, params.v_hei_max_mps)
-    total = v_flock + v_fmt + v_rep + v_att + v_saf + v_hei + v_ali
+    total = v_flock + v_fmt + v_rep_att + v_saf + v_hei + v_ali
     if obstacle_dist_m.size:
         total = brake_toward_obstacles(
             total, positions_m, obstacle_dist_m, obstacle_point_m, behaviour.safety_m, params
@@ -228,3 +230,16 @@ def brake_toward_obstacles(
 def _norm3(v: NDArray[np.float64]) -> NDArray[np.float64]:
     """Euclidean norm over the last axis of a 3D array (cheaper than ``np.linalg.norm``)."""
     return np.asarray(np.sqrt(np.einsum("ijk,ijk->ij", v, v)), dtype=np.float64)
+
+
+def _pairwise_dist(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(n, n)`` Euclidean distances between the rows of ``x`` ``(n, 3)`` (via the Gram
+    matrix; exact to ~1e-6 m at site coordinates)."""
+    sq = np.einsum("ij,ij->i", x, x)
+    d2 = sq[:, None] + sq[None, :] - 2.0 * (x @ x.T)
+    return np.asarray(np.sqrt(np.maximum(d2, 0.0)), dtype=np.float64)
+
+
+def _apply_pairwise(coef: NDArray[np.float64], x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``Σ_j coef_ij (x_i − x_j)`` for every ``i``: ``(n, 3)``."""
+    return np.asarray(coef.sum(axis=1)[:, None] * x - coef @ x, dtype=np.float64)
