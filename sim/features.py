@@ -17,6 +17,7 @@ from typing import Final
 import numpy as np
 from numpy.typing import NDArray
 
+from sim.flocking import pairwise_dist
 from sim.occupancy import ObstacleSet
 from sim.world import World
 
@@ -111,8 +112,9 @@ def compute_features(
 
     n = len(positions_m)
     if n > 1:
-        dist = np.linalg.norm(positions_m[:, None] - positions_m[None], axis=2)
-        min_inter = float(dist[np.triu_indices(n, 1)].min())
+        dist = pairwise_dist(positions_m)
+        np.fill_diagonal(dist, np.inf)
+        min_inter = float(dist.min())
     else:
         min_inter = 0.0
     local = obstacles.local(center[:2], LOCAL_RADIUS_M)

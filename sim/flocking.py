@@ -133,7 +133,7 @@ def flocking_velocity(
     v_fmt = cap_speed(v_fmt, min(params.v_fmt_max_mps, speed))
     # pairwise terms as n × n coefficient matrices c_ij applied to (x_i − x_j):
     # Σ_j c_ij (x_i − x_j) = (Σ_j c_ij) x_i − (c x)_i, no n × n × 3 arrays
-    dist = _pairwise_dist(positions_m)
+    dist = pairwise_dist(positions_m)
     np.fill_diagonal(dist, np.inf)
     inv_dist = 1.0 / np.maximum(dist, 1e-9)
     # short-range linear repulsion
@@ -147,7 +147,7 @@ def flocking_velocity(
     coef = (coef - pull / max(n - 1, 1)) * inv_dist
     v_rep_att = _apply_pairwise(coef, positions_m)
     # velocity alignment with the braking curve
-    dv_norm = _pairwise_dist(velocities_mps)
+    dv_norm = pairwise_dist(velocities_mps)
     r0_frict = params.r0_frict_factor * behaviour.inner_m
     allowed = np.maximum(
         params.v_frict_mps,
@@ -232,7 +232,7 @@ def _norm3(v: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.asarray(np.sqrt(np.einsum("ijk,ijk->ij", v, v)), dtype=np.float64)
 
 
-def _pairwise_dist(x: NDArray[np.float64]) -> NDArray[np.float64]:
+def pairwise_dist(x: NDArray[np.float64]) -> NDArray[np.float64]:
     """``(n, n)`` Euclidean distances between the rows of ``x`` ``(n, 3)`` (via the Gram
     matrix; exact to ~1e-6 m at site coordinates)."""
     sq = np.einsum("ij,ij->i", x, x)

@@ -10,6 +10,7 @@ from scipy import ndimage
 
 from sim.behaviour import Behaviour
 from sim.coverage import CoverageTracker
+from sim.flocking import pairwise_dist
 from sim.occupancy import ObstacleSet
 from sim.records import MissionMetrics
 from sim.site import Site
@@ -89,8 +90,9 @@ class SafetyMonitor:
         """Account one control step: positions and velocities ``(n, 3)``, each drone's
         obstacle clearance ``(n,)``, the behaviour flown and the current contact pairs."""
         if self.n > 1:
-            d = np.linalg.norm(positions_m[:, None] - positions_m[None], axis=2)
-            inter = float(d[np.triu_indices(self.n, 1)].min())
+            d = pairwise_dist(positions_m)
+            np.fill_diagonal(d, np.inf)
+            inter = float(d.min())
         else:
             inter = math.inf
         clear = float(np.min(clearance_m)) if len(clearance_m) else math.inf
