@@ -68,7 +68,7 @@ class DroneDynamics:
         err_perp = err - e_par[:, None] * v_hat
         # no overshoot within one physics step: at most the whole error per step
         gain = min(1.0 / self.tau_s, 1.0 / dt)
-        a_par = np.clip(e_par * gain, -a_max, a_max)
+        a_par = np.minimum(np.maximum(e_par * gain, -a_max), a_max)
         a_perp = err_perp * gain
         perp_norm = np.sqrt(np.einsum("ij,ij->i", a_perp, a_perp))
         room = np.sqrt(np.maximum(a_max * a_max - a_par * a_par, 0.0))
