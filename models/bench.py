@@ -75,8 +75,14 @@ def _p50_us(fn: Callable[[], object], repeats: int) -> float:
     return float(np.median(times) * 1e6)
 
 
-def run(*, iterations: int = 300, repeats: int = 300, seed: int = 0) -> dict[str, Any]:
-    """All benchmark numbers as a dict (times in s, ms or µs as the keys say)."""
+def run(
+    *, iterations: int = 300, repeats: int = 300, train_repeats: int = 2, seed: int = 0
+) -> dict[str, Any]:
+    """All benchmark numbers as a dict (times in s, ms or µs as the keys say).
+
+    Training times are the minimum over ``train_repeats`` fresh fits (the
+    machine is shared, so the minimum is the least disturbed measurement).
+    """
     X, Y, _, _ = make_problem(1764, seed=seed)
     X_test, Y_test, F_test, log_noise_test = make_problem(1000, seed=seed + 1)
     out: dict[str, Any] = {"n": 1764, "D": 16, "d": 5, "L": 3, "M": 64, "iterations": iterations}
@@ -86,12 +92,15 @@ def run(*, iterations: int = 300, repeats: int = 300, seed: int = 0) -> dict[str
     # here); pay it before either model is timed.
     torch.optim.Adam([torch.zeros(1, requires_grad=True)])
 
-    model = PreferenceGP(
-        num_latents=3, num_inducing=64, iterations=iterations, seed=seed, linear_kernel=False
-    )
-    start = time.perf_counter()
-    model.fit(X, Y)
-    out["train_s"] = time.perf_counter() - start
+    train_times = []
+    for _ in range(train_repeats):
+        model = PreferenceGP(
+            num_latents=3, num_inducing=64, iterations=iterations, seed=seed, linear_kernel=False
+        )
+        start = time.perf_counter()
+        model.fit(X, Y)
+        train_times.append(time.perf_counter() - start)
+    out["train_s"] = min(train_times)
     pred = model.predict(X_test)
     out["rmse"] = _rmse(pred.mean, F_test)
     out["nlpd"] = _nlpd(pred.mean, pred.var_y, Y_test)
@@ -125,7 +134,12 @@ def run(*, iterations: int = 300, repeats: int = 300, seed: int = 0) -> dict[str
     out["homo_rmse"] = _rmse(hp.mean, F_test)
     steps.update()
 
-    out.update(_reference(X, Y, X_test, F_test, iterations=iterations, repeats=repeats, seed=seed))
+    ref_runs = [
+        _reference(X, Y, X_test, F_test, iterations=iterations, repeats=repeats, seed=seed)
+        for _ in range(train_repeats)
+    ]
+    out.update(ref_runs[-1])
+    out["ref_train_s"] = min(r["ref_train_s"] for r in ref_runs)
     steps.update(2)
 
     linear = LinearPreference()
@@ -172,9 +186,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m models.bench", description=__doc__)
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
     parser.add_argument("--iterations", type=int, default=300)
-    parser.add_argument("--repeats", type=int, default=300)
+    parser.add_argument("--repeats", type=int, default=300, help="timed predictions")
+    parser.add_argument("--train-repeats", type=int, default=2, help="timed fits (min is kept)")
     args = parser.parse_args(argv)
-    result = run(iterations=args.iterations, repeats=args.repeats)
+    result = run(iterations=args.iterations, repeats=args.repeats, train_repeats=args.train_repeats)
     if not args.json:
         for key, value in result.items():
             print(f"{key:>24s}: {value}")
