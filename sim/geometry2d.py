@@ -57,13 +57,11 @@ def pack_obstacles(obstacles: Sequence[NDArray[np.float64]]) -> NDArray[np.float
                 raise ValueError(f"obstacle {i} must be a (k, 2) vertex array, got {sh}")
         lengths = np.array([sh[0] for sh in shapes])
         k = int(lengths.max())
-        packed = np.empty((len(arrays), k, 2))
-        for length in np.unique(lengths).tolist():
-            # one stack per vertex count; shorter polygons repeat their last vertex
-            idx = np.flatnonzero(lengths == length)
-            block = np.stack([arrays[i] for i in idx.tolist()])
-            packed[idx, :length] = block
-            packed[idx, length:] = block[:, -1:, :]
+        # one gather from all vertices: shorter polygons repeat their last vertex
+        flat = np.concatenate(arrays)
+        starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+        src = starts[:, None] + np.minimum(np.arange(k)[None, :], lengths[:, None] - 1)
+        packed = flat[src]
     if packed.ndim != 3 or packed.shape[2] != 2 or packed.shape[1] == 0:
         raise ValueError(f"obstacles must be (k, 2) vertex arrays, got {packed.shape[1:]}")
     if not np.all(np.isfinite(packed)):
@@ -79,10 +77,18 @@ def pack_obstacles(obstacles: Sequence[NDArray[np.float64]]) -> NDArray[np.float
     return np.take_along_axis(packed, order[..., None], axis=1)
 
 
-def inside_convex(packed: NDArray[np.float64], point: NDArray[np.float64]) -> NDArray[np.bool_]:
-    """Whether ``point`` lies strictly inside each counter-clockwise polygon of ``packed``."""
-    p = packed - point
-    q = np.roll(p, -1, axis=1)
-    cross = p[..., 0] * q[..., 1] - p[..., 1] * q[..., 0]
-    degenerate = np.linalg.norm(q - p, axis=2) < 1e-12
+def inside_convex(
+    packed: NDArray[np.float64],
+    point: NDArray[np.float64],
+    edges: NDArray[np.float64] | None = None,
+) -> NDArray[np.bool_]:
+    """Whether ``point`` lies strictly inside each counter-clockwise polygon of ``packed``
+    (``edges``: next vertex minus vertex, computed when not given)."""
+    if edges is None:
+        edges = np.roll(packed, -1, axis=1) - packed
+    px, py = packed[..., 0] - point[0], packed[..., 1] - point[1]
+    ex, ey = edges[..., 0], edges[..., 1]
+    # cross(p, q) with q = p + e equals cross(p, e)
+    cross = px * ey - py * ex
+    degenerate = ex * ex + ey * ey < 1e-24
     return np.asarray(np.all((cross > 1e-12) | degenerate, axis=1) & ~np.all(degenerate, axis=1))

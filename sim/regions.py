@@ -330,14 +330,14 @@ def iris(
     """IRIS with an exchangeable ellipsoid step (see :func:`largest_free_region`)."""
     s = _check_inputs(seed, bounds)
     packed = pack_obstacles(obstacles)
-    if inside_convex(packed, s).any():
+    edges = np.roll(packed, -1, axis=1) - packed
+    if inside_convex(packed, s, edges).any():
         raise ValueError(f"seed {tuple(s)} lies inside an obstacle")
     xmin, ymin, xmax, ymax = bounds
     r0 = 1e-3 * min(xmax - xmin, ymax - ymin)
     C, d = np.eye(2) * r0, s.copy()
     best: ConvexRegion | None = None
     area = np.pi * r0 * r0
-    edges = np.roll(packed, -1, axis=1) - packed
     for it in range(1, max_iterations + 1):
         A, b = separating_planes(packed, C, d, bounds, edges=edges)
         if np.any(A @ s > b + 1e-9) and best is not None:
