@@ -196,7 +196,7 @@ def inscribed_ellipsoid(
     max_newton: int = 60,
     t_factor: float = 10.0,
     warm_gap: float = 0.025,
-    cold_gap: float = 1.0,
+    cold_gap: float = 0.25,
     final_tol: float = 1e-2,
     line_search: int = 3,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
