@@ -9,9 +9,12 @@ IRIS alternates two steps until the ellipsoid's area grows by less than 2 %:
 2. *maximum-volume inscribed ellipsoid* of the polytope ``{x : A x ≤ b}``:
    ``max log det C  s.t.  ‖C a_i‖ + a_iᵀ d ≤ b_i``.
 
-Step 2 is a 5-variable convex program, solved here by a log-barrier Newton
-method with analytic derivatives and warm starts (a few hundred microseconds);
-:mod:`sim.regions_reference` solves the same program with cvxpy, for comparison.
+Step 2 is a 5-variable convex program, solved here by a path-following Newton
+method on its self-concordant barrier with analytic derivatives and warm starts
+(about ten Newton steps, well under a millisecond), to 3 % in area;
+:mod:`sim.regions_reference` solves the same program with cvxpy, rebuilt every
+iteration, for comparison. If a new polytope would lose the seed, the previous
+region is returned (IRIS's "require containment").
 """
 
 from __future__ import annotations
