@@ -84,7 +84,7 @@ def settings_for(quick: bool, variant: str, seed: int) -> Settings:
             seed=seed,
         )
     return Settings(
-        participants=20,
+        participants=10,
         targets=(
             "narrow_street",
             "city_block",
@@ -95,8 +95,8 @@ def settings_for(quick: bool, variant: str, seed: int) -> Settings:
             "forest",
             "county",
         ),
-        pair_participants=4,
-        pairs_per_source=7,
+        pair_participants=2,
+        pairs_per_source=4,
         gp_iterations=300,
         nn_iterations=500,
         per_scene=80,
