@@ -70,7 +70,7 @@ def pack_obstacles(obstacles: Sequence[NDArray[np.float64]]) -> NDArray[np.float
     e = np.roll(packed, -1, axis=1) - packed
     turn = e[..., 0] * np.roll(e[..., 1], -1, axis=1) - e[..., 1] * np.roll(e[..., 0], -1, axis=1)
     if np.all(turn >= 0.0):
-        return packed
+        return np.asarray(packed, dtype=np.float64)
     centroid = packed.mean(axis=1, keepdims=True)
     angle = np.arctan2(packed[..., 1] - centroid[..., 1], packed[..., 0] - centroid[..., 0])
     order = np.argsort(angle, axis=1)
