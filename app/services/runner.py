@@ -9,11 +9,12 @@ expires, and hands the answer to the study's learner.
 from __future__ import annotations
 
 import logging
+import math
 import secrets
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime, timedelta
 from typing import Any, Literal, Protocol
 
@@ -26,7 +27,7 @@ from models import QueryPolicy
 from sim.behaviour import Behaviour
 from sim.mission import Mission
 from sim.protocols import GuidanceQuery
-from sim.records import DecisionRecord, MissionConfig, SwarmSnapshot
+from sim.records import DecisionRecord, MissionConfig, MissionMetrics, SwarmSnapshot
 
 logger = logging.getLogger(__name__)
 
@@ -149,6 +150,7 @@ class SessionRunner:
                 self._loop(mission)
                 if mission.finished:
                     ended = "mission_complete"
+                self._record_metrics(mission.metrics())
         except Exception as exc:  # the session ends; the error is logged and kept
             logger.exception("session %s mission failed", self.session_id)
             self.error = exc
@@ -214,6 +216,14 @@ class SessionRunner:
         samples, self._trajectory = self._trajectory, []
         store.add_trajectory(self._database, self.session_id, samples)
         records.update_sim_time(self._database, self.session_id, self.sim_time_s)
+
+    def _record_metrics(self, metrics: MissionMetrics) -> None:
+        """The mission's objective measures, as an event (None where nothing was observed)."""
+        payload = {
+            name: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for name, v in asdict(metrics).items()
+        }
+        records.add_session_event(self._database, self.session_id, "mission_metrics", payload)
 
     def _record_decision(self, record: DecisionRecord) -> None:
         estimate = record.estimate

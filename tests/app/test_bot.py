@@ -30,3 +30,5 @@ def test_bot_session_completes_without_errors(client: TestClient) -> None:
     assert versions, "answers retrain the study's model"
     assert database.query("SELECT COUNT(*) AS n FROM decisions")[0]["n"] > 0
     assert database.query("SELECT COUNT(*) AS n FROM trajectories")[0]["n"] > 0
+    metrics = database.query("SELECT payload FROM events WHERE kind = 'mission_metrics'")
+    assert len(metrics) == 1 and '"collisions": 0' in metrics[0]["payload"]
