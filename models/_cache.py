@@ -29,73 +29,65 @@ Array = NDArray[np.float64]
 class CachedPredictor:
     """Raw-unit predictions from cached matrices; no torch on the call path.
 
+    Everything that does not depend on the query is folded in at build time
+    (standardisation, lengthscales, W, output scaling), so one prediction is a
+    handful of small matmuls. With ``xc = x − x_mean`` (raw feature units):
+
     Attributes:
-        x_mean: ``(D,)`` feature location (raw units).
-        gain: ``(L, D)`` ``1 / (x_sd · lengthscale_l)``, raw input to kernel coordinates.
-        z_scaled: ``(L, M, D)`` inducing inputs in kernel coordinates.
-        z_sq: ``(L, M)`` squared norms of ``z_scaled``.
-        outputscale: ``(L, 1)`` SE output scale per latent.
-        lin_var: ``(L, 1)`` linear-kernel variance; ``z_std (L, D, M)`` inducing inputs
-            transposed and divided by ``x_sd``, so ``(x − x_mean) @ z_std`` is ``x_stdᵀ z``.
-        lin_prior: ``(L, 1)`` ``v_l`` times the mean ``‖x_std‖²`` of the training inputs.
-        lin: ``(L, D)`` linear prior mean weights on raw ``x - x_mean``; ``lin_bias (L, 1)``.
-        a: ``(L, M)`` mean weights; ``b: (L, M, M)`` variance matrices.
-        mix: ``(d, L)`` W; ``mix_sq`` its square.
-        noise_alpha: ``(d,)``; ``noise_beta: (D, d)`` on raw ``x - x_mean`` (already / x_sd);
-            ``noise_lo``, ``noise_hi``: ``(d,)`` bounds of ``βᵀx`` (the training range).
-        y_mean, y_sd: ``(d,)`` output location and scale.
+        x_mean: ``(D,)`` feature location.
+        proj: ``(L, D, M)`` or ``(L, D, 2M)``: ``xc @ proj`` gives the SE cross term
+            ``x_sᵀ z_s`` (kernel coordinates) and, with the linear kernel, ``x_stdᵀ z``.
+        sq_proj: ``(D, L + 1)``: ``xc² @ sq_proj`` gives ``‖x_s,l‖²`` and ``‖x_std‖²``.
+        z_sq: ``(L, 1, M)`` squared norms of the inducing inputs in kernel coordinates.
+        outputscale: ``(L, 1, 1)``; ``lin_var``: ``(L,)`` linear-kernel variance (or zeros).
+        k_xx0: ``(L,)`` ``s_l + jitter``.
+        a: ``(L, M, 1)`` ``L⁻ᵀ m``; ``b``: ``(L, M, M)`` ``L⁻ᵀ (S − I) L⁻¹``.
+        out_proj: ``(D, 2d)``: linear prior mean through W (raw units) and ``βᵀ`` per output.
+        out_bias: ``(d,)``; ``mix_mean``: ``(L, d)`` ``Wᵀ · y_sd``; ``mix_var``: ``(L, d)``
+            ``(W²)ᵀ · y_sd²``.
+        log_noise0: ``(d,)`` ``α + log y_sd²``; ``noise_lo``, ``noise_hi``: ``(d,)`` bounds
+            of ``βᵀx`` (its range over the training inputs).
+        prior_var: ``(d,)`` prior variance of f per output, raw units squared.
     """
 
     x_mean: Array
-    x_sd: Array
-    gain: Array
-    z_scaled: Array
+    proj: Array
+    sq_proj: Array
     z_sq: Array
     outputscale: Array
     lin_var: Array
-    z_std: Array
-    lin_prior: Array
-    lin: Array
-    lin_bias: Array
+    k_xx0: Array
     a: Array
     b: Array
-    mix_t: Array
-    mix_sq_t: Array
-    noise_alpha: Array
-    noise_beta: Array
+    out_proj: Array
+    out_bias: Array
+    mix_mean: Array
+    mix_var: Array
+    log_noise0: Array
     noise_lo: Array
     noise_hi: Array
-    y_mean: Array
-    y_sd: Array
-    y_var: Array
+    prior_var: Array
 
     def predict(self, X: Array) -> tuple[Array, Array, Array]:
         """Mean, var_f and var_y ``(n, d)`` in raw units for raw inputs ``X (n, D)``."""
         xc = X - self.x_mean  # (n, D)
-        xs = xc[None, :, :] * self.gain[:, None, :]  # (L, n, D)
-        cross = xs @ self.z_scaled.transpose(0, 2, 1)  # (L, n, M)
-        sq = np.einsum("lnd,lnd->ln", xs, xs)[:, :, None] + self.z_sq[:, None, :] - 2.0 * cross
-        k = self.outputscale[:, :, None] * np.exp(-0.5 * np.maximum(sq, 0.0))  # (L, n, M)
-        k_xx = self.outputscale.T + JITTER  # (1, L)
-        if self.lin_var.any():
-            k = k + self.lin_var[:, :, None] * (xc @ self.z_std)
-            xsd = xc / self.x_sd
-            k_xx = k_xx + np.einsum("nd,nd->n", xsd, xsd)[:, None] * self.lin_var.T
-        g_mean = xc @ self.lin.T + self.lin_bias.T + np.einsum("lnm,lm->nl", k, self.a)
-        kb = k @ self.b  # (L, n, M)
-        g_var = k_xx + np.einsum("lnm,lnm->nl", kb, k)
-        mean = self.y_mean + (g_mean @ self.mix_t) * self.y_sd
-        var_f = (np.maximum(g_var, 0.0) @ self.mix_sq_t) * self.y_var
-        beta_x = np.clip(xc @ self.noise_beta, self.noise_lo, self.noise_hi)
-        noise = np.exp(self.noise_alpha + beta_x) * self.y_var
+        num_latents, num_inducing = self.b.shape[0], self.b.shape[1]
+        d = self.out_bias.shape[0]
+        cross = xc @ self.proj  # (L, n, M or 2M)
+        norms = (xc * xc) @ self.sq_proj  # (n, L + 1)
+        sq = norms[:, :num_latents].T[:, :, None] + self.z_sq - 2.0 * cross[:, :, :num_inducing]
+        k = self.outputscale * np.exp(-0.5 * np.maximum(sq, 0.0))  # (L, n, M)
+        k_xx = self.k_xx0
+        if cross.shape[2] > num_inducing:
+            k = k + self.lin_var[:, None, None] * cross[:, :, num_inducing:]
+            k_xx = k_xx + norms[:, num_latents:] * self.lin_var
+        g_mean = (k @ self.a)[:, :, 0].T  # (n, L)
+        g_var = k_xx + ((k @ self.b) * k).sum(axis=2).T  # (n, L)
+        out = xc @ self.out_proj  # (n, 2d)
+        mean = self.out_bias + out[:, :d] + g_mean @ self.mix_mean
+        var_f = np.maximum(g_var, 0.0) @ self.mix_var
+        noise = np.exp(self.log_noise0 + np.clip(out[:, d:], self.noise_lo, self.noise_hi))
         return mean, var_f, var_f + noise
-
-    @property
-    def prior_var(self) -> Array:
-        """``(d,)`` prior variance of f per output, raw units squared."""
-        prior = self.outputscale.T + JITTER + self.lin_prior.T
-        out: Array = (prior @ self.mix_sq_t * self.y_var)[0]
-        return out
 
 
 def _np(t: torch.Tensor) -> Array:
@@ -129,37 +121,41 @@ def build_cache(
     b = torch.linalg.solve_triangular(chol.mT, left.mT, upper=True)  # L⁻ᵀ (S − I) L⁻¹
     b = 0.5 * (b + b.mT)
     ls = _np(kern.lengthscale)[:, 0, :]  # (L, D)
-    gain = 1.0 / (ls * std.x_sd[None, :])
-    z_np = _np(z)
-    z_scaled = z_np / ls[:, None, :]
     num_latents, num_features = ls.shape
+    gain = 1.0 / (ls * std.x_sd[None, :])  # raw xc to kernel coordinates
+    z_np = _np(z)  # (L, M, D) standardised
+    z_scaled = z_np / ls[:, None, :]
+    proj = gain[:, :, None] * z_scaled.transpose(0, 2, 1)  # (L, D, M)
+    lin_var = _np(kern.variance).reshape(num_latents)
+    if kern.linear:
+        z_std = z_np.transpose(0, 2, 1) / std.x_sd[None, :, None]
+        proj = np.concatenate([proj, z_std], axis=2)
     zero_x = torch.zeros(1, num_features, dtype=torch.float64)
-    bias = _np(prior_mean(latents, zero_x))  # (L, 1)
+    bias = _np(prior_mean(latents, zero_x))[:, 0]  # (L,)
     eye_x = torch.eye(num_features, dtype=torch.float64)
-    lin = _np(prior_mean(latents, eye_x)) - bias  # (L, D) on standardised x
-    mix = _np(lik.mixing)
-    lin_var = _np(kern.variance).reshape(num_latents, 1)
+    lin = (_np(prior_mean(latents, eye_x)) - bias[:, None]) / std.x_sd[None, :]  # (L, D) raw
+    mix = _np(lik.mixing)  # (d, L)
+    mix_mean = mix.T * std.y_sd[None, :]
+    mix_var = (mix**2).T * (std.y_sd**2)[None, :]
+    noise_beta = _np(lik.noise_beta).T / std.x_sd[:, None]  # (D, d) on raw xc
+    outputscale = _np(kern.outputscale).reshape(num_latents)
+    prior = outputscale + JITTER + lin_var * train_sq
     return CachedPredictor(
         x_mean=std.x_mean.copy(),
-        x_sd=std.x_sd.copy(),
-        gain=gain,
-        z_scaled=z_scaled,
-        z_sq=np.einsum("lmd,lmd->lm", z_scaled, z_scaled),
-        outputscale=_np(kern.outputscale).reshape(num_latents, 1),
+        proj=np.ascontiguousarray(proj),
+        sq_proj=np.ascontiguousarray(np.c_[(gain**2).T, 1.0 / std.x_sd**2]),
+        z_sq=np.einsum("lmd,lmd->lm", z_scaled, z_scaled)[:, None, :],
+        outputscale=outputscale[:, None, None],
         lin_var=lin_var,
-        z_std=np.ascontiguousarray(z_np.transpose(0, 2, 1) / std.x_sd[None, :, None]),
-        lin_prior=lin_var * train_sq,
-        lin=lin / std.x_sd[None, :],
-        lin_bias=bias,
-        a=_np(a),
+        k_xx0=outputscale + JITTER,
+        a=_np(a)[:, :, None],
         b=_np(b),
-        mix_t=np.ascontiguousarray(mix.T),
-        mix_sq_t=np.ascontiguousarray((mix**2).T),
-        noise_alpha=_np(lik.noise_alpha),
-        noise_beta=np.ascontiguousarray(_np(lik.noise_beta).T / std.x_sd[:, None]),
+        out_proj=np.ascontiguousarray(np.c_[lin.T @ mix_mean, noise_beta]),
+        out_bias=std.y_mean + bias @ mix_mean,
+        mix_mean=mix_mean,
+        mix_var=mix_var,
+        log_noise0=_np(lik.noise_alpha) + np.log(std.y_sd**2),
         noise_lo=_np(lik.beta_x_lo),
         noise_hi=_np(lik.beta_x_hi),
-        y_mean=std.y_mean.copy(),
-        y_sd=std.y_sd.copy(),
-        y_var=std.y_sd**2,
+        prior_var=prior @ mix_var,
     )

@@ -16,17 +16,20 @@ _SD_FLOOR = 1e-8
 
 def as_matrix(value: ArrayLike, name: str, *, cols: int | None = None) -> NDArray[np.float64]:
     """``value`` as a finite ``(n, cols)`` float64 array, else ``ValueError`` naming ``name``."""
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a numeric array: {exc}") from exc
+    if type(value) is np.ndarray and value.dtype == np.float64:
+        arr: NDArray[np.float64] = value  # the hot path: no conversion
+    else:
+        try:
+            arr = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name} must be a numeric array: {exc}") from exc
     if arr.ndim != 2:
         raise ValueError(f"{name} must be 2-D (n, columns), got shape {arr.shape}")
     if cols is not None and arr.shape[1] != cols:
         raise ValueError(f"{name} must have {cols} columns, got shape {arr.shape}")
     if arr.shape[0] == 0:
         raise ValueError(f"{name} has no rows")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} contains NaN or inf")
     return arr
 
