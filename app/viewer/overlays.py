@@ -163,6 +163,8 @@ class SwarmOverlays:
             camera = client.camera
             offset = self._offsets.get(client_id, CAMERA_OFFSET_M)
             last = self._look_ats.get(client_id)
+            if last is not None and np.linalg.norm(centre - last) < 0.05:
+                continue  # the swarm hovers: leave the camera (and the person) alone
             look_at = np.asarray(camera.look_at, dtype=np.float64)
             if last is not None and np.linalg.norm(look_at - last) < 0.5:
                 offset = np.asarray(camera.position, dtype=np.float64) - look_at

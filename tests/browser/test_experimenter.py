@@ -95,7 +95,7 @@ def test_experimenter_journey(console: LiveConsole, browser: Any, artifacts: Pat
         pending = httpx.get(f"{session_url}/queries/pending", headers=participant).json()
         submit = watch.get_by_role("button", name="Submit")
         submit.focus()
-        submit.press("Enter", no_wait_after=True)
+        page.keyboard.press("Enter")
         page.wait_for_timeout(2000)
         again = httpx.get(f"{session_url}/queries/pending", headers=participant)
         assert again.status_code == 200 and again.json()["query_id"] == pending["query_id"], (

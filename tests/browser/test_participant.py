@@ -57,21 +57,24 @@ def _export_rows(console: LiveConsole, study_id: str, table: str) -> list[dict[s
 
 
 def _press(slider: Any, key: str, times: int) -> None:
+    """Focus ``slider`` and press ``key``: the keyboard, as a person without a mouse would."""
     slider.focus()
     for _ in range(times):
-        slider.press(key)
+        # The page's keyboard, not Locator.press: that waits for navigations that the
+        # viser page schedules but never runs, which costs seconds per key.
+        slider.page.keyboard.press(key)
 
 
 def test_participant_journey(console: LiveConsole, browser: Any, artifacts: Path) -> None:
     study_id = _study(console)
     link = f"{console.base_url}/join/{study_id}?PROLIFIC_PID=pid42&STUDY_ID=s1&SESSION_ID=x9"
-    page = browser.new_page(viewport={"width": 1280, "height": 860})
+    page = browser.new_page(viewport={"width": 1100, "height": 760})
     started = time.monotonic()
     try:
         page.goto(link)
         page.get_by_text("Browser-test consent").wait_for(timeout=WAIT_MS)
         page.screenshot(path=str(artifacts / "participant-01-consent.png"))
-        logger.warning("%s at %.1f s", "participant-01-consent", time.monotonic() - started)
+        logger.info("%s at %.1f s", "participant-01-consent", time.monotonic() - started)
 
         # The page validates before it asks the server: agreeing needs the box ticked.
         page.get_by_role("button", name="I agree, continue").click()
@@ -84,36 +87,42 @@ def test_participant_journey(console: LiveConsole, browser: Any, artifacts: Path
         _press(quality, "ArrowRight", 2)
         assert quality.input_value() == "6"
         page.screenshot(path=str(artifacts / "participant-02-instructions.png"), full_page=True)
-        logger.warning("%s at %.1f s", "participant-02-instructions", time.monotonic() - started)
+        logger.info("%s at %.1f s", "participant-02-instructions", time.monotonic() - started)
         page.get_by_role("button", name="Submit practice answer").click()
 
         page.wait_for_url(re.compile(r"/s/[^/]+$"), timeout=WAIT_MS)
         view = page.frame_locator("#view")
         view.get_by_text("How should the swarm behave here?").wait_for(timeout=WAIT_MS)
         page.screenshot(path=str(artifacts / "participant-03-prompt.png"))
-        logger.warning("%s at %.1f s", "participant-03-prompt", time.monotonic() - started)
+        logger.info("%s at %.1f s", "participant-03-prompt", time.monotonic() - started)
 
-        # Answer in the viser form by keyboard: ratings 1..7, then the behaviour sliders.
+        # Answer in the viser form by keyboard. Every round trip into the software-rendered
+        # 3D view is slow on a loaded machine, so: few keys, and one read of all values.
         sliders = view.get_by_role("slider")
-        assert sliders.count() == 8
-        _press(sliders.nth(0), "ArrowRight", 2)  # task quality 4 -> 6
+
+        def values() -> list[float]:
+            read = "els => els.map(e => Number(e.getAttribute('aria-valuenow')))"
+            return [float(v) for v in sliders.evaluate_all(read)]
+
+        before = values()
+        assert len(before) == 8 and before[:3] == [4.0, 4.0, 4.0]
+        _press(sliders.nth(0), "End", 1)  # task quality -> 7
         _press(sliders.nth(2), "ArrowLeft", 1)  # robot safety 4 -> 3
-        height_before = float(sliders.nth(4).get_attribute("aria-valuenow") or "nan")
-        _press(sliders.nth(4), "ArrowRight", 5)  # flying height +5 m
-        assert sliders.nth(0).get_attribute("aria-valuenow") == "6"
-        assert sliders.nth(2).get_attribute("aria-valuenow") == "3"
-        height = float(sliders.nth(4).get_attribute("aria-valuenow") or "nan")
-        assert height == pytest.approx(height_before + 5.0)
+        _press(sliders.nth(4), "ArrowRight", 2)  # flying height +2 m (step 1 m)
+        after = values()
+        assert after[0] == 7.0 and after[2] == 3.0
+        height = after[4]
+        assert height == pytest.approx(before[4] + 2.0)
         # viser sends slider changes on a short client-side throttle; give them time to
         # reach the server before Submit (a person takes longer than that anyway).
         page.wait_for_timeout(2000)
         submit = view.get_by_role("button", name="Submit")
         submit.focus()
-        submit.press("Enter", no_wait_after=True)
+        page.keyboard.press("Enter")
 
         view.get_by_text("The swarm has adapted").wait_for(timeout=WAIT_MS)
         page.screenshot(path=str(artifacts / "participant-04-adapted.png"))
-        logger.warning("%s at %.1f s", "participant-04-adapted", time.monotonic() - started)
+        logger.info("%s at %.1f s", "participant-04-adapted", time.monotonic() - started)
 
         page.get_by_role("button", name="Finish").click()
         page.get_by_role("button", name="Finish and get my code").click()
@@ -125,13 +134,13 @@ def test_participant_journey(console: LiveConsole, browser: Any, artifacts: Path
             f"https://app.prolific.com/submissions/complete?cc={completion}"
         )
         page.screenshot(path=str(artifacts / "participant-05-debrief.png"))
-        logger.warning("%s at %.1f s", "participant-05-debrief", time.monotonic() - started)
+        logger.info("%s at %.1f s", "participant-05-debrief", time.monotonic() - started)
 
         feedback = _export_rows(console, study_id, "feedback")
         assert len(feedback) == 1
         row = feedback[0]
         assert row["participant_label"] == "pid42/s1/x9"
-        assert (row["quality"], row["progress"], row["safety"]) == ("6", "4", "3")
+        assert (row["quality"], row["progress"], row["safety"]) == ("7", "4", "3")
         assert float(row["pref_height"]) == pytest.approx(height)
         assert row["source"] == "viewer"
         assert float(row["response_time_s"]) > 0.0
@@ -145,7 +154,7 @@ def test_participant_journey(console: LiveConsole, browser: Any, artifacts: Path
         page.locator("#code").wait_for(state="visible", timeout=WAIT_MS)
         assert page.locator("#code").inner_text().strip() == completion
         page.screenshot(path=str(artifacts / "participant-06-reopened.png"))
-        logger.warning("%s at %.1f s", "participant-06-reopened", time.monotonic() - started)
+        logger.info("%s at %.1f s", "participant-06-reopened", time.monotonic() - started)
     finally:
         page.close()
 
