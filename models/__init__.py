@@ -13,6 +13,7 @@ from models.base import (
     Prediction,
     PreferenceModel,
 )
+from models.environments import SCENES
 from models.gp import PreferenceGP
 from models.linear import LinearPreference
 from models.neural import NeuralPreference
@@ -22,6 +23,7 @@ from models.query import QueryPolicy, calibrate, normalised_variance
 __all__ = [
     "BEHAVIOUR_NAMES",
     "BEHAVIOUR_RANGES",
+    "SCENES",
     "LinearPreference",
     "ModelError",
     "NeuralPreference",

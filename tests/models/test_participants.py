@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from models.environments import SCENES, sample_descriptors
-from models.participants import HIGH, LOW, Population, noise_sd
+from models.participants import HIGH, LOW, Population, archetype_table, noise_sd
 
 
 def test_population_is_indexable_and_seeded() -> None:
@@ -77,3 +77,16 @@ def test_bad_scene_and_flown() -> None:
         p.rate("park", np.zeros(4), rng)
     with pytest.raises(ValueError, match="variant"):
         Population.sample(variant="odd")  # type: ignore[arg-type]
+
+
+def test_archetype_table_has_mean_and_variance_per_scene_and_behaviour() -> None:
+    pop = Population.sample(size=5, seed=0, variant="complex")
+    table = archetype_table(pop, np.random.default_rng(0), draws=20)
+    assert set(table) == set(SCENES)
+    for scene, row in table.items():
+        assert set(row) == {"inner", "height", "speed", "safety", "formation"}
+        for name, (mean, var) in row.items():
+            j = ("inner", "height", "speed", "safety", "formation").index(name)
+            assert LOW[j] <= mean <= HIGH[j], (scene, name)
+            assert var > 0
+    assert table["forest"]["speed"][0] < table["lake"]["speed"][0]
