@@ -171,5 +171,6 @@ class SwarmOverlays:
             self._offsets[client_id] = offset
             self._look_ats[client_id] = centre.copy()
             with client.atomic():
-                camera.look_at = tuple(centre)
+                # Position first: viser moves look_at along with a new position.
                 camera.position = tuple(centre + offset)
+                camera.look_at = tuple(centre)
