@@ -45,14 +45,12 @@ from numpy.typing import ArrayLike, NDArray
 from models._cache import CachedPredictor, build_cache
 from models._checks import Standardiser, as_matrix, check_training
 from models._core import LatentGPs, elbo, refresh_posterior
+from models._init import init_modules
 from models.base import NotFittedError, Prediction
 from models.likelihood import HeteroscedasticMixingLikelihood
 
 log = logging.getLogger(__name__)
 Array = NDArray[np.float64]
-INIT_LENGTHSCALE_PER_SQRT_D = 1.0
-"""Initial SE lengthscale on standardised inputs, times sqrt(D) (the typical
-distance between two standardised points), before ARD learns per-feature ones."""
 
 
 class PreferenceGP:
@@ -174,7 +172,9 @@ class PreferenceGP:
             self._rng = np.random.default_rng(seed)
             std = Standardiser.from_data(Xa, Ya, Ma)
             xs, ys = std.x(Xa), np.where(Ma, std.y(Ya), 0.0)
-            latents, lik = self._init_modules(xs, ys, Ma, torch_gen)
+            latents, lik = init_modules(
+                xs, ys, Ma, config=self.config, rng=self._rng, gen=torch_gen
+            )
             self._std, self._latents, self._lik = std, latents, lik
             self._X, self._Y, self._mask = Xa, Ya, Ma
             self._n_fit = Xa.shape[0]
@@ -206,6 +206,20 @@ class PreferenceGP:
             self._train(self.config["update_steps"], full=False, n_old=n_old)
             self._finish()
 
+    def refit(
+        self, *, holdout_fraction: float = 0.2, seed: int | None = None
+    ) -> PreferenceGP | None:
+        """A validated full refit for the background; see :func:`models.refit.refit`."""
+        from models.refit import refit
+
+        return refit(self, holdout_fraction=holdout_fraction, seed=seed)
+
+    def snapshot(self) -> tuple[Array, Array, NDArray[np.bool_]]:
+        """Copies of the training rows ``X (n, D)``, ``Y (n, d)``, ``mask (n, d)``."""
+        self._require()
+        with self._lock:
+            return self._X.copy(), self._Y.copy(), self._mask.copy()
+
     def _tensors(
         self, idx: NDArray[np.int64] | None = None, dtype: torch.dtype = torch.float64
     ) -> tuple[torch.Tensor, ...]:
@@ -216,48 +230,6 @@ class PreferenceGP:
         xs = torch.from_numpy(self._std.x(X)).to(dtype)
         ys = torch.from_numpy(np.where(M, self._std.y(Y), 0.0)).to(dtype)
         return xs, ys, torch.from_numpy(M)
-
-    def _init_modules(
-        self, xs: Array, ys: Array, mask: NDArray[np.bool_], gen: torch.Generator
-    ) -> tuple[LatentGPs, HeteroscedasticMixingLikelihood]:
-        n, num_features = xs.shape
-        d = ys.shape[1]
-        num_latents = self.config["num_latents"] or d
-        m = min(self.config["num_inducing"], n)
-        z = np.stack([xs[self._rng.choice(n, size=m, replace=False)] for _ in range(num_latents)])
-        latents = LatentGPs(
-            torch.from_numpy(z),
-            linear_mean=self.config["linear_mean"],
-            linear_kernel=self.config["linear_kernel"],
-        )
-        latents = latents.double()
-        lik = HeteroscedasticMixingLikelihood(
-            num_outputs=d,
-            num_latents=num_latents,
-            num_features=num_features,
-            heteroscedastic=self.config["heteroscedastic"],
-        )
-        with torch.no_grad():
-            eye = torch.eye(d, num_latents, dtype=torch.float64)
-            lik.mixing.copy_(eye + 0.1 * torch.randn(d, num_latents, generator=gen).double())
-            kern = latents.covar_module
-            kern.lengthscale = torch.full(
-                (num_latents, 1, num_features),
-                INIT_LENGTHSCALE_PER_SQRT_D * float(np.sqrt(num_features)),
-                dtype=torch.float64,
-            )
-            kern.outputscale = torch.full((num_latents,), 0.5, dtype=torch.float64)
-            kern.variance = torch.full((num_latents,), 0.1 / num_features, dtype=torch.float64)
-            coef = _ridge(xs, ys, mask)  # (D + 1, d) on standardised data
-            resid = np.where(mask, ys - np.c_[xs, np.ones(n)] @ coef, 0.0)
-            resid_var = (resid**2).sum(0) / np.maximum(mask.sum(0), 1)
-            lik.noise_alpha.copy_(torch.from_numpy(np.log(np.clip(resid_var, 1e-3, 1.0) / 2)))
-            if self.config["linear_mean"]:
-                pinv = torch.linalg.pinv(lik.mixing)  # (L, d)
-                latent_coef = pinv @ torch.from_numpy(coef).T  # (L, D + 1)
-                latents.mean_module.weights.copy_(latent_coef[:, :num_features].unsqueeze(-1))
-                latents.mean_module.bias.copy_(latent_coef[:, num_features:])
-        return latents, lik
 
     def _make_optimisers(self) -> tuple[torch.optim.Optimizer, torch.optim.Optimizer]:
         assert self._latents is not None and self._lik is not None
@@ -413,17 +385,3 @@ class PreferenceGP:
         model._opts = model._make_optimisers()
         model._cache = build_cache(model._latents, model._lik, model._std, model._train_sq())
         return model
-
-
-def _ridge(xs: Array, ys: Array, mask: NDArray[np.bool_], alpha: float = 1.0) -> Array:
-    """``(D + 1, d)`` ridge coefficients (last row: intercept), one output at a time."""
-    n, num_features = xs.shape
-    design = np.c_[xs, np.ones(n)]
-    reg = alpha * np.eye(num_features + 1)
-    reg[-1, -1] = 1e-8
-    coef = np.zeros((num_features + 1, ys.shape[1]))
-    for i in range(ys.shape[1]):
-        rows = mask[:, i]
-        a = design[rows]
-        coef[:, i] = np.linalg.solve(a.T @ a + reg, a.T @ ys[rows, i])
-    return coef
