@@ -8,6 +8,8 @@ from pathlib import Path
 
 from fastapi.responses import HTMLResponse
 
+from app.viewer.proxy import client_html
+
 FRONTEND = Path(__file__).resolve().parent.parent / "frontend"
 
 
@@ -25,3 +27,16 @@ def problem_page(title: str, message: str, *, status_code: int) -> HTMLResponse:
     """A readable page saying what went wrong (a wrong link, a server error …)."""
     text = _read("problem.html").replace("{{title}}", html.escape(title))
     return HTMLResponse(text.replace("{{message}}", html.escape(message)), status_code=status_code)
+
+
+_VIEW_SCRIPT = '<script src="/static/view-a11y.js" defer></script>'
+
+
+@cache
+def view_html() -> str:
+    """viser's client page with the script that names its form controls for assistive tech."""
+    page_html = client_html()
+    head = page_html.find("</head>")
+    if head < 0:
+        return page_html
+    return page_html[:head] + _VIEW_SCRIPT + page_html[head:]

@@ -106,9 +106,11 @@ def test_participant_journey(console: LiveConsole, browser: Any, artifacts: Path
 
         before = values()
         assert len(before) == 8 and before[:3] == [4.0, 4.0, 4.0]
-        _press(sliders.nth(0), "End", 1)  # task quality -> 7
-        _press(sliders.nth(2), "ArrowLeft", 1)  # robot safety 4 -> 3
-        _press(sliders.nth(4), "ArrowRight", 2)  # flying height +2 m (step 1 m)
+        # Every control is named by its label (frontend/static/view-a11y.js).
+        _press(view.get_by_role("slider", name="Task quality"), "End", 1)  # -> 7
+        _press(view.get_by_role("slider", name="Robot safety"), "ArrowLeft", 1)  # 4 -> 3
+        _press(view.get_by_role("slider", name="Flying height (m)"), "ArrowRight", 2)  # +2 m
+        assert view.get_by_role("textbox", name="Speed limit (m/s), value").count() == 1
         after = values()
         assert after[0] == 7.0 and after[2] == 3.0
         height = after[4]

@@ -28,11 +28,11 @@ from app.api.ui_schemas import (
     WithdrawOut,
 )
 from app.deps import AdminDep, AppState, StateDep
-from app.frontend import page, problem_page
+from app.frontend import page, problem_page, view_html
 from app.schemas import BehaviourOut, StudyCreate, StudyPublic
 from app.services.manager import study_config
 from app.services.pilot import PilotRun, PilotRunner
-from app.viewer.proxy import client_html, relay
+from app.viewer.proxy import relay
 from db import NotFound, dashboard, participation, records
 
 logger = logging.getLogger(__name__)
@@ -214,7 +214,7 @@ def watch_page(key: str, state: StateDep) -> HTMLResponse:
             "The link is wrong, or the session is not running right now.",
             status_code=404,
         )
-    return HTMLResponse(client_html())
+    return HTMLResponse(view_html())
 
 
 @router.websocket("/w/{key}/view")

@@ -8,8 +8,8 @@ from fastapi import APIRouter, HTTPException, WebSocket, status
 from fastapi.responses import HTMLResponse, RedirectResponse
 
 from app.deps import StateDep
-from app.frontend import problem_page
-from app.viewer.proxy import client_html, relay
+from app.frontend import problem_page, view_html
+from app.viewer.proxy import relay
 
 router = APIRouter(tags=["viewer"])
 
@@ -56,7 +56,7 @@ def view_page(token: str, state: StateDep) -> HTMLResponse:
     """The viser client page of the session's 3D view."""
     session_id = _session_for(state, token)
     state.manager.ensure_running(session_id)
-    return HTMLResponse(client_html())
+    return HTMLResponse(view_html())
 
 
 @router.websocket("/s/{token}/view")
