@@ -61,16 +61,17 @@ def model_versions(database: Database, study_id: str) -> list[dict[str, Any]]:
     return [{**r, "metrics": json.loads(r["metrics"])} for r in rows]
 
 
-def learning_curve(versions: list[dict[str, Any]]) -> list[tuple[int, float]]:
-    """``(feedback count, error before learning it)`` for each version that has one.
+def learning_curve(versions: list[dict[str, Any]]) -> list[tuple[str, int, float]]:
+    """``(condition, feedback count, error before learning it)`` per version that has one.
 
     The error is the range-scaled mean squared difference between the model's
-    prediction and the answer it then learned (what the learner stores).
+    prediction and the answer it then learned (what the learner stores); each
+    condition's learner counts its own answers.
     """
     return [
-        (int(v["num_data"]), float(v["metrics"]["error_before"]))
+        (str(v["metrics"].get("condition", "plba")), int(v["num_data"]), float(error))
         for v in versions
-        if "error_before" in v["metrics"]
+        if isinstance(error := v["metrics"].get("error_before"), int | float)
     ]
 
 

@@ -97,7 +97,8 @@ class PreferenceRow(BaseModel):
 class Learning(BaseModel):
     versions: list[ModelVersion]
     curve_num_data: list[int]
-    curve_error: list[float]
+    curve_error: dict[str, list[float | None]]
+    """Per condition, aligned with ``curve_num_data`` (None where it has no point)."""
     preferences: list[PreferenceRow]
 
 

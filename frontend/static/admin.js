@@ -364,24 +364,37 @@ async function refreshLearning() {
     const row = document.createElement("tr");
     const error = v.metrics.error_before;
     row.innerHTML = `<td class="num">${v.version}</td><td></td><td class="num">${v.num_data}</td>`
-      + `<td class="num">${error === undefined ? "–" : fmt(error, 4)}</td><td></td>`;
+      + `<td class="num">${error === undefined ? "–" : fmt(error, 4)}</td><td></td><td></td>`;
     row.cells[1].textContent = v.kind;
-    row.cells[4].textContent = v.created_at.replace("T", " ").slice(0, 19);
+    row.cells[4].textContent = Object.entries(v.metrics)
+      .filter(([k]) => k !== "error_before" && k !== "num_data")
+      .map(([k, m]) => `${k} ${typeof m === "number" ? fmt(m, 4) : m}`).join(", ") || "–";
+    row.cells[5].textContent = v.created_at.replace("T", " ").slice(0, 19);
     return row;
   }));
   $("no-curve").hidden = l.curve_num_data.length > 0;
-  const data = [l.curve_num_data, l.curve_error];
-  if (chart && l.curve_num_data.length) {
+  const conditions = Object.keys(l.curve_error).sort();
+  const data = [l.curve_num_data, ...conditions.map((c) => l.curve_error[c])];
+  const key = conditions.join(",");
+  if (chart && chart.plbaKey !== key) {
+    chart.destroy();
+    chart = null;
+  }
+  if (chart) {
     chart.setData(data);
   } else if (l.curve_num_data.length) {
+    const colours = { plba: "#1f6fb2", linear: "#c05621", fixed: "#2f855a" };
     chart = new uPlot({
       width: Math.min(760, $("curve").clientWidth || 760), height: 260,
       scales: { x: { time: false } },
-      axes: [{ label: "answers learned" }, { label: "error before learning (scaled MSE)",
-        size: 70, values: (u, ticks) => ticks.map((v) => v.toPrecision(2)) }],
-      series: [{ label: "answers" },
-        { label: "error before", stroke: "#1f6fb2", width: 2, points: { show: true } }],
+      axes: [{ label: "answers learned (per condition)" },
+        { label: "error before learning (scaled MSE)", size: 70,
+          values: (u, ticks) => ticks.map((v) => v.toPrecision(2)) }],
+      series: [{ label: "answers" }, ...conditions.map((c) => ({
+        label: c, stroke: colours[c] || "#555", width: 2, spanGaps: true,
+        points: { show: true } }))],
     }, data, $("curve"));
+    chart.plbaKey = key;
   }
 }
 

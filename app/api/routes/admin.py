@@ -141,10 +141,14 @@ def learning(study_id: str, state: StateDep, _: AdminDep) -> Learning:
     _study_or_404(state, study_id)
     versions = dashboard.model_versions(state.database, study_id)
     curve = dashboard.learning_curve(versions)
+    counts = sorted({n for _, n, _ in curve})
+    errors: dict[str, list[float | None]] = {}
+    for condition, n, error in curve:
+        errors.setdefault(condition, [None] * len(counts))[counts.index(n)] = error
     return Learning(
         versions=[ModelVersion(**v) for v in versions],
-        curve_num_data=[n for n, _ in curve],
-        curve_error=[e for _, e in curve],
+        curve_num_data=counts,
+        curve_error=errors,
         preferences=[
             PreferenceRow(
                 scene=r["scene"],
