@@ -1,0 +1,132 @@
+"""Dashboard queries and the participant's records: preference table, learning curve,
+session rows, consent and decline, withdrawal."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from db import Database, NotFound, dashboard, participation, records
+from db import learning as store
+
+
+def _session(db: Database, session_id: str, participant_id: str, label: str) -> None:
+    records.create_session(
+        db,
+        session_id=session_id,
+        participant_id=participant_id,
+        study_id="st1",
+        participant_label=label,
+        condition="plba",
+        seed=1,
+        token_hash=f"hash-{session_id}",
+    )
+
+
+def _answered(db: Database, query_id: str, session_id: str, scene: str, height: float) -> None:
+    store.open_query(
+        db,
+        query_id=query_id,
+        session_id=session_id,
+        study_id="st1",
+        decision_idx=0,
+        sim_time_s=1.0,
+        scene=scene,
+        features=[0.0],
+        current=(8, 20, 4, 5, 0.5),
+        predicted=(8, 20, 4, 5, 0.5),
+        variance=(1, 1, 1, 1, 1),
+        deadline_at="2099-01-01T00:00:00+00:00",
+    )
+    store.answer_query(
+        db,
+        session_id=session_id,
+        query_id=query_id,
+        ratings={"quality": 5, "progress": 4, "safety": 6},
+        preferred=(10.0, height, 4.0, 5.0, 0.5),
+        source="viewer",
+        response_time_s=2.0,
+    )
+
+
+@pytest.fixture
+def database() -> Database:
+    db = Database(":memory:")
+    db.migrate()
+    records.create_study(db, "st1", "study", {})
+    _session(db, "s1", "p1", "P-1")
+    _session(db, "s2", "p2", "P-2")
+    _answered(db, "q1", "s1", "park", 20.0)
+    _answered(db, "q2", "s2", "park", 40.0)
+    _answered(db, "q3", "s2", "river", 60.0)
+    return db
+
+
+def test_preference_table_is_mean_and_variance_per_scene(database: Database) -> None:
+    table = {r["scene"]: r for r in dashboard.preference_table(database, "st1")}
+    assert table["park"]["n"] == 2
+    assert table["park"]["mean"]["height"] == pytest.approx(30.0)
+    assert table["park"]["var"]["height"] == pytest.approx(100.0)
+    assert table["river"]["var"]["height"] == pytest.approx(0.0)
+
+
+def test_session_rows_count_queries(database: Database) -> None:
+    rows = {r["id"]: r for r in dashboard.session_rows(database, "st1")}
+    assert (rows["s1"]["answered"], rows["s2"]["answered"]) == (1, 2)
+    assert rows["s2"]["participant_label"] == "P-2"
+
+
+def test_learning_curve_keeps_versions_with_an_error(database: Database) -> None:
+    for num_data, metrics in ((2, {"condition": "plba"}), (3, {"error_before": 0.2})):
+        store.add_model_version(
+            database, study_id="st1", kind="update", num_data=num_data, metrics=metrics, params=None
+        )
+    versions = dashboard.model_versions(database, "st1")
+    assert [v["version"] for v in versions] == [1, 2]
+    assert dashboard.learning_curve(versions) == [("plba", 3, 0.2)]
+
+
+def test_consent_decline_and_label_lookup(database: Database) -> None:
+    participation.record_consent(database, "s1")
+    participation.record_decline(database, "st1", "p9", "P-9")
+    counts = dashboard.participant_counts(database, "st1")
+    assert counts == {"consented": 1, "declined": 1, "withdrawn": 0}
+    found = participation.find_session_by_label(database, "st1", "P-2")
+    assert found is not None and found["id"] == "s2"
+    participation.replace_token_hash(database, "s2", "new-hash")
+    assert records.find_session_by_token_hash(database, "hash-s2") is None
+    with pytest.raises(NotFound):
+        participation.record_consent(database, "s_missing")
+
+
+def test_withdrawal_deletes_every_row_of_the_participant_only(database: Database) -> None:
+    store.add_trajectory(
+        database,
+        "s2",
+        [
+            {
+                "sim_time_s": 0.0,
+                "drone": 0,
+                "x_m": 0,
+                "y_m": 0,
+                "z_m": 0,
+                "vx_mps": 0,
+                "vy_mps": 0,
+                "vz_mps": 0,
+            }
+        ],
+    )
+    deleted = participation.withdraw_participant(database, "p2")
+    assert deleted["feedback"] == 2 and deleted["sessions"] == 1 and deleted["trajectories"] == 1
+    for table in ("feedback", "queries", "trajectories", "events"):
+        assert not database.query(f"SELECT 1 FROM {table} WHERE session_id = 's2'"), table
+    assert not database.query("SELECT 1 FROM sessions WHERE id = 's2'")
+    assert len(database.query("SELECT 1 FROM feedback WHERE session_id = 's1'")) == 1
+    stub = database.query("SELECT label, withdrawn FROM participants WHERE id = 'p2'")[0]
+    assert stub == {"label": None, "withdrawn": 1}
+    (audit,) = database.query("SELECT payload FROM events WHERE kind = 'participant_withdrawn'")
+    assert json.loads(audit["payload"])["participant_id"] == "p2"
+    assert participation.find_session_by_label(database, "st1", "P-2") is None
+    with pytest.raises(NotFound):
+        participation.withdraw_participant(database, "p_missing")
