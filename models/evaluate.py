@@ -192,11 +192,20 @@ def _tsne(pool: EnvironmentPool, seed: int) -> tuple[Array, NDArray[np.str_]]:
 
 
 def evaluate(
-    out: Path, *, quick: bool, dataset: Path | None, variant: str, seed: int
+    out: Path,
+    *,
+    quick: bool,
+    dataset: Path | None,
+    variant: str,
+    seed: int,
+    settings: Settings | None = None,
 ) -> dict[str, Any]:
-    """Run everything, write the figures, ``metrics.json`` and ``report.md``; return the metrics."""
+    """Run everything, write the figures, ``metrics.json`` and ``report.md``; return the metrics.
+
+    ``settings`` overrides the sizes chosen by ``quick`` (tests use tiny ones).
+    """
     out.mkdir(parents=True, exist_ok=True)
-    s = settings_for(quick, variant, seed)
+    s = settings if settings is not None else settings_for(quick, variant, seed)
     started = time.perf_counter()
     pool = load_pool(dataset) if dataset is not None else synthetic_pool(s.per_scene, seed)
     s = replace(s, targets=tuple(t for t in s.targets if t in pool.scenes))
