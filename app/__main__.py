@@ -39,7 +39,9 @@ def main() -> None:
     database.close()
     print(f"PLBA Console on {settings.base_url}  (API docs: {settings.base_url}/docs)")
     print(f"Demo study: {study['name']} ({study_id})")
-    print(f"Participant link: {link}")
+    print(f"Study link (consent first): {settings.base_url}/join/{study_id}")
+    print(f"Participant link (straight into a session): {link}")
+    print(f"Experimenter dashboard: {settings.base_url}/admin")
     print(f"Admin token: {admin_token}")
     uvicorn.run(
         create_app(settings),

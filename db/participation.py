@@ -131,6 +131,14 @@ def withdraw_participant(database: Database, participant_id: str) -> dict[str, i
             deleted[table] = int(cursor.rowcount)
         cursor = tx.execute("DELETE FROM sessions WHERE participant_id = ?", (participant_id,))
         deleted["sessions"] = int(cursor.rowcount)
+        if deleted.get("feedback", 0):
+            # Saved models were trained on the withdrawn answers: drop their parameters
+            # (the versions' metrics stay); the learners retrain without them.
+            cursor = tx.execute(
+                "UPDATE model_versions SET params = NULL WHERE study_id = ? AND params IS NOT NULL",
+                (study_id,),
+            )
+            deleted["model_params"] = int(cursor.rowcount)
         tx.execute(
             "UPDATE participants SET withdrawn = 1, label = NULL WHERE id = ?", (participant_id,)
         )

@@ -96,6 +96,8 @@ class StudyLearner:
         self._model: PreferenceModel | None = None
         self._rows_at_fit = 0
         self._refit_thread: threading.Thread | None = None
+        # Bumped by load(): a background refit begun on older data must not land.
+        self._generation = 0
 
     @property
     def num_data(self) -> int:
@@ -111,6 +113,9 @@ class StudyLearner:
                 for r in rows
             ]
             self._errors = [None] * len(rows)
+            self._model = None
+            self._rows_at_fit = 0
+            self._generation += 1
             self._fit_locked()
 
     def predict(self, features: NDArray[np.float64]) -> PreferenceEstimate:
@@ -172,6 +177,7 @@ class StudyLearner:
         with self._lock:
             X, Y = np.stack(self._X), np.stack(self._Y)
             errors = list(self._errors)
+            generation = self._generation
         n = len(X)
         held = max(1, round(HOLDOUT_FRACTION * n))
         online = [e for e in errors[n - held :] if e is not None]
@@ -198,6 +204,8 @@ class StudyLearner:
             add_study_event(self._database, self.study_id, "model_refit_rejected", metrics)
             return
         with self._lock:
+            if generation != self._generation:
+                return  # the data changed under the refit (a withdrawal)
             # The held-out answers and any that arrived during the refit, learnt online.
             candidate.update(np.stack(self._X[n - held :]), np.stack(self._Y[n - held :]))
             self._model = candidate

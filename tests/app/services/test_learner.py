@@ -88,3 +88,14 @@ def test_refit_that_predicts_nan_never_replaces_the_model(database: Database) ->
     assert database.query("SELECT * FROM model_versions WHERE kind = 'refit'") == []
     assert database.query("SELECT * FROM events WHERE kind = 'model_refit_rejected'")
     assert np.all(np.isfinite(learner.predict(np.zeros(6)).mean.to_array()))
+
+
+def test_reload_after_withdrawal_forgets_the_old_model(database: Database) -> None:
+    """With too few answers left to fit, the learner falls back to the prior, not to a
+    model still holding a withdrawn participant's answers."""
+    learner = StudyLearner(database, "st1", "plba", model_factory("linear"), refit_every=0)
+    for x, b in _answers(4):
+        learner.learn(x, b)
+    assert not np.allclose(learner.predict(np.zeros(6)).var_norm, 1.0)
+    learner.load()  # the database holds no feedback for this study: as after a withdrawal
+    assert np.allclose(learner.predict(np.zeros(6)).var_norm, 1.0)
