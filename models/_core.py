@@ -80,6 +80,26 @@ def elbo(
     return out
 
 
+def kernel_log_prior(latents: LatentGPs, *, log_sd: float = 1.0) -> Tensor:
+    """Log-normal hyperpriors on the kernel variances (standardised outputs).
+
+    ``log s_l ~ N(log ½, log_sd²)`` and, with the linear kernel,
+    ``log(v_l D) ~ N(log ½, log_sd²)``: a priori each latent's deviations from
+    its mean are of the outputs' own size. Negligible with many rows; with a
+    few rows from one environment it keeps the model from concluding that the
+    preference cannot vary at all, which would make it ignore answers from a
+    new environment.
+    """
+    kern = latents.covar_module
+    centre = torch.log(torch.tensor(0.5, dtype=kern.outputscale.dtype))
+    out: Tensor = -0.5 * (((torch.log(kern.outputscale) - centre) / log_sd) ** 2).sum()
+    if kern.linear:
+        num_features = kern.lengthscale.shape[-1]
+        scaled = torch.log(kern.variance * num_features) - centre
+        out = out - 0.5 * ((scaled / log_sd) ** 2).sum()
+    return out
+
+
 @torch.no_grad()  # type: ignore[misc]
 def refresh_posterior(
     latents: LatentGPs,

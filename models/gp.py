@@ -44,7 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from models._cache import CachedPredictor, build_cache
 from models._checks import Standardiser, as_matrix, check_training
-from models._core import LatentGPs, elbo, refresh_posterior
+from models._core import LatentGPs, elbo, kernel_log_prior, refresh_posterior
 from models._init import init_modules
 from models.base import NotFittedError, Prediction
 from models.likelihood import HeteroscedasticMixingLikelihood
@@ -70,6 +70,8 @@ class PreferenceGP:
         heteroscedastic: learn ``β`` (True) or keep the noise constant (False).
         refresh_every: closed-form ``q(u)`` refresh every this many iterations.
         linear_kernel: add a Bayesian linear kernel to each latent's SE kernel.
+        noise_prior_sd: prior standard deviation τ of each noise slope ``β_ij``
+            (standardised inputs, log-variance units).
     """
 
     min_rows: ClassVar[int] = 2
@@ -89,6 +91,7 @@ class PreferenceGP:
         heteroscedastic: bool = True,
         refresh_every: int = 50,
         linear_kernel: bool = True,
+        noise_prior_sd: float = 0.3,
     ) -> None:
         for name, value in (
             ("num_inducing", num_inducing),
@@ -101,8 +104,8 @@ class PreferenceGP:
                 raise ValueError(f"{name} must be positive, got {value}")
         if num_latents is not None and num_latents < 1:
             raise ValueError(f"num_latents must be positive, got {num_latents}")
-        if lr <= 0 or noise_lr <= 0:
-            raise ValueError("lr and noise_lr must be positive")
+        if lr <= 0 or noise_lr <= 0 or noise_prior_sd <= 0:
+            raise ValueError("lr, noise_lr and noise_prior_sd must be positive")
         self.config: dict[str, Any] = {
             "num_latents": num_latents,
             "num_inducing": int(num_inducing),
@@ -116,6 +119,7 @@ class PreferenceGP:
             "heteroscedastic": bool(heteroscedastic),
             "refresh_every": int(refresh_every),
             "linear_kernel": bool(linear_kernel),
+            "noise_prior_sd": float(noise_prior_sd),
         }
         self._lock = threading.RLock()
         self._cache: CachedPredictor | None = None
@@ -261,7 +265,12 @@ class PreferenceGP:
                 xs, ys, ms, weights = self._update_batch(n_old)
             for opt in self._opts:
                 opt.zero_grad(set_to_none=True)
-            loss = -elbo(latents, lik, xs, ys, ms, weights) / n
+            # A Gaussian prior N(0, τ²) on β (MAP): with few rows and many
+            # features an unpenalised β overfits the noise and then calls a new
+            # environment so noisy that its answers are ignored.
+            log_prior = -0.5 * (lik.noise_beta**2).sum() / self.config["noise_prior_sd"] ** 2
+            log_prior = log_prior + kernel_log_prior(latents)
+            loss = -(elbo(latents, lik, xs, ys, ms, weights) + log_prior) / n
             loss.backward()  # type: ignore[no-untyped-call]
             for opt in self._opts:
                 opt.step()
