@@ -86,7 +86,8 @@ class CachedPredictor:
         out = xc @ self.out_proj  # (n, 2d)
         mean = self.out_bias + out[:, :d] + g_mean @ self.mix_mean
         var_f = np.maximum(g_var, 0.0) @ self.mix_var
-        noise = np.exp(self.log_noise0 + np.clip(out[:, d:], self.noise_lo, self.noise_hi))
+        beta_x = np.minimum(np.maximum(out[:, d:], self.noise_lo), self.noise_hi)
+        noise = np.exp(self.log_noise0 + beta_x)
         return mean, var_f, var_f + noise
 
 
