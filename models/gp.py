@@ -24,6 +24,13 @@ unseen targets, L2 loss in population-sd units after 0 / 1 / 5 / 10 updates):
 | ridge baseline | 0.233 | 0.098 | 0.042 | 0.029 |
 | MLP-ensemble baseline | 0.235 | 0.071 | 0.047 | 0.041 |
 
+The rows above predate the MAP priors on β (``noise_prior_sd``) and on the
+kernel variances (:func:`models._core.kernel_log_prior`); with them the same
+default reached 0.100 / 0.058 / 0.030 / 0.021 in ``models.evaluate --quick``
+(ridge 0.192 / 0.085 / 0.036 / 0.026), and trained on one scene only it no
+longer ignores a new scene's answers (narrow street → park: 1.28 → 0.29 after
+10 updates).
+
 Adam steps on a handful of new answers move the hyperparameters towards
 noise; the closed-form refresh of ``q(u)`` is the exact Bayesian update for
 the current hyperparameters, so :meth:`PreferenceGP.update` does only that
