@@ -217,14 +217,6 @@ class PreferenceGP:
             self._train(self.config["update_steps"], full=False, n_old=n_old)
             self._finish()
 
-    def refit(
-        self, *, holdout_fraction: float = 0.2, seed: int | None = None
-    ) -> PreferenceGP | None:
-        """A validated full refit for the background; see :func:`models.refit.refit`."""
-        from models.refit import refit
-
-        return refit(self, holdout_fraction=holdout_fraction, seed=seed)
-
     def snapshot(self) -> tuple[Array, Array, NDArray[np.bool_]]:
         """Copies of the training rows ``X (n, D)``, ``Y (n, d)``, ``mask (n, d)``."""
         self._require()

@@ -110,19 +110,3 @@ def test_concurrent_predict_during_update() -> None:
         t.join()
     assert not errors
     assert model.num_data == 64
-
-
-def test_refit_contract() -> None:
-    X, Y, _, _ = make_problem(80, seed=12)
-    model = PreferenceGP(num_inducing=16, iterations=60, seed=3)
-    model.fit(X[:8], Y[:8])  # hyperparameters from 8 rows ...
-    model.update(X[8:], Y[8:])  # ... and 72 rows added in closed form
-    before = model.predict(X)
-    refitted = model.refit(holdout_fraction=0.25)
-    if refitted is not None:  # accepted only when finite and not worse on held-out rows
-        assert refitted.num_data == 80
-        assert np.all(np.isfinite(refitted.predict(X).var_y))
-    np.testing.assert_array_equal(model.predict(X).mean, before.mean)  # original untouched
-    assert model.num_data == 80
-    with pytest.raises(ValueError, match="holdout_fraction"):
-        model.refit(holdout_fraction=1.5)
