@@ -53,6 +53,12 @@ CAMERA_OFFSET_M = np.array([-70.0, -70.0, 60.0])
 """Where a new viewer's camera sits relative to the swarm's centre (world frame, metres)."""
 
 
+def _on_step(value: float, low: float, high: float, step: float) -> float:
+    """``value`` clipped to ``[low, high]`` and rounded to the slider's step."""
+    snapped = low + round((float(np.clip(value, low, high)) - low) / step) * step
+    return round(min(snapped, high), 6)
+
+
 def free_port(host: str) -> int:
     """A TCP port on ``host`` that is free right now."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
@@ -247,7 +253,7 @@ class SessionViewer:
                         min=low,
                         max=high,
                         step=_STEPS[name],
-                        initial_value=float(np.clip(current[name], low, high)),
+                        initial_value=_on_step(current[name], low, high, _STEPS[name]),
                     )
                 submit = gui.add_button("Submit")
                 message = gui.add_markdown("")
