@@ -84,6 +84,30 @@ def check_training(
     return Xa, Ya, M
 
 
+def appended(
+    old: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]],
+    X_new: ArrayLike,
+    Y_new: ArrayLike,
+    mask: ArrayLike | None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """The training rows ``old = (X, Y, mask)`` with validated new rows appended.
+
+    ``X_new (k, D)``, ``Y_new (k, d)`` and ``mask (k, d)`` must match the old
+    rows' widths; errors name ``X_new`` / ``Y_new``.
+    """
+    X, Y, M = old
+    Xa, Ya, Ma = check_training(
+        X_new,
+        Y_new,
+        mask,
+        min_rows=1,
+        num_features=X.shape[1],
+        num_outputs=Y.shape[1],
+        names=("X_new", "Y_new"),
+    )
+    return np.vstack([X, Xa]), np.vstack([Y, Ya]), np.vstack([M, Ma])
+
+
 @dataclass(frozen=True)
 class Standardiser:
     """Affine maps to zero mean, unit spread: ``x_std = (x - x_mean) / x_sd``.

@@ -30,6 +30,7 @@ from scipy.stats import spearmanr
 from tqdm import tqdm
 
 from models import _figures as figures
+from models.environments import SCENES
 from models.experiments import (
     EnvironmentPool,
     ModelFactory,
@@ -85,16 +86,7 @@ def settings_for(quick: bool, variant: str, seed: int) -> Settings:
         )
     return Settings(
         participants=10,
-        targets=(
-            "narrow_street",
-            "city_block",
-            "bridge",
-            "river",
-            "lake",
-            "park",
-            "forest",
-            "county",
-        ),
+        targets=SCENES,
         pair_participants=2,
         pairs_per_source=4,
         gp_iterations=300,

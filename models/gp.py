@@ -50,7 +50,7 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 
 from models._cache import CachedPredictor, build_cache
-from models._checks import Standardiser, as_matrix, check_training
+from models._checks import Standardiser, appended, as_matrix, check_training
 from models._core import LatentGPs, elbo, kernel_log_prior, refresh_posterior
 from models._init import init_modules
 from models.base import NotFittedError, Prediction
@@ -200,20 +200,11 @@ class PreferenceGP:
         :meth:`fit` is kept. Raises :class:`NotFittedError` before :meth:`fit`.
         """
         self._require()
-        Xa, Ya, Ma = check_training(
-            X_new,
-            Y_new,
-            mask,
-            min_rows=1,
-            num_features=self.num_features,
-            num_outputs=self.num_outputs,
-            names=("X_new", "Y_new"),
-        )
         with self._lock:
             n_old = self.num_data
-            self._X = np.vstack([self._X, Xa])
-            self._Y = np.vstack([self._Y, Ya])
-            self._mask = np.vstack([self._mask, Ma])
+            self._X, self._Y, self._mask = appended(
+                (self._X, self._Y, self._mask), X_new, Y_new, mask
+            )
             self._train(self.config["update_steps"], full=False, n_old=n_old)
             self._finish()
 

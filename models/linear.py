@@ -14,7 +14,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from models._checks import Standardiser, as_matrix, check_training
+from models._checks import Standardiser, appended, as_matrix, check_training
 from models.base import NotFittedError, Prediction
 
 Array = NDArray[np.float64]
@@ -78,18 +78,7 @@ class LinearPreference:
     def update(self, X_new: ArrayLike, Y_new: ArrayLike, mask: ArrayLike | None = None) -> None:
         """Append ``X_new (k, D)``, ``Y_new (k, d)`` and refit (closed form)."""
         self._require()
-        Xa, Ya, Ma = check_training(
-            X_new,
-            Y_new,
-            mask,
-            min_rows=1,
-            num_features=self._X.shape[1],
-            num_outputs=self._Y.shape[1],
-            names=("X_new", "Y_new"),
-        )
-        self._X = np.vstack([self._X, Xa])
-        self._Y = np.vstack([self._Y, Ya])
-        self._mask = np.vstack([self._mask, Ma])
+        self._X, self._Y, self._mask = appended((self._X, self._Y, self._mask), X_new, Y_new, mask)
         self._solve()
 
     def _solve(self) -> None:
