@@ -18,7 +18,7 @@ from app.core.config import Settings
 from app.core.security import hash_token, new_token
 from app.schemas import StudyConfig
 from app.services.learner import ModelKind, StudyLearner, model_factory
-from app.services.runner import RunnerConfig, SessionRunner, new_id
+from app.services.runner import RunnerConfig, SessionRunner, new_id, record_answer
 from db import Database, NotFound, records
 from db import learning as store
 from models import QueryPolicy
@@ -240,16 +240,18 @@ class SessionManager:
             if view is not None:
                 view.show_ratings(ratings)
             return
-        query = store.get_query(self._database, query_id) if query_id else None
-        asked = datetime.fromisoformat(query["asked_at"]) if query else datetime.now(UTC)
-        store.answer_query(
+        try:
+            asked = datetime.fromisoformat(store.get_query(self._database, query_id)["asked_at"])
+        except NotFound as exc:
+            raise store.QueryConflict(f"query {query_id!r} is not a query of this session") from exc
+        record_answer(
             self._database,
-            session_id=session_id,
-            query_id=query_id,
-            ratings=ratings,
-            preferred=preferred.as_tuple(),
-            source=source,
-            response_time_s=(datetime.now(UTC) - asked).total_seconds(),
+            session_id,
+            query_id,
+            ratings,
+            preferred,
+            source,
+            (datetime.now(UTC) - asked).total_seconds(),
         )
 
     def _answer_from_viewer(

@@ -73,6 +73,31 @@ class RunnerConfig:
     query_timeout_s: float
 
 
+def record_answer(
+    database: Database,
+    session_id: str,
+    query_id: str,
+    ratings: dict[str, int],
+    preferred: Behaviour,
+    source: Literal["rest", "viewer"],
+    response_time_s: float,
+) -> None:
+    """Store an answer (feedback row, query answered) in one transaction.
+
+    Raises:
+        db.learning.QueryConflict: the query is not pending in this session.
+    """
+    store.answer_query(
+        database,
+        session_id=session_id,
+        query_id=query_id,
+        ratings=ratings,
+        preferred=preferred.as_tuple(),
+        source=source,
+        response_time_s=response_time_s,
+    )
+
+
 def new_id(prefix: str) -> str:
     return f"{prefix}_{secrets.token_hex(8)}"
 
@@ -333,14 +358,14 @@ class SessionRunner:
                 if pending is not None and pending.query_id == query_id
                 else 0.0
             )
-            store.answer_query(
+            record_answer(
                 self._database,
-                session_id=self.session_id,
-                query_id=query_id,
-                ratings=ratings,
-                preferred=preferred.as_tuple(),
-                source=source,
-                response_time_s=response_time_s,
+                self.session_id,
+                query_id,
+                ratings,
+                preferred,
+                source,
+                response_time_s,
             )
             if pending is not None and pending.query_id == query_id:
                 pending.preferred = preferred

@@ -200,3 +200,14 @@ def test_restart_expires_the_open_query_and_resumes_the_session(tmp_path: Path) 
         assert late.status_code == 409
         fresh = wait_pending(second, session_id, auth)
         assert fresh["query_id"] != old["query_id"]
+
+
+def test_unknown_query_of_a_finished_session_is_409(client: TestClient) -> None:
+    study_id = create_study(client)
+    session_id, auth = create_session(client, study_id)
+    wait_pending(client, session_id, auth)
+    assert client.post(f"/api/sessions/{session_id}/finish", headers=auth).status_code == 200
+    response = client.post(
+        f"/api/sessions/{session_id}/queries/q_unknown/answer", json=VALID_ANSWER, headers=auth
+    )
+    assert response.status_code == 409
