@@ -81,6 +81,7 @@ class StudyConfig(_Request):
     query_budget: int = Field(default=12, ge=0, le=1000)
     query_interval_s: float = Field(default=10.0, ge=0.0, le=3600.0)
     query_timeout_s: float = Field(default=90.0, gt=0.0, le=3600.0)
+    first_query_after_s: float = Field(default=5.0, ge=0.0, le=3600.0)
     mission_duration_s: float = Field(default=600.0, gt=0.0, le=7200.0)
     speed: float = Field(default=1.0, gt=0.0, le=500.0)
     consent_text: str = Field(

@@ -41,6 +41,16 @@ def add_decision(database: Database, session_id: str, decision: dict[str, Any]) 
         tx.table("decisions").insert(row)
 
 
+def next_decision_idx(database: Database, session_id: str) -> int:
+    """The number the session's next decision point gets (0 for a new session; past the
+    last stored one for a session whose mission starts again after a restart)."""
+    rows = database.query(
+        "SELECT COALESCE(MAX(idx) + 1, 0) AS n FROM decisions WHERE session_id = ?",
+        (session_id,),
+    )
+    return int(rows[0]["n"])
+
+
 def open_query(
     database: Database,
     *,

@@ -167,6 +167,7 @@ class SessionManager:
             runner_config=RunnerConfig(
                 speed=self._speeds.get(session_id, config.speed),
                 query_timeout_s=config.query_timeout_s,
+                first_query_after_s=config.first_query_after_s,
             ),
             learner=learner,
             policy=QueryPolicy(

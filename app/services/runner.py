@@ -67,10 +67,13 @@ class RunnerConfig:
     Attributes:
         speed: simulated seconds per wall second.
         query_timeout_s: wall seconds a person has to answer.
+        first_query_after_s: simulated seconds the swarm flies before the first query,
+            so that a person has seen it move before rating it.
     """
 
     speed: float
     query_timeout_s: float
+    first_query_after_s: float = 0.0
 
 
 def record_answer(
@@ -135,6 +138,8 @@ class SessionRunner:
         self._trajectory: list[dict[str, Any]] = []
         self.error: BaseException | None = None
         self._pending_resumed = False
+        # A mission started again after a restart numbers its decisions after the stored ones.
+        self._decision_offset = store.next_decision_idx(database, session_id)
         self.sim_time_s = 0.0
         self.progress = 0.0
         self.behaviour: Behaviour | None = None
@@ -256,7 +261,7 @@ class SessionRunner:
             self._database,
             self.session_id,
             {
-                "idx": record.index,
+                "idx": self._decision_offset + record.index,
                 "sim_time_s": record.sim_time_s,
                 "scene": record.scene,
                 "features": record.features.tolist(),
@@ -274,6 +279,8 @@ class SessionRunner:
     # --- Guidance ------------------------------------------------------------------------
 
     def should_ask(self, query: GuidanceQuery) -> bool:
+        if query.sim_time_s < self._config.first_query_after_s:
+            return False
         return self._policy.should_ask(query.estimate.var_norm, query.sim_time_s)
 
     def ask(self, query: GuidanceQuery) -> Behaviour | None:
@@ -287,7 +294,7 @@ class SessionRunner:
             query_id=query_id,
             session_id=self.session_id,
             study_id=self.study_id,
-            decision_idx=query.decision_index,
+            decision_idx=self._decision_offset + query.decision_index,
             sim_time_s=query.sim_time_s,
             scene=query.scene,
             features=query.features.tolist(),

@@ -6,7 +6,8 @@ import { problemText } from "/static/form.js";
 const SCENES = ["narrow_street", "city_block", "bridge", "river", "lake", "park", "forest",
   "county"];
 const NUMBERS = ["site_seed", "num_drones", "query_threshold", "query_budget",
-  "query_interval_s", "query_timeout_s", "mission_duration_s", "speed"];
+  "query_interval_s", "query_timeout_s", "first_query_after_s", "mission_duration_s",
+  "speed"];
 const INTEGERS = new Set(["site_seed", "num_drones", "query_budget"]);
 const BEHAVIOURS = ["inner", "height", "speed", "safety", "formation"];
 const $ = (id) => document.getElementById(id);

@@ -200,6 +200,9 @@ def test_restart_expires_the_open_query_and_resumes_the_session(tmp_path: Path) 
         assert late.status_code == 409
         fresh = wait_pending(second, session_id, auth)
         assert fresh["query_id"] != old["query_id"]
+        # The new mission's decisions are numbered after the old one's, and it runs on.
+        assert fresh["decision_idx"] > old["decision_idx"]
+        assert second.get(f"/api/sessions/{session_id}", headers=auth).json()["state"] == "running"
 
 
 def test_unknown_query_of_a_finished_session_is_409(client: TestClient) -> None:
@@ -211,3 +214,10 @@ def test_unknown_query_of_a_finished_session_is_409(client: TestClient) -> None:
         f"/api/sessions/{session_id}/queries/q_unknown/answer", json=VALID_ANSWER, headers=auth
     )
     assert response.status_code == 409
+
+
+def test_no_question_before_the_swarm_has_flown(client: TestClient) -> None:
+    study_id = create_study(client, first_query_after_s=8.0)
+    session_id, auth = create_session(client, study_id)
+    query = wait_pending(client, session_id, auth)
+    assert query["sim_time_s"] >= 8.0
