@@ -82,17 +82,6 @@ def record_decline(
         add_event(tx, "consent_declined", {"participant_id": participant_id}, study_id=study_id)
 
 
-def add_session_event(
-    database: Database, session_id: str, kind: str, payload: dict[str, Any]
-) -> None:
-    """Append an event of one session (page focus, practice done, prompt shown …)."""
-    with database.transaction() as tx:
-        rows = list(tx.query("SELECT study_id FROM sessions WHERE id = ?", (session_id,)))
-        if not rows:
-            raise NotFound(f"session {session_id!r} not found")
-        add_event(tx, kind, payload, study_id=rows[0]["study_id"], session_id=session_id)
-
-
 def has_session_event(database: Database, session_id: str, kind: str) -> bool:
     rows = database.query(
         "SELECT 1 FROM events WHERE session_id = ? AND kind = ? LIMIT 1", (session_id, kind)

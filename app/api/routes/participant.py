@@ -140,7 +140,7 @@ def page_event(body: PageEventIn, access: SessionDep, state: StateDep) -> Respon
     payload: dict[str, object] = {}
     if body.elapsed_s is not None:
         payload["elapsed_s"] = body.elapsed_s
-    participation.add_session_event(state.database, access.session["id"], body.kind, payload)
+    records.add_session_event(state.database, access.session["id"], body.kind, payload)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
