@@ -9,8 +9,10 @@ formation inside the free region shrunk by ``safety``::
     s.t.        a_iᵀ (c + s R o_j) ≤ b_i − safety   for every plane i and slot j
                 s ≥ inner
 
-with ``p`` the path point and ``R`` the heading rotation. Each program is built
-once with cvxpy parameters (DPP), so a solve reuses its compiled form.
+with ``p`` the path point and ``R`` the heading rotation. The program is built
+once with cvxpy parameters (DPP) and compiled once (:class:`CompiledProgram`): a
+solve maps the parameter values through cvxpy's compiled affine maps to Clarabel's
+data and calls Clarabel, without re-running cvxpy's canonicalisation.
 """
 
 from __future__ import annotations
@@ -19,14 +21,20 @@ import math
 from dataclasses import dataclass
 from typing import Any, Final
 
+import clarabel as _clarabel  # type: ignore[import-not-found,import-untyped,unused-ignore]
 import cvxpy as _cvxpy
 import numpy as np
+import scipy.sparse as sp
+from cvxpy.lin_ops.lin_op import CONSTANT_ID
+from cvxpy.reductions.solvers.conic_solvers import clarabel_conif as _clarabel_conif
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
 from sim.regions import ConvexRegion
 
 cp: Any = _cvxpy  # cvxpy's own annotations are partial
+clarabel: Any = _clarabel  # no annotations
+clarabel_conif: Any = _clarabel_conif
 
 PROTOTYPE_CODES: Final[dict[str, float]] = {
     "column": 0.0,
@@ -79,6 +87,135 @@ def nearest_prototype(code: float) -> str:
     return min(PROTOTYPE_CODES, key=lambda k: abs(PROTOTYPE_CODES[k] - code))
 
 
+class CompiledProgram:
+    """A DPP cvxpy problem compiled once for Clarabel, solved from parameter values.
+
+    ``problem.solve()`` re-runs cvxpy's reduction chain on every call even for a DPP
+    problem: it applies the parameters to its compiled affine maps through several
+    scipy.sparse conversions and unpacks the result through every reduction, which for
+    a small program costs several times the solve itself. Here the maps of cvxpy's
+    compiled :class:`~cvxpy.reductions.dcp2cone.cone_matrix_stuffing.ParamConeProg` (the
+    one ``problem.get_problem_data(CLARABEL)`` returns) are kept as dense arrays over a
+    fixed sparsity pattern; :meth:`solve` multiplies them by the parameter vector, hands
+    the result to Clarabel with cvxpy's settings and reads the variables at their
+    columns. The data are those ``problem.solve(solver=CLARABEL, warm_start=False)``
+    passes to Clarabel, so the solution is the same (``solve(..., reference=True)`` runs
+    that for comparison).
+    """
+
+    def __init__(self, problem: Any) -> None:
+        if not problem.is_dpp():
+            raise ValueError("only DPP problems compile once")
+        data, _, _ = problem.get_problem_data(cp.CLARABEL)
+        prog = data[cp.settings.PARAM_PROB]
+        if prog.lb_tensor is not None or prog.ub_tensor is not None:
+            raise ValueError("variable bounds are not supported")
+        self.problem = problem
+        self._n = n = int(prog.x.size)
+        self._param_size = int(prog.total_param_size)
+        self._param_cols = {
+            int(pid): (int(col), int(prog.param_id_to_size[pid]))
+            for pid, col in prog.param_id_to_col.items()
+            if pid != CONSTANT_ID
+        }
+        self._const_col = int(prog.param_id_to_col[CONSTANT_ID])
+        self._var_cols = {int(vid): int(col) for vid, col in prog.var_id_to_col.items()}
+        self._q_map = np.asarray(sp.csr_array(prog.q).toarray(), dtype=np.float64)  # (n+1, k+1)
+        # constraint data [A b] as CSC values = map @ params; Clarabel takes −A, b
+        prog.reduced_A.cache(False)
+        indices, indptr, shape = prog.reduced_A.problem_data_index
+        self._a_map = np.asarray(prog.reduced_A.reduced_mat.toarray(), dtype=np.float64)
+        self._m = int(shape[0])
+        self._a_nnz = int(indptr[n])
+        self._a_indices = np.asarray(indices[: self._a_nnz], dtype=np.int64)
+        self._a_indptr = np.asarray(indptr[: n + 1], dtype=np.int64)
+        self._b_rows = np.asarray(indices[self._a_nnz :], dtype=np.int64)
+        # the quadratic objective's upper triangle (Clarabel reads only that)
+        self._p_map: NDArray[np.float64] | None = None
+        self._p_indices = np.zeros(0, dtype=np.int64)
+        self._p_indptr = np.zeros(n + 1, dtype=np.int64)
+        self._p_keep = np.zeros(0, dtype=bool)
+        if prog.P is not None:
+            prog.reduced_P.cache(False)
+            p_indices, p_indptr, _ = prog.reduced_P.problem_data_index
+            p_cols = np.repeat(np.arange(n), np.diff(p_indptr))
+            self._p_keep = np.asarray(p_indices <= p_cols)
+            self._p_map = np.asarray(prog.reduced_P.reduced_mat.toarray(), dtype=np.float64)
+            self._p_indices = np.asarray(p_indices[self._p_keep], dtype=np.int64)
+            counts = np.bincount(p_cols[self._p_keep], minlength=n)
+            self._p_indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self._cones = clarabel_conif.dims_to_solver_cones(data[clarabel_conif.ConicSolver.DIMS])
+        self._settings = clarabel_conif.CLARABEL.parse_solver_opts(False, {})
+        self._status = dict(clarabel_conif.CLARABEL.STATUS_MAP)
+        self.status: str = "unsolved"
+        self.value = math.nan
+        self._x = np.zeros(n)
+
+    def solve(
+        self, values: dict[Any, NDArray[np.float64] | float], *, reference: bool = False
+    ) -> str:
+        """Solve with ``values`` (cvxpy Parameter → value) for every parameter; returns the
+        cvxpy status (``cp.OPTIMAL`` …), also kept in :attr:`status`, with the optimal
+        value in :attr:`value` and the variables through :meth:`variable`.
+
+        ``reference=True`` solves through ``problem.solve(solver=CLARABEL,
+        warm_start=False)`` instead (the slow path this one replaces; for comparison).
+        """
+        vec = np.zeros(self._param_size + 1)
+        for param, value in values.items():
+            col, size = self._param_cols[param.id]
+            flat = np.asarray(value, dtype=np.float64).ravel(order="F")
+            if flat.size != size:
+                raise ValueError(f"parameter {param.name()} needs {size} values, got {flat.size}")
+            vec[col : col + size] = flat
+        if len(values) != len(self._param_cols):
+            raise ValueError("every parameter needs a value")
+        if reference:
+            return self._reference_solve(values)
+        vec[self._const_col] = 1.0
+        qd = self._q_map @ vec
+        a_vals = self._a_map @ vec
+        A = sp.csc_array(
+            (-a_vals[: self._a_nnz], self._a_indices, self._a_indptr), shape=(self._m, self._n)
+        )
+        b = np.zeros(self._m)
+        b[self._b_rows] = a_vals[self._a_nnz :]
+        p_vals = (self._p_map @ vec)[self._p_keep] if self._p_map is not None else np.zeros(0)
+        P = sp.csc_array((p_vals, self._p_indices, self._p_indptr), shape=(self._n, self._n))
+        solution = clarabel.DefaultSolver(P, qd[:-1], A, b, self._cones, self._settings).solve()
+        self.status = self._status.get(str(solution.status), cp.SOLVER_ERROR)
+        if self.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            self._x = np.asarray(solution.x, dtype=np.float64)
+            self.value = float(solution.obj_val) + float(qd[-1])
+        else:
+            self.value = math.nan
+        return self.status
+
+    def _reference_solve(self, values: dict[Any, NDArray[np.float64] | float]) -> str:
+        for param, value in values.items():
+            param.value = value
+        self._x = np.full(self._n, np.nan)
+        self.value = math.nan
+        try:
+            self.problem.solve(solver=cp.CLARABEL, warm_start=False)
+        except cp.SolverError:
+            self.status = cp.SOLVER_ERROR
+            return self.status
+        self.status = str(self.problem.status)
+        if self.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            self.value = float(self.problem.value)
+            for var in self.problem.variables():
+                col = self._var_cols[var.id]
+                self._x[col : col + var.size] = np.ravel(var.value, order="F")
+        return self.status
+
+    def variable(self, var: Any) -> NDArray[np.float64]:
+        """The value of ``var`` in the last solve (cvxpy's shape, column-major)."""
+        col = self._var_cols[var.id]
+        flat = self._x[col : col + var.size]
+        return np.asarray(flat.reshape(var.shape, order="F"), dtype=np.float64)
+
+
 @dataclass(frozen=True, eq=False)
 class Placement:
     """A solved formation: world slots, scale and loss.
@@ -123,18 +260,7 @@ class FormationAdjuster:
             self._s >= self._inner,
         ]
         self._problem = cp.Problem(cp.Minimize(objective), constraints)
-        assert self._problem.is_dpp()
-        self._compile()
-
-    def _compile(self) -> None:
-        """Solve once with placeholder values, so cvxpy compiles the parametrised program
-        here (tens of milliseconds) instead of at the first decision point."""
-        self._A.value = np.zeros((MAX_PLANES, 2))
-        self._G.value = np.zeros(MAX_PLANES)
-        self._h.value = np.ones(MAX_PLANES)
-        self._p.value = np.zeros(2)
-        self._inner.value = 1.0
-        self._problem.solve(solver=cp.CLARABEL)
+        self._program = CompiledProgram(self._problem)
 
     def place(
         self,
@@ -146,8 +272,13 @@ class FormationAdjuster:
         inner_m: float,
         safety_m: float,
         preferred_code: float,
+        reference: bool = False,
     ) -> Placement | None:
-        """Solve the program of ``prototype``; ``None`` when it is infeasible."""
+        """Solve the program of ``prototype``; ``None`` when it is infeasible.
+
+        ``reference=True`` solves with a plain ``problem.solve()`` (see
+        :meth:`CompiledProgram.solve`), for comparison.
+        """
         A, b = _trim(region, path_point_m)
         m = len(b)
         rot = np.array(
@@ -163,24 +294,26 @@ class FormationAdjuster:
         A_full[:m] = A
         G_full[:m] = (A @ world_offsets.T).max(axis=1)
         h_full[:m] = b - safety_m
-        self._A.value = A_full
-        self._G.value = G_full
-        self._h.value = h_full
-        self._p.value = np.asarray(path_point_m, dtype=np.float64)[:2]
-        self._inner.value = float(inner_m)
-        try:
-            self._problem.solve(solver=cp.CLARABEL)
-        except cp.SolverError:
+        program = self._program
+        status = program.solve(
+            {
+                self._A: A_full,
+                self._G: G_full,
+                self._h: h_full,
+                self._p: np.asarray(path_point_m, dtype=np.float64)[:2],
+                self._inner: float(inner_m),
+            },
+            reference=reference,
+        )
+        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             return None
-        if self._problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-            return None
-        c = np.asarray(self._c.value, dtype=np.float64)
-        s = float(self._s.value)
+        c = program.variable(self._c)
+        s = float(program.variable(self._s))
         slots = c + s * world_offsets
         if not np.all(slots @ A.T <= b - safety_m + 1e-4):
             return None
         code = PROTOTYPE_CODES[prototype]
-        loss = float(self._problem.value) + self.code_weight_m2 * (code - preferred_code) ** 2
+        loss = program.value + self.code_weight_m2 * (code - preferred_code) ** 2
         return Placement(prototype=prototype, center_m=c, scale_m=s, slots_m=slots, loss=loss)
 
     def best(

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import itertools
+from typing import Any
 
+import cvxpy
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -11,6 +13,7 @@ from hypothesis import strategies as st
 
 from sim.formations import (
     PROTOTYPE_CODES,
+    CompiledProgram,
     FormationAdjuster,
     assign_slots,
     nearest_prototype,
@@ -169,3 +172,80 @@ def test_pruned_search_equals_solving_every_prototype(
     if pruned is not None and full is not None:
         assert pruned.prototype == full.prototype
         assert pruned.loss == pytest.approx(full.loss, rel=1e-6, abs=1e-6)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.integers(0, 100_000),
+    st.integers(5, 120),
+    st.floats(1.0, 12.0),
+    st.floats(0.5, 8.0),
+    st.floats(-np.pi, np.pi),
+)
+def test_compiled_solve_equals_a_plain_cvxpy_solve(
+    seed: int, count: int, inner: float, safety: float, heading: float
+) -> None:
+    # about half of these programs are infeasible (wide formations in small regions)
+    rng = np.random.default_rng(seed)
+    obstacles = [
+        c + SQUARE * rng.uniform(0.5, 4.0, 2)
+        for c in rng.uniform(-50.0, 50.0, (count, 2))
+        if np.linalg.norm(c) > 8.0
+    ]
+    region = largest_free_region(obstacles, np.zeros(2), (-50.0, -50.0, 50.0, 50.0))
+    point = rng.uniform(-2.0, 2.0, 2)
+    for name in PROTOTYPE_CODES:
+        kwargs: dict[str, Any] = dict(
+            path_point_m=point,
+            heading_rad=heading,
+            inner_m=inner,
+            safety_m=safety,
+            preferred_code=0.4,
+        )
+        fast = ADJUSTER.place(name, region, **kwargs)
+        plain = ADJUSTER.place(name, region, reference=True, **kwargs)
+        assert (fast is None) == (plain is None), name
+        if fast is not None and plain is not None:
+            assert fast.center_m == pytest.approx(plain.center_m, rel=1e-9, abs=1e-9)
+            assert fast.scale_m == pytest.approx(plain.scale_m, rel=1e-9, abs=1e-9)
+            assert fast.loss == pytest.approx(plain.loss, rel=1e-9, abs=1e-9)
+            assert fast.slots_m == pytest.approx(plain.slots_m, rel=1e-9, abs=1e-9)
+
+
+def test_compiled_program_with_a_parametrised_quadratic_and_infeasibility() -> None:
+    # a parameter scales the quadratic term (P depends on parameters), another one is a
+    # matrix; an infeasible instance reports cvxpy's status
+    x = cvxpy.Variable(3)
+    w = cvxpy.Parameter(nonneg=True)
+    M = cvxpy.Parameter((4, 3))
+    r = cvxpy.Parameter(4)
+    q = cvxpy.Parameter(3)
+    problem = cvxpy.Problem(
+        cvxpy.Minimize(w * cvxpy.sum_squares(x) + q @ x + 1.5), [M @ x <= r, x[0] >= -5.0]
+    )
+    program = CompiledProgram(problem)
+    rng = np.random.default_rng(3)
+    for trial in range(12):
+        values: dict[Any, Any] = {
+            w: float(rng.uniform(0.1, 3.0)),
+            M: rng.normal(size=(4, 3)),
+            r: rng.uniform(-1.0, 2.0, 4),
+            q: rng.normal(size=3),
+        }
+        if trial == 0:  # x0 ≤ −6 and x0 ≥ −5
+            values[M] = np.zeros((4, 3))
+            values[M][0, 0] = 1.0
+            values[r] = np.array([-6.0, 1.0, 1.0, 1.0])
+        status = program.solve(values)
+        value, xs = program.value, program.variable(x)
+        assert program.solve(values, reference=True) == status
+        if trial == 0:
+            assert status == cvxpy.INFEASIBLE
+        if status == cvxpy.OPTIMAL:
+            assert value == pytest.approx(program.value, rel=1e-9, abs=1e-9)
+            assert xs == pytest.approx(program.variable(x), rel=1e-9, abs=1e-9)
+            assert xs == pytest.approx(np.asarray(x.value), rel=1e-9, abs=1e-9)
+    with pytest.raises(ValueError):
+        program.solve({w: 1.0})
+    with pytest.raises(ValueError):
+        program.solve({w: 1.0, M: np.zeros((4, 4)), r: np.zeros(4), q: np.zeros(3)})
