@@ -100,9 +100,9 @@ class Adjustment:
             return trail(self.behaviour.inner_m, len(self.slot_offsets_m))
         turn = heading_rad - self.heading_rad
         c, s = math.cos(turn), math.sin(turn)
-        rot = np.array([[c, -s], [s, c]])
-        center = carrot_m[:2] + self.center_offset_m @ rot.T
-        return np.asarray(center + self.slot_offsets_m @ rot.T, dtype=np.float64)
+        rot_t = np.array([[c, s], [-s, c]])  # the rotation, transposed
+        center = carrot_m[:2] + self.center_offset_m @ rot_t
+        return np.asarray(center + self.slot_offsets_m @ rot_t, dtype=np.float64)
 
 
 def adjust(

@@ -13,6 +13,7 @@ Velocities are world-frame ``(n, 3)`` arrays in m/s, positions in metres.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,8 +81,8 @@ def braking_curve(r: NDArray[np.float64] | float, a: float, p: float) -> NDArray
     rr = np.asarray(r, dtype=np.float64)
     linear = rr * p
     root = np.sqrt(np.maximum(2.0 * a * rr - (a / p) ** 2, 0.0))
-    out = np.where(linear < a / p, linear, root)
-    return np.asarray(np.where(rr <= 0.0, 0.0, out), dtype=np.float64)
+    # r ≤ 0 is on the linear branch (r p ≤ 0 < a / p), which the maximum clamps to 0
+    return np.asarray(np.maximum(np.where(linear < a / p, linear, root), 0.0), dtype=np.float64)
 
 
 def shill_range_m(params: FlockingParams, speed_mps: float) -> float:
@@ -93,7 +94,7 @@ def shill_range_m(params: FlockingParams, speed_mps: float) -> float:
 def cap_speed(v: NDArray[np.float64], speed_mps: float) -> NDArray[np.float64]:
     """Paper eq. 11: rows of ``v`` ``(n, 3)`` longer than ``speed_mps`` scaled down to it."""
     norm = np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
-    scale = np.where(norm > speed_mps, speed_mps / np.maximum(norm, 1e-12), 1.0)
+    scale = np.minimum(speed_mps / np.maximum(norm, 1e-12), 1.0)  # 1 up to the cap
     return np.asarray(v * scale, dtype=np.float64)
 
 
@@ -108,6 +109,7 @@ def flocking_velocity(
     obstacle_point_m: NDArray[np.float64],
     params: FlockingParams,
     ground_z_m: float = 0.0,
+    pair_dist_m: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
     """Desired velocity ``(n, 3)`` of every drone (paper eq. 10, then eq. 11).
 
@@ -121,44 +123,34 @@ def flocking_velocity(
         obstacle_point_m: ``(n, m, 3)`` the closest obstacle points (shill positions).
         params: gains.
         ground_z_m: height reference of ``behaviour.height_m`` (the water level).
+        pair_dist_m: ``pairwise_dist(positions_m)`` when the caller has it (not modified;
+            the diagonal is ignored).
     """
     n = len(positions_m)
     speed = behaviour.speed_mps
-    # self-propulsion along the path
-    v_flock = np.broadcast_to(direction * speed, (n, 3))
     # formation slot attraction, capped
     err = slots_m - positions_m
     err[:, 2] = 0.0
-    v_fmt = params.p_fmt_per_s * err
-    v_fmt = cap_speed(v_fmt, min(params.v_fmt_max_mps, speed))
+    v_fmt = cap_speed(params.p_fmt_per_s * err, min(params.v_fmt_max_mps, speed))
     # pairwise terms as n × n coefficient matrices c_ij applied to (x_i − x_j):
-    # Σ_j c_ij (x_i − x_j) = (Σ_j c_ij) x_i − (c x)_i, no n × n × 3 arrays
-    dist = pairwise_dist(positions_m)
-    np.fill_diagonal(dist, np.inf)
+    # Σ_j c_ij (x_i − x_j) = (Σ_j c_ij) x_i − (c x)_i, no n × n × 3 arrays; the
+    # diagonal (i = j) is zeroed, whatever the distance matrix holds there
+    dist = pairwise_dist(positions_m) if pair_dist_m is None else pair_dist_m
     inv_dist = 1.0 / np.maximum(dist, 1e-9)
     # short-range linear repulsion
     r0_rep = params.r0_rep_factor * behaviour.inner_m
-    coef = np.where(dist < r0_rep, params.p_rep_per_s * (r0_rep - dist), 0.0)
+    coef = np.maximum(r0_rep - dist, 0.0) * params.p_rep_per_s
     # long-range attraction toward teammates beyond the formation's natural extent
-    spread = float(np.max(np.linalg.norm(slots_m - slots_m.mean(axis=0), axis=1))) if n else 0.0
+    centred = slots_m - slots_m.sum(axis=0) / max(n, 1)  # what .mean(axis=0) computes
+    spread = math.sqrt(float(np.einsum("ij,ij->i", centred, centred).max())) if n else 0.0
     r0_att = params.att_factor * behaviour.inner_m + 2.0 * spread
-    finite = np.isfinite(dist)
-    pull = np.where(finite & (dist > r0_att), params.p_att_per_s * (dist - r0_att), 0.0)
+    pull = np.maximum(dist - r0_att, 0.0) * params.p_att_per_s
     coef = (coef - pull / max(n - 1, 1)) * inv_dist
-    v_rep_att = _apply_pairwise(coef, positions_m)
-    # velocity alignment with the braking curve
-    dv_norm = pairwise_dist(velocities_mps)
-    r0_frict = params.r0_frict_factor * behaviour.inner_m
-    allowed = np.maximum(
-        params.v_frict_mps,
-        braking_curve(
-            np.where(finite, dist, 0.0) - r0_frict, params.a_frict_mps2, params.p_frict_per_s
-        ),
-    )
-    excess = np.where(finite & (dv_norm > allowed), dv_norm - allowed, 0.0)
-    v_ali = -params.c_frict * _apply_pairwise(excess / np.maximum(dv_norm, 1e-9), velocities_mps)
+    np.fill_diagonal(coef, 0.0)
+    # total = self-propulsion along the path + slot attraction + repulsion/attraction
+    total = direction * speed + v_fmt
+    total += _apply_pairwise(coef, positions_m)
     # obstacle safety through shill agents on the obstacle surfaces
-    v_saf = np.zeros((n, 3))
     if obstacle_dist_m.size:
         away = positions_m[:, None, :] - obstacle_point_m
         away_norm = np.maximum(_norm3(away), 1e-9)
@@ -169,13 +161,28 @@ def flocking_velocity(
             obstacle_dist_m - behaviour.safety_m, params.a_shill_mps2, params.p_shill_per_s
         )
         near = obstacle_dist_m < behaviour.safety_m + shill_range_m(params, speed)
-        excess_s = np.where(near & (rel_norm > allowed_s), rel_norm - allowed_s, 0.0)
-        v_saf = -np.sum((excess_s / np.maximum(rel_norm, 1e-9))[..., None] * rel_v, axis=1)
+        excess_s = np.where(near, np.maximum(rel_norm - allowed_s, 0.0), 0.0)
+        if excess_s.any():  # else the term is zero (the usual case)
+            total -= np.sum((excess_s / np.maximum(rel_norm, 1e-9))[..., None] * rel_v, axis=1)
     # height
-    v_hei = np.zeros((n, 3))
     dz = ground_z_m + behaviour.height_m - positions_m[:, 2]
-    v_hei[:, 2] = np.clip(params.p_hei_per_s * dz, -params.v_hei_max_mps, params.v_hei_max_mps)
-    total = v_flock + v_fmt + v_rep_att + v_saf + v_hei + v_ali
+    v_max = params.v_hei_max_mps
+    total[:, 2] += np.minimum(np.maximum(params.p_hei_per_s * dz, -v_max), v_max)
+    # velocity alignment with the braking curve: zero unless two velocities differ by
+    # more than v_frict, which they cannot when all lie within v_frict / 2 of their mean
+    # (the margin covers the rounding of pairwise_dist)
+    v_dev = velocities_mps - velocities_mps.sum(axis=0) / max(n, 1)
+    max_dev = math.sqrt(float(np.einsum("ij,ij->i", v_dev, v_dev).max())) if n else 0.0
+    if 2.0 * max_dev >= params.v_frict_mps - 1e-6:
+        dv_norm = pairwise_dist(velocities_mps)
+        r0_frict = params.r0_frict_factor * behaviour.inner_m
+        allowed = np.maximum(
+            params.v_frict_mps,
+            braking_curve(dist - r0_frict, params.a_frict_mps2, params.p_frict_per_s),
+        )
+        ratio = np.maximum(dv_norm - allowed, 0.0) / np.maximum(dv_norm, 1e-9)
+        np.fill_diagonal(ratio, 0.0)
+        total -= params.c_frict * _apply_pairwise(ratio, velocities_mps)
     if obstacle_dist_m.size:
         total = brake_toward_obstacles(
             total, positions_m, obstacle_dist_m, obstacle_point_m, behaviour.safety_m, params
@@ -200,15 +207,48 @@ def brake_toward_obstacles(
     braking, so a drone can always stop at ``safety``), and inside ``safety`` at most
     ``−p_shill (safety − r)`` (move out). The shill term shapes the flow around
     obstacles; this projection makes the safety distance a hard limit that the slot
-    and path terms cannot override. Shapes as in :func:`flocking_velocity`.
+    and path terms cannot override. Shapes as in :func:`flocking_velocity`; returns a
+    new array.
     """
+    # the usual case first: no approach to any obstacle faster than the braking curve
+    # allows, nothing to project. Cheapest test: every drone outside safety and slower
+    # than the curve at its nearest obstacle (the curve grows with the distance, and an
+    # approach speed is at most the speed; the factor covers rounding)
+    if obstacle_dist_m.shape[1]:
+        gap_min = obstacle_dist_m.min(axis=1) - safety_m
+        if bool(np.all(gap_min > 0.0)):
+            reach = braking_curve(gap_min, params.a_shill_mps2, params.p_shill_per_s)
+            if bool(np.all(np.sqrt(np.einsum("ij,ij->i", v, v)) * (1.0 + 1e-9) <= reach)):
+                return v.copy()
+    # then on every obstacle (so also on the nearest)
+    limit, unit = _approach_limits(positions_m, obstacle_dist_m, obstacle_point_m, safety_m, params)
+    if np.all(np.einsum("ik,ijk->ij", v, unit) <= limit):
+        return v.copy()
     out = v.copy()
     k = min(nearest, obstacle_dist_m.shape[1])
     order = np.argsort(obstacle_dist_m, axis=1)[:, :k]
     rows = np.arange(len(v))[:, None]
-    dist = obstacle_dist_m[rows, order]
-    toward = obstacle_point_m[rows, order] - positions_m[:, None, :]
-    norm = np.sqrt(np.einsum("ijk,ijk->ij", toward, toward))
+    limit, unit = limit[rows, order], unit[rows, order]
+    for _ in range(2):  # a second sweep repairs what one projection undid for another
+        for j in range(k):
+            approach = np.einsum("ij,ij->i", out, unit[:, j])
+            excess = np.maximum(approach - limit[:, j], 0.0)
+            out -= excess[:, None] * unit[:, j]
+    return out
+
+
+def _approach_limits(
+    positions_m: NDArray[np.float64],
+    obstacle_dist_m: NDArray[np.float64],
+    obstacle_point_m: NDArray[np.float64],
+    safety_m: float,
+    params: FlockingParams,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per drone and obstacle ``(n, m)`` the highest allowed speed toward it (``inf`` for
+    padding) and ``(n, m, 3)`` the unit direction toward its closest point."""
+    dist = obstacle_dist_m
+    toward = obstacle_point_m - positions_m[:, None, :]
+    norm = _norm3(toward)
     unit = toward / np.maximum(norm, 1e-9)[..., None]
     gap = dist - safety_m
     limit = np.where(
@@ -217,14 +257,7 @@ def brake_toward_obstacles(
         params.p_shill_per_s * gap,
     )
     limit = np.where(np.isfinite(dist) & (norm > 1e-9), limit, np.inf)
-    if np.all(np.einsum("ik,ijk->ij", out, unit) <= limit):
-        return out  # no approach faster than the braking curve allows (the usual case)
-    for _ in range(2):  # a second sweep repairs what one projection undid for another
-        for j in range(k):
-            approach = np.einsum("ij,ij->i", out, unit[:, j])
-            excess = np.maximum(approach - limit[:, j], 0.0)
-            out -= excess[:, None] * unit[:, j]
-    return out
+    return limit, unit
 
 
 def _norm3(v: NDArray[np.float64]) -> NDArray[np.float64]:

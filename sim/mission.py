@@ -31,7 +31,7 @@ from sim.decision import (
     window_half_m,
 )
 from sim.features import compute_features
-from sim.flocking import FlockingParams, flocking_velocity, shill_range_m
+from sim.flocking import FlockingParams, flocking_velocity, pairwise_dist, shill_range_m
 from sim.formations import FormationAdjuster, assign_slots
 from sim.navigator import Navigator
 from sim.occupancy import ObstacleSet
@@ -311,8 +311,10 @@ class Mission:
         slots_xy = adj.slots_xy(self._nav.carrot_m, self._heading, self._nav.trail)
         if reassign:
             self._perm = assign_slots(self._positions, slots_xy)
-        z = self._site.water_level_m + self._behaviour.height_m
-        self._slots = np.column_stack([slots_xy[self._perm], np.full(len(slots_xy), z)])
+        slots = np.empty((len(slots_xy), 3))
+        slots[:, :2] = slots_xy[self._perm]
+        slots[:, 2] = self._site.water_level_m + self._behaviour.height_m
+        self._slots = slots
 
     def _control(self) -> None:
         cfg = self.config
@@ -320,7 +322,8 @@ class Mission:
         pos, vel = self._positions, self._velocities
         b = self._behaviour
         # carrot: advance along the path unless the swarm lags behind its slots
-        lag = float(np.linalg.norm(self._slots[:, :2] - pos[:, :2], axis=1).max())
+        behind = self._slots[:, :2] - pos[:, :2]
+        lag = math.sqrt(float(np.einsum("ij,ij->i", behind, behind).max()))
         # change height on the spot before travelling: the leg is planned at the target
         # height only, and the slots come from a region free over the whole transition
         z_target = self._site.water_level_m + b.height_m
@@ -331,7 +334,8 @@ class Mission:
         tangent = self._nav.tangent()
         want = math.atan2(tangent[1], tangent[0])
         diff = (want - self._heading + math.pi) % (2.0 * math.pi) - math.pi
-        self._heading += float(np.clip(diff, -MAX_TURN_RATE_RAD_S * dt, MAX_TURN_RATE_RAD_S * dt))
+        turn = MAX_TURN_RATE_RAD_S * dt
+        self._heading += min(max(diff, -turn), turn)
         self._update_slots(reassign=self._steps % 10 == 0)
         direction = (
             CARROT_FRACTION * np.array([tangent[0], tangent[1], 0.0])
@@ -348,12 +352,16 @@ class Mission:
         # the state read at the end of the previous step is accounted here, once
         clearance = dist.min(axis=1) if dist.shape[1] else np.full(len(pos), np.inf)
         # settled: the behaviour has held for settle_s and every drone is near its slot
-        slot_err = np.abs(self._slots - pos)
-        settled = (
-            self._time_s - self._last_change_s >= cfg.settle_s
-            and float(np.hypot(slot_err[:, 0], slot_err[:, 1]).max()) <= 0.1 * b.inner_m + 0.5
+        settled = self._time_s - self._last_change_s >= cfg.settle_s
+        if settled:
+            off = self._slots[:, :2] - pos[:, :2]
+            settled = math.sqrt(float(np.einsum("ij,ij->i", off, off).max())) <= (
+                0.1 * b.inner_m + 0.5
+            )
+        pair = pairwise_dist(pos)
+        self._monitor.update(
+            pos, vel, clearance, b, self._contacts, dt=dt, settled=settled, pair_dist_m=pair
         )
-        self._monitor.update(pos, vel, clearance, b, self._contacts, dt=dt, settled=settled)
         v_cmd = flocking_velocity(
             pos,
             vel,
@@ -364,6 +372,7 @@ class Mission:
             obstacle_point_m=close,
             params=self._params,
             ground_z_m=self._site.water_level_m,
+            pair_dist_m=pair,
         )
         self._world.step(v_cmd, dt)
         self._time_s += dt

@@ -53,6 +53,8 @@ class Navigator:
         self._leg_key: tuple[tuple[float, float, float], int] | None = None
         self._labels: dict[tuple[float, float, float], NDArray[np.int32]] = {}
         self._trail: list[NDArray[np.float64]] = []
+        # the carrot at (arc, path) as last computed: the control loop asks several times
+        self._carrot: tuple[float, NDArray[np.float64], NDArray[np.float64]] | None = None
 
     @staticmethod
     def band_key(z_lo_m: float, z_hi_m: float, inflate_m: float) -> tuple[float, float, float]:
@@ -97,17 +99,24 @@ class Navigator:
 
     @property
     def carrot_m(self) -> NDArray[np.float64]:
-        return self._point_at(self.arc_m)
+        """``(2,)`` the carrot (read-only)."""
+        cached = self._carrot
+        if cached is not None and cached[0] == self.arc_m and cached[1] is self.path:
+            return cached[2]
+        point = self._point_at(self.arc_m)
+        point.flags.writeable = False
+        self._carrot = (self.arc_m, self.path, point)
+        return point
 
     def tangent(self) -> NDArray[np.float64]:
         """Unit path direction ``(2,)`` at the carrot (the last leg direction at its end)."""
         i = int(np.searchsorted(self._cum, self.arc_m, side="right")) - 1
         i = min(max(i, 0), len(self.path) - 2)
         seg = self.path[i + 1] - self.path[i]
-        norm = float(np.linalg.norm(seg))
+        norm = math.hypot(seg[0], seg[1])
         if norm < 1e-9:
             goal = self.route[min(self.goal_index, len(self.route) - 1)] - self.carrot_m
-            gn = float(np.linalg.norm(goal))
+            gn = math.hypot(goal[0], goal[1])
             return goal / gn if gn > 1e-9 else np.array([1.0, 0.0])
         return np.asarray(seg / norm, dtype=np.float64)
 
@@ -190,7 +199,8 @@ class Navigator:
     def advance(self, distance_m: float) -> None:
         """Move the carrot ``distance_m`` along the route, starting new legs at goals."""
         before = self.carrot_m
-        if not self._trail or np.linalg.norm(before - self._trail[-1]) >= TRAIL_STEP_M:
+        last = self._trail[-1] if self._trail else None
+        if last is None or math.hypot(before[0] - last[0], before[1] - last[1]) >= TRAIL_STEP_M:
             self._trail.append(before)
             if len(self._trail) > TRAIL_POINTS:
                 del self._trail[: len(self._trail) - TRAIL_POINTS]

@@ -9,6 +9,8 @@ closest points are computed only for those.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
@@ -47,19 +49,17 @@ class ProximityIndex:
     def count(self) -> int:
         return len(self.kind)
 
-    def candidates(
-        self, points_m: NDArray[np.float64], radius_m: float
-    ) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    def candidates(self, points_m: NDArray[np.float64], radius_m: float) -> Candidates:
         """Obstacles whose footprint comes within ``radius_m`` (horizontally) of each point.
 
-        Returns ``idx (n, K)`` obstacle indices and ``valid (n, K)`` (False in padding);
-        a superset of the obstacles within ``radius_m`` in 3D, to be reused for a few
-        control steps with a radius that covers the motion in between.
+        A superset of the obstacles within ``radius_m`` in 3D, to be reused for a few
+        control steps with a radius that covers the motion in between (see
+        :class:`Candidates`).
         """
         p = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
         n = len(p)
         if self._tree is None or n == 0:
-            return np.zeros((n, 0), dtype=np.int64), np.zeros((n, 0), dtype=bool)
+            return self._gathered(np.zeros((n, 0), dtype=np.int64), np.zeros((n, 0), dtype=bool))
         lists = self._tree.query_ball_point(p[:, :2], radius_m + self._max_reach_m)
         rows: list[NDArray[np.int64]] = []
         for i, ix in enumerate(lists):
@@ -79,13 +79,27 @@ class ProximityIndex:
         for i, r in enumerate(rows):
             idx[i, : len(r)] = r
             valid[i, : len(r)] = True
-        return idx, valid
+        return self._gathered(idx, valid)
+
+    def _gathered(self, idx: NDArray[np.int64], valid: NDArray[np.bool_]) -> Candidates:
+        flat = np.flatnonzero(valid)
+        ob = idx.ravel()[flat]
+        kinds = self.kind[ob]
+        groups = []
+        for kind in (_BOX, _CYL, _SPH):
+            sel = flat[kinds == kind]
+            if len(sel):
+                o = idx.ravel()[sel]
+                groups.append(
+                    _KindGroup(kind, sel, sel // idx.shape[1], self.center_m[o], self.half_m[o])
+                )
+        return Candidates(idx=idx, valid=valid, groups=tuple(groups))
 
     def closest_points(
         self,
         points_m: NDArray[np.float64],
         radius_m: float,
-        candidates: tuple[NDArray[np.int64], NDArray[np.bool_]] | None = None,
+        candidates: Candidates | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Obstacles within ``radius_m`` (3D surface distance) of each point.
 
@@ -97,38 +111,74 @@ class ProximityIndex:
         Returns:
             ``dist_m (n, K)`` signed surface distances (``inf`` in padding and beyond
             the radius) and ``closest_m (n, K, 3)`` closest surface points (the query
-            point itself in padding).
+            point itself in padding), in the columns of ``candidates.idx``.
         """
         p = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
         n = len(p)
-        idx, valid = candidates if candidates is not None else self.candidates(p, radius_m)
-        if idx.shape[1] == 0:
+        cand = candidates if candidates is not None else self.candidates(p, radius_m)
+        width = cand.idx.shape[1]
+        if width == 0:
             return np.full((n, 0), np.inf), np.zeros((n, 0, 3))
-        c, h, kind = self.center_m[idx], self.half_m[idx], self.kind[idx]
-        rel = p[:, None, :] - c
-        # boxes
+        dist = np.full(n * width, np.inf)
+        close = np.repeat(p, width, axis=0)  # row i * width + k: point i
+        for g in cand.groups:
+            d, c = _closest(g.kind, p[g.rows], g.center_m, g.half_m)
+            dist[g.flat] = d
+            close[g.flat] = c
+        far = ~(dist <= radius_m)
+        dist[far] = np.inf
+        close[far] = p[np.flatnonzero(far) // width]
+        return dist.reshape(n, width), close.reshape(n, width, 3)
+
+
+@dataclass(frozen=True, eq=False)
+class _KindGroup:
+    """The valid candidates of one obstacle kind, flattened: positions ``flat (P,)`` in the
+    ``(n, K)`` candidate table, the querying point's row ``rows (P,)``, and the obstacles'
+    centres and half extents ``(P, 3)``."""
+
+    kind: int
+    flat: NDArray[np.int64]
+    rows: NDArray[np.int64]
+    center_m: NDArray[np.float64]
+    half_m: NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class Candidates:
+    """Candidate obstacles of each query point (from :meth:`ProximityIndex.candidates`).
+
+    Attributes:
+        idx: ``(n, K)`` obstacle indices (padded with 0).
+        valid: ``(n, K)`` False in padding.
+        groups: the valid entries by obstacle kind, with the obstacles' data gathered
+            once for the steps that reuse them.
+    """
+
+    idx: NDArray[np.int64]
+    valid: NDArray[np.bool_]
+    groups: tuple[_KindGroup, ...]
+
+
+def _closest(
+    kind: int, p: NDArray[np.float64], c: NDArray[np.float64], h: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Signed surface distance ``(P,)`` and closest surface point ``(P, 3)`` of points
+    ``p (P, 3)`` to obstacles of one kind with centres ``c`` and half extents ``h``."""
+    rel = p - c
+    if kind == _BOX:
         q = np.abs(rel) - h
-        box_d = np.sqrt(np.einsum("ijk,ijk->ij", np.maximum(q, 0.0), np.maximum(q, 0.0)))
-        box_d += np.minimum(q.max(axis=2), 0.0)
-        box_c = c + np.clip(rel, -h, h)
-        # vertical cylinders
-        rho = np.hypot(rel[..., 0], rel[..., 1])
-        dr, dz = rho - h[..., 0], np.abs(rel[..., 2]) - h[..., 2]
-        cyl_d = np.hypot(np.maximum(dr, 0.0), np.maximum(dz, 0.0)) + np.minimum(
-            np.maximum(dr, dz), 0.0
-        )
-        scale = np.minimum(1.0, h[..., 0] / np.maximum(rho, 1e-9))
-        cyl_c = np.empty_like(rel)
-        cyl_c[..., :2] = c[..., :2] + rel[..., :2] * scale[..., None]
-        cyl_c[..., 2] = c[..., 2] + np.clip(rel[..., 2], -h[..., 2], h[..., 2])
-        # spheres
-        norm = np.sqrt(np.einsum("ijk,ijk->ij", rel, rel))
-        sph_d = norm - h[..., 0]
-        sph_c = c + rel * (h[..., 0] / np.maximum(norm, 1e-9))[..., None]
-        dist = np.where(kind == _BOX, box_d, np.where(kind == _CYL, cyl_d, sph_d))
-        sel = kind[..., None]
-        close = np.where(sel == _BOX, box_c, np.where(sel == _CYL, cyl_c, sph_c))
-        keep = valid & (dist <= radius_m)
-        dist = np.where(keep, dist, np.inf)
-        close = np.where(keep[..., None], close, p[:, None, :])
-        return dist, close
+        qp = np.maximum(q, 0.0)
+        d = np.sqrt(np.einsum("ij,ij->i", qp, qp)) + np.minimum(q.max(axis=1), 0.0)
+        return d, c + np.clip(rel, -h, h)
+    if kind == _CYL:  # vertical
+        rho = np.hypot(rel[:, 0], rel[:, 1])
+        dr, dz = rho - h[:, 0], np.abs(rel[:, 2]) - h[:, 2]
+        d = np.hypot(np.maximum(dr, 0.0), np.maximum(dz, 0.0)) + np.minimum(np.maximum(dr, dz), 0.0)
+        scale = np.minimum(1.0, h[:, 0] / np.maximum(rho, 1e-9))
+        close = np.empty_like(rel)
+        close[:, :2] = c[:, :2] + rel[:, :2] * scale[:, None]
+        close[:, 2] = c[:, 2] + np.clip(rel[:, 2], -h[:, 2], h[:, 2])
+        return d, close
+    norm = np.sqrt(np.einsum("ij,ij->i", rel, rel))  # spheres
+    return norm - h[:, 0], c + rel * (h[:, 0] / np.maximum(norm, 1e-9))[:, None]

@@ -75,6 +75,7 @@ class SafetyMonitor:
         self.min_clearance_ratio = math.inf
         self._cap_mps: float | None = None
         self._contacts: set[tuple[int, int]] = set()
+        self._off_diagonal: NDArray[np.float64] | None = None  # inf on the diagonal, else 0
 
     def update(
         self,
@@ -86,16 +87,19 @@ class SafetyMonitor:
         *,
         dt: float,
         settled: bool,
+        pair_dist_m: NDArray[np.float64] | None = None,
     ) -> None:
         """Account one control step: positions and velocities ``(n, 3)``, each drone's
-        obstacle clearance ``(n,)``, the behaviour flown and the current contact pairs."""
+        obstacle clearance ``(n,)``, the behaviour flown and the current contact pairs
+        (``pair_dist_m``: ``pairwise_dist(positions_m)`` when the caller has it)."""
         if self.n > 1:
-            d = pairwise_dist(positions_m)
-            np.fill_diagonal(d, np.inf)
-            inter = float(d.min())
+            d = pairwise_dist(positions_m) if pair_dist_m is None else pair_dist_m
+            if self._off_diagonal is None or len(self._off_diagonal) != len(d):
+                self._off_diagonal = np.where(np.eye(len(d), dtype=bool), np.inf, 0.0)
+            inter = float((d + self._off_diagonal).min())
         else:
             inter = math.inf
-        clear = float(np.min(clearance_m)) if len(clearance_m) else math.inf
+        clear = float(clearance_m.min()) if len(clearance_m) else math.inf
         self.min_inter_m = min(self.min_inter_m, inter)
         self.min_clearance_m = min(self.min_clearance_m, clear)
         self.collisions += len(contacts - self._contacts)
@@ -104,7 +108,7 @@ class SafetyMonitor:
         # of ``behaviour`` applies, approached along the braking envelope
         if self._cap_mps is None:
             self._cap_mps = behaviour.speed_mps
-        speed = np.linalg.norm(velocities_mps, axis=1)
+        speed = np.sqrt(np.einsum("ij,ij->i", velocities_mps, velocities_mps))
         self.speed_violations += int(np.sum(speed > self._cap_mps + SPEED_TOLERANCE_MPS))
         self._cap_mps = self.dynamics.braking_envelope(self._cap_mps, behaviour.speed_mps, dt)
         if settled:

@@ -72,7 +72,7 @@ class DroneDynamics:
         a_perp = err_perp * gain
         perp_norm = np.sqrt(np.einsum("ij,ij->i", a_perp, a_perp))
         room = np.sqrt(np.maximum(a_max * a_max - a_par * a_par, 0.0))
-        shrink = np.where(perp_norm > room, room / np.maximum(perp_norm, 1e-12), 1.0)
+        shrink = np.minimum(room / np.maximum(perp_norm, 1e-12), 1.0)  # 1 while it fits
         return np.asarray(a_par[:, None] * v_hat + a_perp * shrink[:, None], dtype=np.float64)
 
     def braking_envelope(self, speed_mps: float, cap_mps: float, duration_s: float) -> float:
@@ -155,6 +155,9 @@ class World:
             self.drone_ids.append(uid)
             self.kind_of[uid] = KIND_DRONE
         self._drone_set = set(self.drone_ids)
+        self._gravity = np.array([0.0, 0.0, GRAVITY_MPS2])
+        # the drones' state as read after the last physics step (None: not read yet)
+        self._state: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         self._closed = False
         log.debug("world %d: %d bodies, %d drones", cid, len(self.kind_of), len(self.drone_ids))
 
@@ -164,22 +167,35 @@ class World:
 
     def state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Positions ``(n, 3)`` (m) and velocities ``(n, 3)`` (m/s) of the drones."""
-        cid = self.client
-        pos = np.array(
-            [pb.getBasePositionAndOrientation(u, physicsClientId=cid)[0] for u in self.drone_ids]
-        )
-        vel = np.array([pb.getBaseVelocity(u, physicsClientId=cid)[0] for u in self.drone_ids])
-        return pos.reshape(-1, 3), vel.reshape(-1, 3)
+        pos, vel = self._read_state()
+        return pos.copy(), vel.copy()
+
+    def _read_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The state, read from pybullet once per physics step (nothing else moves the
+        drones between steps; :meth:`place` drops it)."""
+        if self._state is None:
+            cid = self.client
+            ids = self.drone_ids
+            pos = np.array(
+                [pb.getBasePositionAndOrientation(u, physicsClientId=cid)[0] for u in ids],
+                dtype=np.float64,
+            )
+            vel = np.array(
+                [pb.getBaseVelocity(u, physicsClientId=cid)[0] for u in ids], dtype=np.float64
+            )
+            self._state = pos.reshape(-1, 3), vel.reshape(-1, 3)
+        return self._state
 
     def step(self, v_cmd_mps: NDArray[np.float64], duration_s: float) -> int:
         """Track ``v_cmd`` ``(n, 3)`` for ``duration_s`` of physics; returns substeps run."""
         cid = self.client
         steps = max(1, round(duration_s * self.dynamics.physics_hz))
         dt = 1.0 / self.dynamics.physics_hz
-        pos, vel = self.state()
+        pos, vel = self._read_state()
+        self._state = None
         for _ in range(steps):
             acc = self.dynamics.acceleration(vel, v_cmd_mps)
-            force = DRONE_MASS_KG * (acc + np.array([0.0, 0.0, GRAVITY_MPS2]))
+            force = DRONE_MASS_KG * (acc + self._gravity)
             # world-frame force through the centre of mass: no torque, and the direction
             # does not depend on how a contact may have spun the sphere
             for uid, f, x in zip(self.drone_ids, force.tolist(), pos.tolist(), strict=True):
@@ -227,6 +243,7 @@ class World:
     def place(self, positions_m: NDArray[np.float64], velocities_mps: NDArray[np.float64]) -> None:
         """Teleport the drones to ``positions_m`` ``(n, 3)`` with ``velocities_mps`` ``(n, 3)``."""
         cid = self.client
+        self._state = None
         for uid, p, v in zip(
             self.drone_ids, positions_m.tolist(), velocities_mps.tolist(), strict=True
         ):
