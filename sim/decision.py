@@ -100,8 +100,9 @@ class Adjustment:
             return trail(self.behaviour.inner_m, len(self.slot_offsets_m))
         turn = heading_rad - self.heading_rad
         c, s = math.cos(turn), math.sin(turn)
+        ox, oy = float(self.center_offset_m[0]), float(self.center_offset_m[1])
+        center = np.array([carrot_m[0] + (ox * c - oy * s), carrot_m[1] + (ox * s + oy * c)])
         rot_t = np.array([[c, s], [-s, c]])  # the rotation, transposed
-        center = carrot_m[:2] + self.center_offset_m @ rot_t
         return np.asarray(center + self.slot_offsets_m @ rot_t, dtype=np.float64)
 
 

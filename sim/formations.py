@@ -125,25 +125,37 @@ class CompiledProgram:
         prog.reduced_A.cache(False)
         indices, indptr, shape = prog.reduced_A.problem_data_index
         self._a_map = np.asarray(prog.reduced_A.reduced_mat.toarray(), dtype=np.float64)
-        self._m = int(shape[0])
+        self._m = m = int(shape[0])
         self._a_nnz = int(indptr[n])
-        self._a_indices = np.asarray(indices[: self._a_nnz], dtype=np.int64)
-        self._a_indptr = np.asarray(indptr[: n + 1], dtype=np.int64)
+        # Clarabel copies its inputs, so one CSC matrix per program has its values
+        # overwritten at every solve (the pattern is fixed)
+        self._A = sp.csc_array(
+            (np.zeros(self._a_nnz), indices[: self._a_nnz], indptr[: n + 1]), shape=(m, n)
+        )
         self._b_rows = np.asarray(indices[self._a_nnz :], dtype=np.int64)
-        # the quadratic objective's upper triangle (Clarabel reads only that)
+        # the quadratic objective's upper triangle (Clarabel reads only that); None: P
+        # does not depend on the parameters
         self._p_map: NDArray[np.float64] | None = None
-        self._p_indices = np.zeros(0, dtype=np.int64)
-        self._p_indptr = np.zeros(n + 1, dtype=np.int64)
         self._p_keep = np.zeros(0, dtype=bool)
+        self._P = sp.csc_array((n, n))
         if prog.P is not None:
             prog.reduced_P.cache(False)
             p_indices, p_indptr, _ = prog.reduced_P.problem_data_index
             p_cols = np.repeat(np.arange(n), np.diff(p_indptr))
             self._p_keep = np.asarray(p_indices <= p_cols)
-            self._p_map = np.asarray(prog.reduced_P.reduced_mat.toarray(), dtype=np.float64)
-            self._p_indices = np.asarray(p_indices[self._p_keep], dtype=np.int64)
+            p_map = np.asarray(prog.reduced_P.reduced_mat.toarray(), dtype=np.float64)
             counts = np.bincount(p_cols[self._p_keep], minlength=n)
-            self._p_indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+            self._P = sp.csc_array(
+                (
+                    p_map[self._p_keep, self._const_col],
+                    p_indices[self._p_keep],
+                    np.concatenate([[0], np.cumsum(counts)]),
+                ),
+                shape=(n, n),
+            )
+            others = np.delete(p_map, self._const_col, axis=1)
+            if np.any(others):
+                self._p_map = p_map
         self._cones = clarabel_conif.dims_to_solver_cones(data[clarabel_conif.ConicSolver.DIMS])
         self._settings = clarabel_conif.CLARABEL.parse_solver_opts(False, {})
         self._status = dict(clarabel_conif.CLARABEL.STATUS_MAP)
@@ -175,14 +187,13 @@ class CompiledProgram:
         vec[self._const_col] = 1.0
         qd = self._q_map @ vec
         a_vals = self._a_map @ vec
-        A = sp.csc_array(
-            (-a_vals[: self._a_nnz], self._a_indices, self._a_indptr), shape=(self._m, self._n)
-        )
+        np.negative(a_vals[: self._a_nnz], out=self._A.data)
         b = np.zeros(self._m)
         b[self._b_rows] = a_vals[self._a_nnz :]
-        p_vals = (self._p_map @ vec)[self._p_keep] if self._p_map is not None else np.zeros(0)
-        P = sp.csc_array((p_vals, self._p_indices, self._p_indptr), shape=(self._n, self._n))
-        solution = clarabel.DefaultSolver(P, qd[:-1], A, b, self._cones, self._settings).solve()
+        if self._p_map is not None:
+            self._P.data[:] = (self._p_map @ vec)[self._p_keep]
+        solver = clarabel.DefaultSolver(self._P, qd[:-1], self._A, b, self._cones, self._settings)
+        solution = solver.solve()
         self.status = self._status.get(str(solution.status), cp.SOLVER_ERROR)
         if self.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             self._x = np.asarray(solution.x, dtype=np.float64)

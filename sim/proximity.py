@@ -9,6 +9,7 @@ closest points are computed only for those.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,24 +62,23 @@ class ProximityIndex:
         if self._tree is None or n == 0:
             return self._gathered(np.zeros((n, 0), dtype=np.int64), np.zeros((n, 0), dtype=bool))
         lists = self._tree.query_ball_point(p[:, :2], radius_m + self._max_reach_m)
-        rows: list[NDArray[np.int64]] = []
-        for i, ix in enumerate(lists):
-            ix_arr = np.asarray(ix, dtype=np.int64)
-            if len(ix_arr):
-                # exact footprint test: box rectangle / circle distance in xy
-                rel = np.abs(p[i, :2] - self.center_m[ix_arr, :2])
-                h = self.half_m[ix_arr, :2]
-                box = np.hypot(*np.maximum(rel - h, 0.0).T)
-                disc = np.hypot(rel[:, 0], rel[:, 1]) - h[:, 0]
-                foot = np.where(self.kind[ix_arr] == _BOX, box, disc)
-                ix_arr = ix_arr[foot <= radius_m]
-            rows.append(ix_arr)
-        width = max((len(r) for r in rows), default=0)
+        lengths = np.fromiter(map(len, lists), dtype=np.int64, count=n)
+        ix = np.fromiter(itertools.chain.from_iterable(lists), np.int64, int(lengths.sum()))
+        row = np.repeat(np.arange(n), lengths)
+        # exact footprint test: box rectangle / circle distance in xy
+        rel = np.abs(p[row, :2] - self.center_m[ix, :2])
+        h = self.half_m[ix, :2]
+        box = np.hypot(*np.maximum(rel - h, 0.0).T)
+        disc = np.hypot(rel[:, 0], rel[:, 1]) - h[:, 0]
+        keep = np.where(self.kind[ix] == _BOX, box, disc) <= radius_m
+        ix, row = ix[keep], row[keep]
+        counts = np.bincount(row, minlength=n)
+        col = np.arange(len(row)) - (np.cumsum(counts) - counts)[row]  # rank within its row
+        width = int(counts.max()) if n else 0
         idx = np.zeros((n, width), dtype=np.int64)
         valid = np.zeros((n, width), dtype=bool)
-        for i, r in enumerate(rows):
-            idx[i, : len(r)] = r
-            valid[i, : len(r)] = True
+        idx[row, col] = ix
+        valid[row, col] = True
         return self._gathered(idx, valid)
 
     def _gathered(self, idx: NDArray[np.int64], valid: NDArray[np.bool_]) -> Candidates:

@@ -11,6 +11,7 @@ compensation; a sphere cannot flip, and contacts come from pybullet.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 from typing import Final
 
@@ -30,6 +31,8 @@ KIND_DRONE: Final = "drone"
 DRONE_GROUP: Final = 4
 RAY_MASK: Final = 3
 """Collision groups the scan's rays test: the static bodies (1, 2), not the drones (4)."""
+SCALAR_MAX_DRONES: Final = 12
+"""Up to this many drones the physics substeps run in Python floats, beyond on arrays."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,6 +77,39 @@ class DroneDynamics:
         room = np.sqrt(np.maximum(a_max * a_max - a_par * a_par, 0.0))
         shrink = np.minimum(room / np.maximum(perp_norm, 1e-12), 1.0)  # 1 while it fits
         return np.asarray(a_par[:, None] * v_hat + a_perp * shrink[:, None], dtype=np.float64)
+
+    def acceleration_rows(
+        self, v_mps: list[list[float]], v_cmd_mps: list[list[float]]
+    ) -> list[tuple[float, float, float]]:
+        """:meth:`acceleration` one drone at a time in Python floats (rows ``[x, y, z]``),
+        the same operations in the same order, so the same numbers; for a few drones
+        this is several times faster than the array version, whose cost is per call."""
+        dt = 1.0 / self.physics_hz
+        a_max = self.a_max_mps2
+        gain = min(1.0 / self.tau_s, 1.0 / dt)
+        sqrt = math.sqrt
+        out = []
+        for (vx, vy, vz), (cx, cy, cz) in zip(v_mps, v_cmd_mps, strict=True):
+            ex, ey, ez = cx - vx, cy - vy, cz - vz
+            speed = sqrt(vx * vx + vy * vy + vz * vz)
+            if speed < 1e-9:
+                hx = hy = hz = 0.0
+            else:
+                hx, hy, hz = vx / speed, vy / speed, vz / speed
+            e_par = ex * hx + ey * hy + ez * hz
+            px, py, pz = (
+                (ex - e_par * hx) * gain,
+                (ey - e_par * hy) * gain,
+                (ez - e_par * hz) * gain,
+            )
+            a_par = min(max(e_par * gain, -a_max), a_max)
+            perp_norm = sqrt(px * px + py * py + pz * pz)
+            room = sqrt(max(a_max * a_max - a_par * a_par, 0.0))
+            shrink = min(room / max(perp_norm, 1e-12), 1.0)
+            out.append(
+                (a_par * hx + px * shrink, a_par * hy + py * shrink, a_par * hz + pz * shrink)
+            )
+        return out
 
     def braking_envelope(self, speed_mps: float, cap_mps: float, duration_s: float) -> float:
         """Speed bound ``duration_s`` after the cap fell to ``cap_mps`` from a bound of
@@ -187,25 +223,67 @@ class World:
         return self._state
 
     def step(self, v_cmd_mps: NDArray[np.float64], duration_s: float) -> int:
-        """Track ``v_cmd`` ``(n, 3)`` for ``duration_s`` of physics; returns substeps run."""
-        cid = self.client
+        """Track ``v_cmd`` ``(n, 3)`` for ``duration_s`` of physics; returns substeps run.
+
+        The force of each physics step realises :meth:`DroneDynamics.acceleration` from
+        the velocity predicted without contacts (Bullet's semi-implicit Euler gives
+        ``v + a dt`` exactly unless a contact acted; contacts are picked up when the
+        state is read at the next control step). World-frame forces through the centre
+        of mass: no torque, and the direction does not depend on how a contact may
+        have spun the sphere.
+        """
         steps = max(1, round(duration_s * self.dynamics.physics_hz))
-        dt = 1.0 / self.dynamics.physics_hz
         pos, vel = self._read_state()
         self._state = None
+        if self.n <= SCALAR_MAX_DRONES:
+            self._substeps_scalar(pos.tolist(), vel.tolist(), v_cmd_mps.tolist(), steps)
+        else:
+            self._substeps_arrays(pos, vel, v_cmd_mps, steps)
+        return steps
+
+    def _substeps_arrays(
+        self,
+        pos: NDArray[np.float64],
+        vel: NDArray[np.float64],
+        v_cmd_mps: NDArray[np.float64],
+        steps: int,
+    ) -> None:
+        cid = self.client
+        dt = 1.0 / self.dynamics.physics_hz
         for _ in range(steps):
             acc = self.dynamics.acceleration(vel, v_cmd_mps)
             force = DRONE_MASS_KG * (acc + self._gravity)
-            # world-frame force through the centre of mass: no torque, and the direction
-            # does not depend on how a contact may have spun the sphere
             for uid, f, x in zip(self.drone_ids, force.tolist(), pos.tolist(), strict=True):
                 pb.applyExternalForce(uid, -1, f, x, pb.WORLD_FRAME, physicsClientId=cid)
             pb.stepSimulation(physicsClientId=cid)
-            # Bullet's semi-implicit Euler gives v + a dt exactly unless a contact acted;
-            # contacts are picked up when the state is read at the next control step.
             vel = vel + acc * dt
             pos = pos + vel * dt
-        return steps
+
+    def _substeps_scalar(
+        self,
+        pos: list[list[float]],
+        vel: list[list[float]],
+        v_cmd_mps: list[list[float]],
+        steps: int,
+    ) -> None:
+        """:meth:`_substeps_arrays` in Python floats (the same numbers; for few drones)."""
+        cid = self.client
+        dt = 1.0 / self.dynamics.physics_hz
+        m, g = DRONE_MASS_KG, GRAVITY_MPS2
+        apply, frame = pb.applyExternalForce, pb.WORLD_FRAME
+        for _ in range(steps):
+            acc = self.dynamics.acceleration_rows(vel, v_cmd_mps)
+            for uid, (ax, ay, az), x in zip(self.drone_ids, acc, pos, strict=True):
+                apply(uid, -1, [m * ax, m * ay, m * (az + g)], x, frame, physicsClientId=cid)
+            pb.stepSimulation(physicsClientId=cid)
+            vel = [
+                [vx + ax * dt, vy + ay * dt, vz + az * dt]
+                for (vx, vy, vz), (ax, ay, az) in zip(vel, acc, strict=True)
+            ]
+            pos = [
+                [px + vx * dt, py + vy * dt, pz + vz * dt]
+                for (px, py, pz), (vx, vy, vz) in zip(pos, vel, strict=True)
+            ]
 
     def contacts(self) -> set[tuple[int, int]]:
         """Current contact pairs ``(drone uid, other uid)`` involving a drone."""

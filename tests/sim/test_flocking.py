@@ -125,3 +125,16 @@ def test_approach_to_a_single_obstacle_respects_the_braking_curve(seed: int, saf
         else (params.p_shill_per_s * gap)
     )
     assert float(v[0] @ n) <= float(limit) + 1e-9
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000))
+def test_acceleration_rows_equal_the_array_version(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    dyn = DroneDynamics()
+    v = rng.normal(0.0, 3.0, (6, 3)) * rng.uniform(0.0, 3.0, (6, 1))
+    cmd = rng.normal(0.0, 6.0, (6, 3))
+    v[0] = 0.0  # at rest
+    cmd[1] = v[1]  # on its command
+    rows = np.array(dyn.acceleration_rows(v.tolist(), cmd.tolist()))
+    np.testing.assert_allclose(rows, dyn.acceleration(v, cmd), rtol=0, atol=1e-12)

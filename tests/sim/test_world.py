@@ -55,3 +55,24 @@ def test_independent_clients() -> None:
     finally:
         a.close()
         b.close()
+
+
+def test_scalar_and_array_physics_substeps_agree(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sim.world
+
+    rng = np.random.default_rng(5)
+    start = np.column_stack([rng.uniform(50.0, 350.0, (14, 2)), np.full(14, 150.0)])
+    cmds = [rng.normal(0.0, 4.0, (14, 3)) for _ in range(20)]
+    cmds[0][3] = 0.0  # hovering drones: zero speed and command
+    states = []
+    for limit in (0, 100):  # every drone on arrays, then every drone in Python floats
+        monkeypatch.setattr(sim.world, "SCALAR_MAX_DRONES", limit)
+        world = World(SITE, start)
+        try:
+            for cmd in cmds:
+                world.step(cmd, 0.05)
+            states.append(world.state())
+        finally:
+            world.close()
+    np.testing.assert_allclose(states[0][0], states[1][0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(states[0][1], states[1][1], rtol=0, atol=1e-9)
