@@ -39,8 +39,25 @@ def polygon_area(vertices: NDArray[np.float64]) -> float:
     return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
 
 
-def pack_obstacles(obstacles: Sequence[NDArray[np.float64]]) -> NDArray[np.float64]:
-    """Stack convex vertex arrays into ``(n, k, 2)``, each sorted counter-clockwise.
+def _stack_vertices(obstacles: Sequence[NDArray[np.float64]]) -> NDArray[np.float64]:
+    """All vertices ``(V, 2)``, checking each polygon is a non-empty ``(k, 2)`` array."""
+    try:
+        flat = np.concatenate(obstacles, axis=0, dtype=np.float64)
+    except (ValueError, TypeError):
+        flat = None  # mixed shapes: the loop below names the bad polygon
+    if flat is None or flat.ndim != 2 or flat.shape[1] != 2 or len(flat) == 0:
+        for i, o in enumerate(obstacles):
+            sh = np.shape(o)
+            if len(sh) != 2 or sh[1] != 2 or sh[0] == 0:
+                raise ValueError(f"obstacle {i} must be a (k, 2) vertex array, got {sh}")
+        raise ValueError("obstacles must be (k, 2) vertex arrays")
+    return flat
+
+
+def pack_rings(obstacles: Sequence[NDArray[np.float64]]) -> NDArray[np.float64]:
+    """Convex vertex arrays as one ``(2, k + 1, n)`` array ``[axis, vertex, polygon]``,
+    each polygon counter-clockwise with its first vertex repeated last (so
+    ``r[:, 1:] − r[:, :-1]`` are the edges and every per-vertex row is contiguous).
 
     Shorter polygons repeat their last vertex. Raises ValueError on an empty
     list or a malformed or non-finite polygon.
@@ -49,46 +66,54 @@ def pack_obstacles(obstacles: Sequence[NDArray[np.float64]]) -> NDArray[np.float
         raise ValueError("obstacles is empty; use bounds_region(bounds) for an empty window")
     if isinstance(obstacles, np.ndarray) and obstacles.ndim == 3 and obstacles.shape[2] == 2:
         packed = np.asarray(obstacles, dtype=np.float64)
+        if packed.shape[1] == 0:
+            raise ValueError(f"obstacles must be (k, 2) vertex arrays, got {packed.shape[1:]}")
+        ring = np.empty((2, packed.shape[1] + 1, packed.shape[0]))
+        ring[:, :-1] = packed.transpose(2, 1, 0)
+        ring[:, -1] = ring[:, 0]
     else:
-        arrays = [np.asarray(o, dtype=np.float64) for o in obstacles]
-        shapes = [o.shape for o in arrays]
-        for i, sh in enumerate(shapes):
-            if len(sh) != 2 or sh[1] != 2 or sh[0] == 0:
-                raise ValueError(f"obstacle {i} must be a (k, 2) vertex array, got {sh}")
-        lengths = np.array([sh[0] for sh in shapes])
-        k = int(lengths.max())
+        flat = _stack_vertices(obstacles)
+        lengths = np.fromiter(map(len, obstacles), dtype=np.intp, count=len(obstacles))
+        if lengths.min() == 0:
+            i = int(np.argmin(lengths))
+            raise ValueError(f"obstacle {i} must be a (k, 2) vertex array, got (0, 2)")
         # one gather from all vertices: shorter polygons repeat their last vertex
-        flat = np.concatenate(arrays)
-        starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
-        src = starts[:, None] + np.minimum(np.arange(k)[None, :], lengths[:, None] - 1)
-        packed = flat[src]
-    if packed.ndim != 3 or packed.shape[2] != 2 or packed.shape[1] == 0:
-        raise ValueError(f"obstacles must be (k, 2) vertex arrays, got {packed.shape[1:]}")
-    if not np.all(np.isfinite(packed)):
+        ends = np.cumsum(lengths)
+        starts = ends - lengths
+        src = np.minimum(starts + np.arange(int(lengths.max()) + 1)[:, None], ends - 1)
+        src[-1] = starts
+        ring = np.asarray(np.take(np.ascontiguousarray(flat.T), src, axis=1), dtype=np.float64)
+    if not np.isfinite(ring).all():
         raise ValueError("obstacle vertices must be finite")
     # already counter-clockwise convex (the usual case) needs no sorting
-    e = np.roll(packed, -1, axis=1) - packed
-    turn = e[..., 0] * np.roll(e[..., 1], -1, axis=1) - e[..., 1] * np.roll(e[..., 0], -1, axis=1)
-    if np.all(turn >= 0.0):
-        return np.asarray(packed, dtype=np.float64)
-    centroid = packed.mean(axis=1, keepdims=True)
-    angle = np.arctan2(packed[..., 1] - centroid[..., 1], packed[..., 0] - centroid[..., 0])
-    order = np.argsort(angle, axis=1)
-    return np.take_along_axis(packed, order[..., None], axis=1)
+    e = ring[:, 1:] - ring[:, :-1]
+    e_next = np.concatenate((e[:, 1:], e[:, :1]), axis=1)
+    if (e[0] * e_next[1] - e[1] * e_next[0]).min() >= 0.0:
+        return ring
+    verts = ring[:, :-1]
+    centroid = verts.mean(axis=1)
+    angle = np.arctan2(verts[1] - centroid[1, None], verts[0] - centroid[0, None])
+    order = np.argsort(angle, axis=0)
+    ring[:, :-1] = np.take_along_axis(verts, order[None], axis=1)
+    ring[:, -1] = ring[:, 0]
+    return ring
 
 
-def inside_convex(
-    packed: NDArray[np.float64],
-    point: NDArray[np.float64],
-    edges: NDArray[np.float64] | None = None,
-) -> NDArray[np.bool_]:
-    """Whether ``point`` lies strictly inside each counter-clockwise polygon of ``packed``
-    (``edges``: next vertex minus vertex, computed when not given)."""
-    if edges is None:
-        edges = np.roll(packed, -1, axis=1) - packed
-    px, py = packed[..., 0] - point[0], packed[..., 1] - point[1]
-    ex, ey = edges[..., 0], edges[..., 1]
+def pack_obstacles(obstacles: Sequence[NDArray[np.float64]]) -> NDArray[np.float64]:
+    """Stack convex vertex arrays into ``(n, k, 2)``, each sorted counter-clockwise
+    (:func:`pack_rings` in the usual layout).
+
+    Shorter polygons repeat their last vertex. Raises ValueError on an empty
+    list or a malformed or non-finite polygon.
+    """
+    return np.ascontiguousarray(pack_rings(obstacles)[:, :-1].transpose(2, 1, 0))
+
+
+def inside_convex(ring: NDArray[np.float64], point: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Whether ``point`` lies strictly inside each counter-clockwise polygon of
+    ``ring`` (``(2, k + 1, n)``, see :func:`pack_rings`), as ``(n,)``."""
+    ex, ey = ring[0, 1:] - ring[0, :-1], ring[1, 1:] - ring[1, :-1]
     # cross(p, q) with q = p + e equals cross(p, e)
-    cross = px * ey - py * ex
+    cross = (ring[0, :-1] - point[0]) * ey - (ring[1, :-1] - point[1]) * ex
     degenerate = ex * ex + ey * ey < 1e-24
-    return np.asarray(np.all((cross > 1e-12) | degenerate, axis=1) & ~np.all(degenerate, axis=1))
+    return np.asarray(((cross > 1e-12) | degenerate).all(axis=0) & ~degenerate.all(axis=0))

@@ -11,10 +11,16 @@ IRIS alternates two steps until the ellipsoid's area grows by less than 2 %:
 
 Step 2 is a 5-variable convex program, solved here by a path-following Newton
 method on its self-concordant barrier with analytic derivatives and warm starts
-(about ten Newton steps, well under a millisecond), to 3 % in area;
+(about five Newton steps) to a loose duality gap, then a first-order
+extrapolation of the central path to its end, to about 1 % in area;
 :mod:`sim.regions_reference` solves the same program with cvxpy, rebuilt every
 iteration, for comparison. If a new polytope would lose the seed, the previous
 region is returned (IRIS's "require containment").
+
+Step 1 works on all obstacles at once: their vertices as one ``(2, k + 1, n)``
+array (:func:`sim.geometry2d.pack_rings`), closest points in ellipsoid
+coordinates in a few whole-array operations, and the exclusion tests of the next
+few candidate planes as one matrix product.
 """
 
 from __future__ import annotations
@@ -26,7 +32,13 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.geometry2d import inside_convex, pack_obstacles, polygon_area, polytope_vertices
+from sim.geometry2d import (
+    inside_convex,
+    pack_obstacles,
+    pack_rings,
+    polygon_area,
+    polytope_vertices,
+)
 
 Bounds = tuple[float, float, float, float]
 __all__ = [
@@ -49,6 +61,9 @@ EllipsoidSolver = Callable[
 GROWTH_TOL = 0.02
 """Stop when the ellipsoid area grows by less than this fraction (DESIGN §2.5)."""
 MAX_ITERATIONS = 12
+ELLIPSE_GAP = 0.25
+"""Barrier duality gap at which the ellipse step leaves the central path for its end game
+(that central point is about 5 % below the optimal area, the extrapolated one about 1 %)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,10 +106,12 @@ class ConvexRegion:
         return float(np.pi * abs(np.linalg.det(self.C)))
 
 
+_BOUNDS_A = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
+
+
 def bounds_halfspaces(bounds: Bounds) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     xmin, ymin, xmax, ymax = bounds
-    A = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
-    return A, np.array([xmax, ymax, -xmin, -ymin])
+    return _BOUNDS_A.copy(), np.array([xmax, ymax, -xmin, -ymin])
 
 
 def _check_inputs(seed: NDArray[np.float64], bounds: Bounds) -> NDArray[np.float64]:
@@ -121,72 +138,161 @@ def bounds_region(seed: NDArray[np.float64], bounds: Bounds) -> ConvexRegion:
 
 
 def separating_planes(
-    packed: NDArray[np.float64],
+    ring: NDArray[np.float64],
     C: NDArray[np.float64],
     d: NDArray[np.float64],
     bounds: Bounds,
     *,
-    edges: NDArray[np.float64] | None = None,
-    batch: int = 16,
+    batch: int = 8,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """IRIS step 1: unit-normal half-planes ``(A, b)`` excluding every obstacle and the outside
     of ``bounds``, tangent to scaled copies of the ellipsoid ``(C, d)``.
 
-    In ellipsoid coordinates ``y = C⁻¹(x − d)`` the closest point ``y*`` of each obstacle
-    gives the plane ``{y : y·y* = |y*|²}``; obstacles are taken nearest first and
-    every obstacle wholly beyond a chosen plane is dropped. The exclusion tests for
-    the next ``batch`` candidates are one matrix product. ``edges`` (``(n, k, 2)``,
-    next vertex minus vertex) may be passed precomputed.
+    ``ring`` holds the obstacles as :func:`sim.geometry2d.pack_rings` lays them out,
+    ``(2, k + 1, n)``. In ellipsoid coordinates ``y = C⁻¹(x − d)`` the closest point
+    ``y*`` of each obstacle gives the plane ``{y : y·y* = |y*|²}``; obstacles are taken
+    nearest first and every obstacle wholly beyond a chosen plane is dropped. The
+    exclusion tests for the next ``batch`` candidates are one matrix product, after
+    which the dropped obstacles are compacted away.
     """
-    n, k, _ = packed.shape
-    Cinv = np.linalg.inv(C)
-    (c00, c01), (c10, c11) = Cinv.tolist()
-    if edges is None:
-        edges = np.roll(packed, -1, axis=1) - packed
-    # component arrays: einsum over a trailing axis of 2 is slower than plain products
-    px, py = packed[..., 0] - d[0], packed[..., 1] - d[1]
-    yx, yy = c00 * px + c01 * py, c10 * px + c11 * py
-    ex0, ey0 = edges[..., 0], edges[..., 1]
-    ex, ey = c00 * ex0 + c01 * ey0, c10 * ex0 + c11 * ey0
-    ee = np.maximum(ex * ex + ey * ey, 1e-18)
-    t = np.minimum(np.maximum(-(yx * ex + yy * ey) / ee, 0.0), 1.0)
-    nx, ny = yx + t * ex, yy + t * ey
-    dist2 = nx * nx + ny * ny
-    best = np.argmin(dist2, axis=1)
-    rows = np.arange(n)
-    y_star = np.stack([nx[rows, best], ny[rows, best]], axis=1)  # (n, 2)
-    r2 = dist2[rows, best]
-    if np.any(r2 < 1e-24):
+    _, k1, n = ring.shape
+    M = _inverse_2x2(C)
+    # every vertex in ellipsoid coordinates, one product: y[axis, vertex, obstacle]
+    y = (M @ ring.reshape(2, -1)).reshape(2, k1, n)
+    y -= (M @ d)[:, None, None]
+    v = y[:, :-1]
+    e = y[:, 1:] - v
+    ee = e[0] * e[0] + e[1] * e[1]
+    # closest point of each edge to the origin, v + s e with s in [0, 1]
+    s = np.minimum(np.maximum(-(v[0] * e[0] + v[1] * e[1]) / np.maximum(ee, 1e-18), 0.0), 1.0)
+    near = v + s * e
+    dist2 = near[0] * near[0] + near[1] * near[1]
+    r2 = dist2.min(axis=0)
+    if r2.min() < 1e-24:
         raise ValueError("the seed touches an obstacle")
-    y_flat = np.stack([yx.ravel(), yy.ravel()], axis=1)
-    order = np.argsort(r2)
-    alive = np.ones(n, dtype=bool)
+    # candidates nearest first (ids), their vertex columns in verts (cols); the
+    # dropped ones are compacted away after every batch
+    ids = np.argsort(r2)
+    cols, verts = ids, v
     chosen: list[int] = []
-    for start in range(0, n, batch):
-        cand = order[start : start + batch]
-        cand = cand[alive[cand]]
-        if len(cand) == 0:
-            continue
-        # beyond[j, c]: every vertex of obstacle j lies beyond the plane of candidate c
-        proj = (y_flat @ y_star[cand].T).reshape(n, k, len(cand)).min(axis=1)
-        beyond = proj >= r2[cand] * (1.0 - 1e-12)
-        for c_pos, i in enumerate(cand.tolist()):
-            if not alive[i]:
-                continue
-            chosen.append(i)
-            alive &= ~beyond[:, c_pos]
-            alive[i] = False
+    while True:
+        head = ids[:batch]
+        y_head = near[:, dist2[:, head].argmin(axis=0), head]  # (2, c) closest points
+        # keep[j, o]: some vertex of obstacle o lies on the near side of candidate j's plane
+        proj = (y_head.T @ verts.reshape(2, -1)).reshape(len(head), k1 - 1, -1).min(axis=1)
+        keep = proj < r2[head, None] * (1.0 - 1e-12)
+        alive = np.ones(verts.shape[2], dtype=bool)
+        for j, (i, col) in enumerate(zip(head.tolist(), cols[:batch].tolist(), strict=True)):
+            if alive[col]:
+                chosen.append(i)
+                alive &= keep[j]
+                alive[col] = False
         if not alive.any():
             break
-    ys = y_star[chosen]
-    a_raw = ys @ Cinv  # rows Cinv.T @ y*
-    norm = np.linalg.norm(a_raw, axis=1)
-    A_rows = a_raw / norm[:, None]
-    b_rows = A_rows @ d + r2[chosen] / norm
-    Ab, bb = bounds_halfspaces(bounds)
-    A = np.vstack([A_rows.reshape(-1, 2), Ab])
-    b = np.concatenate([b_rows, bb])
+        survive = alive[cols]
+        ids, verts = ids[survive], verts[:, :, cols[survive]]
+        cols = np.arange(len(ids))
+    ys = near[:, dist2[:, chosen].argmin(axis=0), chosen]
+    a_raw = M.T @ ys  # (2, p): the normals Cinvᵀ y*
+    norm = np.sqrt(a_raw[0] * a_raw[0] + a_raw[1] * a_raw[1])
+    A_rows = (a_raw / norm).T
+    xmin, ymin, xmax, ymax = bounds
+    A = np.concatenate((A_rows, _BOUNDS_A))
+    b = np.concatenate((A_rows @ d + r2[chosen] / norm, (xmax, ymax, -xmin, -ymin)))
     return A, b
+
+
+def _inverse_2x2(C: NDArray[np.float64]) -> NDArray[np.float64]:
+    (c00, c01), (c10, c11) = C.tolist()
+    det = c00 * c11 - c01 * c10
+    return np.array([[c11 / det, -c01 / det], [-c10 / det, c00 / det]])
+
+
+# The barrier of the ellipse step, on z = (C11, C12, C22, d1, d2, 1): every term is
+# −w_i log φ_i with φ_i = q_iᵀ S q_i, q_i = L_i z. Row 0 is det C = q₀ᵀ S q₀ (weight t),
+# row i > 0 the plane ‖C a_i‖ ≤ b_i − a_iᵀ d, q_i = (C a_i, b_i − a_iᵀ d) (weight 1).
+_S = np.array([-1.0, -1.0, 1.0])
+_L_DET = np.array([[0.5, 0, -0.5, 0, 0, 0], [0, 1.0, 0, 0, 0, 0], [0.5, 0, 0.5, 0, 0, 0]])
+
+
+def _plane_rows(A: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``L_i`` ``(m, 3, 6)`` of the planes ``a_i·x ≤ b_i``."""
+    L = np.zeros((len(b), 3, 6))
+    L[:, 0, 0] = L[:, 1, 1] = A[:, 0]
+    L[:, 0, 1] = L[:, 1, 2] = A[:, 1]
+    L[:, 2, 3:5] = -A
+    L[:, 2, 5] = b
+    return L
+
+
+def _newton_blocks(L: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per row, the ``(13, 30)`` block mapping ``(q qᵀ / φ², 1 / φ, q / φ)`` to
+    ``[H | −∇F]`` of ``−log φ``: ``H = ∇φ ∇φᵀ / φ² − ∇²φ / φ``, ``∇φ = J q``,
+    ``∇²φ = J L`` with ``J = 2 (S L)ᵀ``."""
+    J = 2.0 * L[:, :, :5] * _S[:, None]  # (r, 3, 5), rows of Jᵀ
+    out = np.zeros((len(L), 13, 30))
+    out[:, :9, :25] = (J[:, :, None, :, None] * J[:, None, :, None, :]).reshape(-1, 9, 25)
+    out[:, 9, :25] = -np.einsum("rjk,rjl->rkl", J, L[:, :, :5]).reshape(-1, 25)
+    out[:, 10:, 25:] = J
+    return out
+
+
+def _plane_block_basis() -> NDArray[np.float64]:
+    """A plane's block is a polynomial in ``a`` (no ``b``, no constant):
+    ``[a1², a1 a2, a2², a1, a2] @ basis``, ``basis`` ``(5, 13·30)``."""
+    a = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0], [1.0, 1.0]])
+    B = _newton_blocks(_plane_rows(a, np.zeros(5))).reshape(5, -1)
+    p, x = (B[0] + B[1]) / 2.0, (B[0] - B[1]) / 2.0  # a1², a1
+    r, y = (B[2] + B[3]) / 2.0, (B[2] - B[3]) / 2.0  # a2², a2
+    return np.stack([p, B[4] - p - r - x - y, r, x, y])
+
+
+_PLANE_BASIS = _plane_block_basis()
+_DET_BLOCK = _newton_blocks(_L_DET[None]).reshape(-1)
+# trial lengths of a long Newton step, and fractions of a predictor jump
+_STEPS = np.array([1.0, 0.7, 0.5, 0.35, 0.25, 0.17, 0.1, 0.05, 0.02])
+_JUMPS = np.array([1.0, 0.5, 0.25, 0.125, 0.0625, 0.0])
+
+
+def _powers(alphas: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(5, 2 g)``: ``(φ, lin, quad, r, dr) @ it`` = ``φ + α lin + α² quad`` then ``r + α dr``."""
+    g = len(alphas)
+    out = np.zeros((5, 2 * g))
+    out[0, :g], out[1, :g], out[2, :g] = 1.0, alphas, alphas * alphas
+    out[3, g:], out[4, g:] = 1.0, alphas
+    return out
+
+
+_STEP_POWERS, _JUMP_POWERS = _powers(_STEPS), _powers(_JUMPS)
+
+
+def _along(
+    q: NDArray[np.float64],
+    phi: NDArray[np.float64],
+    dq: NDArray[np.float64],
+    powers: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Every ``φ_i`` (now ``phi``) at the trial lengths of ``powers`` along ``dq``
+    (``(rows, g)``), and which lengths stay strictly inside every cone (``r_i > 0``,
+    ``φ_i > 0``)."""
+    coef = np.empty((len(q), 5))
+    coef[:, 0] = phi
+    coef[:, 1] = (q * dq) @ (2.0 * _S)
+    coef[:, 2] = (dq * dq) @ _S
+    coef[:, 3] = q[:, 2]
+    coef[:, 4] = dq[:, 2]
+    vals = coef @ powers
+    g = powers.shape[1] // 2
+    pos = np.asarray((vals > 0.0).all(axis=0))
+    return vals[:, :g], pos[:g] & pos[g:]
+
+
+def _det_gradient(q0: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``∇ log det C`` over ``(C11, C12, C22, d1, d2)`` from ``q₀ = L_det z``."""
+    return (_DET_J.T @ q0) / (q0 @ (_S * q0))
+
+
+_DET_J = _DET_BLOCK.reshape(13, 30)[10:, 25:].copy()
 
 
 def inscribed_ellipsoid(
@@ -195,130 +301,134 @@ def inscribed_ellipsoid(
     C0: NDArray[np.float64],
     d0: NDArray[np.float64],
     *,
-    gap_tol: float = 0.03,
-    max_newton: int = 60,
+    gap_tol: float = ELLIPSE_GAP,
     t_factor: float = 10.0,
-    warm_gap: float = 0.025,
-    cold_gap: float = 0.25,
-    final_tol: float = 1e-2,
-    line_search: int = 3,
+    center_tol: float = 0.2,
+    max_newton: int = 60,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """IRIS step 2: maximum-area ellipse ``{C u + d}`` inside ``{x : A x ≤ b}``.
 
     Path-following barrier method on ``z = (C11, C12, C22, d1, d2)``: minimise
-    ``t (−log det C) − Σ log((b_i − a_iᵀ d)² − ‖C a_i‖²)``, i.e. the self-concordant
-    second-order-cone barrier of ``‖C a_i‖ ≤ b_i − a_iᵀ d``, by Newton steps with
-    analytic gradient and Hessian. A step is the longest of ``line_search`` lengths
-    (1, 0.3, 0.09, …) that passes an Armijo test, else the damped step
-    ``1 / (1 + λ)`` (``λ`` the Newton decrement) that self-concordance guarantees to
-    stay feasible and decrease. Between stages ``t`` grows by ``t_factor`` with a
+    ``−t log det C − Σ log((b_i − a_iᵀ d)² − ‖C a_i‖²)``, i.e. the self-concordant
+    second-order-cone barrier of ``‖C a_i‖ ≤ b_i − a_iᵀ d``, by Newton steps. Every
+    term is ``−w_i log(q_iᵀ S q_i)`` with ``q_i`` affine in ``z`` and
+    ``S = diag(−1, −1, 1)`` (``det C`` is one of them, weight ``t``), so Hessian and
+    gradient are one matrix product per step. A long step is the best of a few
+    lengths along the Newton direction, feasibility and objective of each in closed
+    form (every ``q_iᵀ S q_i`` is a quadratic in the length). Newton stops at a
+    squared decrement below ``center_tol``; then ``t`` grows by ``t_factor`` with a
     predictor step along the central path, until the duality gap ``ν / t``
-    (``ν = 2m + 2``) is below ``gap_tol`` in log det, so the area is within about
-    ``gap_tol`` relative of the optimum. The start ``(C0, d0)`` is rescaled to 90 % of
-    its largest feasible copy; a warm start (scale < 2, the previous IRIS ellipse)
-    begins at gap ``warm_gap``, a cold one at ``cold_gap``. ``d0`` must be inside.
+    (``ν = 2m + 2``) is ``gap_tol``. That central point is about ``gap_tol / 5``
+    below the optimum in area; the end game extrapolates the path to ``t → ∞`` to
+    first order (``z(t) ≈ z* − κ / t``, so ``z* ≈ z + t dz/dt``) and shrinks that
+    ellipse about its centre to 99.9 % of its largest copy inside when it pokes out,
+    which leaves it within about 1 % (2 % at worst) of the optimum.
+
+    The start is ``(C0, d0)`` scaled to 90 % of its largest copy inside, a cold start
+    at gap ``max(0.25, gap_tol)``; if that largest copy is 1 to 2 times ``C0`` (the
+    previous IRIS ellipse, which the new planes never cut), ``0.97 C0``, a warm start
+    at ``gap_tol``. ``d0`` must be inside.
     """
     m = len(b)
     A = np.ascontiguousarray(A, dtype=np.float64)
     slack0 = b - A @ d0
-    if np.any(slack0 <= 0.0):
+    if slack0.min() <= 0.0:
         raise ValueError("the ellipsoid centre is outside the polytope")
-    reach = np.linalg.norm(A @ C0, axis=1)
-    sigma = 0.9 * float(np.min(slack0 / np.maximum(reach, 1e-12)))
-    Cs = 0.5 * (C0 + C0.T) * sigma
-    z = np.array([Cs[0, 0], Cs[0, 1], Cs[1, 1], d0[0], d0[1]])
-    a1, a2 = A[:, 0], A[:, 1]
-    # Per plane, q = (w1, w2, r) = L z + (0, 0, b) with (w1, w2) = C a and r = b − aᵀd, and
-    # φ = r² − ‖C a‖² = qᵀ S q with S = diag(−1, −1, 1): ∇φ = 2 Lᵀ S q, ∇²φ = 2 Lᵀ S L.
-    zero = np.zeros(m)
-    L = np.stack(
-        [
-            np.stack([a1, a2, zero, zero, zero], axis=1),
-            np.stack([zero, a1, a2, zero, zero], axis=1),
-            np.stack([zero, zero, zero, -a1, -a2], axis=1),
-        ],
-        axis=1,
-    )  # (m, 3, 5)
-    L_flat = L.reshape(3 * m, 5)
-    S = np.array([-1.0, -1.0, 1.0])
-    q0 = np.zeros((m, 3))
-    q0[:, 2] = b
-    hess_phi = (2.0 * np.einsum("mjk,j,mjl->mkl", L, S, L)).reshape(m, 25)
-    LS2 = 2.0 * L * S[None, :, None]  # (m, 3, 5): ∇φ = einsum(LS2, q)
-    hess_det = np.array([[0.0, 0.0, 1.0], [0.0, -2.0, 0.0], [1.0, 0.0, 0.0]])
+    C0 = 0.5 * (C0 + C0.T)
+    sigma = float((slack0 / np.maximum(np.sqrt(((A @ C0) ** 2).sum(axis=1)), 1e-300)).min())
+    warm = 1.0 < sigma < 2.0
+    C0 = C0 * (0.97 if warm else 0.9 * sigma)
+    rows = m + 1
+    L3 = np.empty((rows, 3, 6))
+    L3[0] = _L_DET
+    L3[1:] = _plane_rows(A, b)
+    Lf = L3.reshape(3 * rows, 6)
+    L5 = Lf[:, :5]
+    feats = np.empty((m, 5))
+    feats[:, 0:2] = A * A[:, :1]
+    feats[:, 2] = A[:, 1] * A[:, 1]
+    feats[:, 3:] = A
+    blocks = np.empty((rows, 13 * 30))
+    blocks[1:] = feats @ _PLANE_BASIS
+    big = blocks.reshape(13 * rows, 30)
+    vec = np.empty((rows, 13))
+    v_qq = vec[:, :9].reshape(rows, 3, 3)
+    v_q = vec[:, 10:]
+    wts = np.ones(rows)
+
+    def system(
+        z: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``q``, ``φ``, ``H`` and ``−∇F`` at ``z``."""
+        q = (Lf @ z).reshape(rows, 3)
+        phi = (q * q) @ _S
+        inv = 1.0 / phi
+        vec[:, 9] = inv
+        np.multiply(q, inv[:, None], out=v_q)
+        np.multiply(v_q[:, :, None], v_q[:, None, :], out=v_qq)
+        hg = vec.reshape(-1) @ big
+        return q, phi, hg[:25].reshape(5, 5), hg[25:]
+
+    z = np.array([C0[0, 0], C0[0, 1], C0[1, 1], d0[0], d0[1], 1.0])
     nu = 2.0 * m + 2.0
-
-    def objective(zz: NDArray[np.float64], tt: float) -> float:
-        dt_ = zz[0] * zz[2] - zz[1] * zz[1]
-        qq = (L_flat @ zz).reshape(m, 3) + q0
-        ph = (qq * qq) @ S
-        if zz[0] <= 0.0 or dt_ <= 0.0 or ph.min() <= 0.0 or qq[:, 2].min() <= 0.0:
-            return np.inf
-        return float(-tt * np.log(dt_) - np.log(ph).sum())
-
-    # a warm start (the previous IRIS ellipsoid, nearly touching) begins near the end
-    # of the central path; a cold one (a small ball) at its start
-    t = nu / (warm_gap if sigma < 2.0 else cold_gap)
+    t, t_end = nu / (gap_tol if warm else max(0.25, gap_tol)), nu / gap_tol
     newton = 0
-    while newton < max_newton:
-        while newton < max_newton:
+    while True:
+        wts[0] = t
+        blocks[0] = _DET_BLOCK * t
+        while True:
             newton += 1
-            c1, c2, c3 = z[0], z[1], z[2]
-            q = (L_flat @ z).reshape(m, 3) + q0
-            inv = 1.0 / ((q * q) @ S)
-            u = np.einsum("mjk,mj->mk", LS2, q) * inv[:, None]  # ∇φ / φ
-            det = c1 * c3 - c2 * c2
-            grad_det = np.array([c3, -2.0 * c2, c1])
-            grad = -u.sum(axis=0)
-            grad[:3] -= (t / det) * grad_det
-            H = u.T @ u - (inv @ hess_phi).reshape(5, 5)
-            H[:3, :3] += t * (grad_det[:, None] * grad_det[None, :] / (det * det) - hess_det / det)
+            q, phi, H, rhs = system(z)
             try:
-                step = np.linalg.solve(H, -grad)
+                step = np.linalg.solve(H, rhs)
             except np.linalg.LinAlgError:
                 break
-            lam2 = float(-grad @ step)
-            if lam2 < 1e-10:
-                break
-            lam = float(np.sqrt(lam2))
-            if lam <= 0.25:
-                z = z + step
+            lam2 = float(rhs @ step)
+            if lam2 <= 0.0625:
+                z[:5] += step  # λ ≤ 1/4: the full step stays feasible (self-concordance)
             else:
-                # the longest of a few step lengths that stays feasible and decreases
-                # enough (Armijo), else the damped step 1 / (1 + λ) that
-                # self-concordance guarantees
-                f0 = float(-t * np.log(det) + np.log(inv).sum())  # objective at z, reused
-                alpha = 1.0
-                for _ in range(line_search):
-                    if objective(z + alpha * step, t) <= f0 - 0.25 * alpha * lam2:
-                        break
-                    alpha *= 0.3
+                # the best of a few lengths that stay inside, else the damped step
+                ph, ok = _along(q, phi, (L5 @ step).reshape(rows, 3), _STEP_POWERS)
+                if ok.any():
+                    f = np.where(ok, wts @ np.log(np.maximum(ph, 1e-300)), -np.inf)
+                    z[:5] += _STEPS[int(np.argmax(f))] * step
                 else:
-                    alpha = 1.0 / (1.0 + lam)
-                z = z + alpha * step
-            final = nu / t < gap_tol
-            if lam2 < (final_tol if final else 0.1):
+                    z[:5] += step / (1.0 + np.sqrt(lam2))
+            if lam2 < center_tol or newton >= max_newton:
                 break  # near enough to the central path at this t
-        if nu / t < gap_tol:
+        if t >= t_end * (1.0 - 1e-12) or newton >= max_newton:
             break
-        # predictor: follow the tangent of the central path, dz/dt = −H⁻¹ ∇(−log det C),
-        # to the next t (halving the jump until feasible); Newton then only corrects
-        g_det = np.zeros(5)
-        g_det[:3] = -grad_det / det
+        # predictor: follow the tangent of the central path, dz/dt = H⁻¹ ∇ log det C,
+        # to the next t (the longest of a few fractions that stays inside); Newton
+        # then only corrects
+        q = (Lf @ z).reshape(rows, 3)
+        phi = (q * q) @ _S
+        t_next = min(t * t_factor, t_end)
         try:
-            tangent = np.linalg.solve(H, -g_det)
+            tangent = np.linalg.solve(H, _det_gradient(q[0])) * (t_next - t)
         except np.linalg.LinAlgError:
             tangent = np.zeros(5)
-        jump = (t_factor - 1.0) * t
-        t *= t_factor
-        for _ in range(8):
-            cand = z + jump * tangent
-            if np.isfinite(objective(cand, t)):
-                z = cand
-                break
-            jump *= 0.5
+        _, ok = _along(q, phi, (L5 @ tangent).reshape(rows, 3), _JUMP_POWERS)
+        z[:5] += _JUMPS[int(np.argmax(ok))] * tangent
+        t = t_next
     C = np.array([[z[0], z[1]], [z[1], z[2]]])
-    return C, z[3:].copy()
+    d = z[3:5].copy()
+    # end game: the first-order extrapolation z + t dz/dt, shrunk until it fits
+    q, _, H, _ = system(z)
+    try:
+        ze = z[:5] + t * np.linalg.solve(H, _det_gradient(q[0]))
+    except np.linalg.LinAlgError:
+        return C, d
+    det_e = ze[0] * ze[2] - ze[1] * ze[1]
+    slack = b - A @ ze[3:5]
+    if not (ze[0] > 0.0 and det_e > 0.0 and slack.min() > 0.0):
+        return C, d
+    Ce = np.array([[ze[0], ze[1]], [ze[1], ze[2]]])
+    reach = np.sqrt(((A @ Ce) ** 2).sum(axis=1))
+    fit = min(1.0, 0.999 * float((slack / np.maximum(reach, 1e-300)).min()))
+    if fit * fit * det_e <= z[0] * z[2] - z[1] * z[1]:
+        return C, d  # no better than the central point
+    return Ce * fit, ze[3:5].copy()
 
 
 def iris(
@@ -332,9 +442,8 @@ def iris(
 ) -> ConvexRegion:
     """IRIS with an exchangeable ellipsoid step (see :func:`largest_free_region`)."""
     s = _check_inputs(seed, bounds)
-    packed = pack_obstacles(obstacles)
-    edges = np.roll(packed, -1, axis=1) - packed
-    if inside_convex(packed, s, edges).any():
+    ring = pack_rings(obstacles)
+    if inside_convex(ring, s).any():
         raise ValueError(f"seed {tuple(s)} lies inside an obstacle")
     xmin, ymin, xmax, ymax = bounds
     r0 = 1e-3 * min(xmax - xmin, ymax - ymin)
@@ -342,11 +451,11 @@ def iris(
     best: ConvexRegion | None = None
     area = np.pi * r0 * r0
     for it in range(1, max_iterations + 1):
-        A, b = separating_planes(packed, C, d, bounds, edges=edges)
-        if np.any(A @ s > b + 1e-9) and best is not None:
+        A, b = separating_planes(ring, C, d, bounds)
+        if (A @ s > b + 1e-9).any() and best is not None:
             return best  # IRIS "require containment": keep the last region holding the seed
         C_new, d_new = ellipsoid_solver(A, b, C, d)
-        new_area = float(np.pi * abs(np.linalg.det(C_new)))
+        new_area = np.pi * abs(float(C_new[0, 0] * C_new[1, 1] - C_new[0, 1] * C_new[1, 0]))
         best = ConvexRegion(A=A, b=b, C=C_new, d=d_new, iterations=it)
         if new_area < area * (1.0 + growth_tol):
             break

@@ -7,8 +7,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim.regions import largest_free_region, polytope_vertices
-from sim.regions_reference import reference_free_region
+from sim.geometry2d import pack_rings
+from sim.regions import (
+    inscribed_ellipsoid,
+    largest_free_region,
+    polytope_vertices,
+    separating_planes,
+)
+from sim.regions_reference import cvxpy_inscribed_ellipsoid, reference_free_region
 
 BOUNDS = (-30.0, -30.0, 30.0, 30.0)
 SQUARE = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
@@ -62,6 +68,21 @@ def test_matches_the_plain_cvxpy_reference() -> None:
         assert ours.area_m2() / ref.area_m2() == pytest.approx(1.0, abs=0.02)
 
 
+def test_ellipse_step_is_inscribed_and_near_the_cvxpy_optimum() -> None:
+    # polytopes as IRIS builds them: planes around a ball at the seed, then around
+    # the ellipse of the previous polytope (a warm start)
+    for seed in range(6):
+        ring = pack_rings(_obstacles(seed, 40))
+        C, d = np.eye(2) * 0.05, np.zeros(2)
+        for _ in range(2):
+            A, b = separating_planes(ring, C, d, BOUNDS)
+            C, d = inscribed_ellipsoid(A, b, C, d)
+            assert np.all(np.linalg.norm(A @ C, axis=1) + A @ d <= b + 1e-9)
+            C_opt, _ = cvxpy_inscribed_ellipsoid(A, b, C, d)
+            ratio = np.linalg.det(C) / np.linalg.det(C_opt)
+            assert 0.97 <= ratio <= 1.0 + 1e-6
+
+
 def test_bad_input_is_a_clear_error() -> None:
     obstacles = [SQUARE * 2.0 + [5.0, 5.0]]
     with pytest.raises(ValueError, match="inside an obstacle"):
@@ -76,3 +97,6 @@ def test_bad_input_is_a_clear_error() -> None:
         largest_free_region([np.array([[np.inf, 0.0], [1.0, 1.0]])], np.zeros(2), BOUNDS)
     with pytest.raises(ValueError, match="bounds"):
         largest_free_region(obstacles, np.zeros(2), (1.0, 1.0, -1.0, -1.0))
+    for bad in ([SQUARE, np.zeros(2)], [SQUARE, np.zeros((3, 3))], [SQUARE, np.zeros((0, 2))]):
+        with pytest.raises(ValueError, match="obstacle 1 must be a"):
+            largest_free_region(bad, np.array([5.0, 5.0]), BOUNDS)
