@@ -31,6 +31,14 @@ default reached 0.100 / 0.058 / 0.030 / 0.021 in ``models.evaluate --quick``
 longer ignores a new scene's answers (narrow street → park: 1.28 → 0.29 after
 10 updates).
 
+With inducing points only where :meth:`PreferenceGP.fit` put them, answers
+from an unseen environment can move the SE part of the posterior only through
+inducing inputs far away; so :meth:`PreferenceGP.update` makes an answer an
+inducing input when the current ones do not cover it (``grow_inducing``).
+Same protocol, 100 fit iterations, targets narrow street / bridge / park /
+forest: without growth 0.100 / 0.058 / 0.030 / 0.021, with it 0.100 / 0.046 /
+0.025 / 0.018 (ridge 0.192 / 0.085 / 0.036 / 0.026).
+
 Adam steps on a handful of new answers move the hyperparameters towards
 noise; the closed-form refresh of ``q(u)`` is the exact Bayesian update for
 the current hyperparameters, so :meth:`PreferenceGP.update` does only that
@@ -51,13 +59,17 @@ from numpy.typing import ArrayLike, NDArray
 
 from models._cache import CachedPredictor, build_cache
 from models._checks import Standardiser, appended, as_matrix, check_training
-from models._core import LatentGPs, elbo, kernel_log_prior, refresh_posterior
+from models._core import JITTER, LatentGPs, elbo, kernel_log_prior, refresh_posterior
 from models._init import init_modules
 from models.base import NotFittedError, Prediction
 from models.likelihood import HeteroscedasticMixingLikelihood
 
 log = logging.getLogger(__name__)
 Array = NDArray[np.float64]
+
+GROW_TOL = 0.05
+"""An answer whose prior variance the inducing inputs explain to within this
+fraction (for every latent) adds no inducing point in :meth:`PreferenceGP.update`."""
 
 
 class PreferenceGP:
@@ -79,6 +91,10 @@ class PreferenceGP:
         linear_kernel: add a Bayesian linear kernel to each latent's SE kernel.
         noise_prior_sd: prior standard deviation τ of each noise slope ``β_ij``
             (standardised inputs, log-variance units).
+        grow_inducing: the most inducing points :meth:`update` may add beyond those of
+            :meth:`fit` (0: never). An answer becomes an inducing input when the
+            current ones explain less than ``1 -`` :data:`GROW_TOL` of its prior
+            variance, so a new environment gets inducing points of its own.
     """
 
     min_rows: ClassVar[int] = 2
@@ -99,6 +115,7 @@ class PreferenceGP:
         refresh_every: int = 50,
         linear_kernel: bool = True,
         noise_prior_sd: float = 0.3,
+        grow_inducing: int = 64,
     ) -> None:
         for name, value in (
             ("num_inducing", num_inducing),
@@ -109,6 +126,8 @@ class PreferenceGP:
         ):
             if int(value) < 1:
                 raise ValueError(f"{name} must be positive, got {value}")
+        if grow_inducing < 0:
+            raise ValueError(f"grow_inducing must be non-negative, got {grow_inducing}")
         if num_latents is not None and num_latents < 1:
             raise ValueError(f"num_latents must be positive, got {num_latents}")
         if lr <= 0 or noise_lr <= 0 or noise_prior_sd <= 0:
@@ -127,6 +146,7 @@ class PreferenceGP:
             "refresh_every": int(refresh_every),
             "linear_kernel": bool(linear_kernel),
             "noise_prior_sd": float(noise_prior_sd),
+            "grow_inducing": int(grow_inducing),
         }
         self._lock = threading.RLock()
         self._cache: CachedPredictor | None = None
@@ -139,6 +159,7 @@ class PreferenceGP:
         self._mask: NDArray[np.bool_] = np.zeros((0, 0), dtype=bool)
         self._rng = np.random.default_rng(seed)
         self._n_fit = 0
+        self._m_fit = 0
 
     # ----------------------------------------------------------------- state
     @property
@@ -189,6 +210,7 @@ class PreferenceGP:
             self._std, self._latents, self._lik = std, latents, lik
             self._X, self._Y, self._mask = Xa, Ya, Ma
             self._n_fit = Xa.shape[0]
+            self._m_fit = int(latents.variational_strategy.inducing_points.shape[1])
             self._opts = self._make_optimisers()
             self._train(self.config["iterations"], full=True)
             self._finish()
@@ -205,8 +227,53 @@ class PreferenceGP:
             self._X, self._Y, self._mask = appended(
                 (self._X, self._Y, self._mask), X_new, Y_new, mask
             )
+            if self._grow_inducing(n_old) and self.config["update_steps"] > 0:
+                # the new inducing values start at the prior: set q(u) before Adam
+                assert self._latents is not None and self._lik is not None
+                refresh_posterior(self._latents, self._lik, *self._tensors())
             self._train(self.config["update_steps"], full=False, n_old=n_old)
             self._finish()
+
+    @torch.no_grad()  # type: ignore[misc]
+    def _grow_inducing(self, n_old: int) -> bool:
+        """Add rows ``n_old:`` as inducing inputs where the current ones do not cover them.
+
+        Rebuilds the latents with the larger inducing set (hyperparameters kept;
+        ``q(u)`` is set in closed form afterwards) and returns whether it grew.
+        Adam's moment estimates start afresh when it does.
+        """
+        assert self._latents is not None and self._std is not None
+        old = self._latents
+        kern = old.covar_module
+        z = old.variational_strategy.inducing_points.detach().to(torch.float64)
+        limit = self._m_fit + self.config["grow_inducing"]
+        new_x = torch.from_numpy(self._std.x(self._X[n_old:]))
+        grown = False
+        for x in new_x:
+            if z.shape[1] >= limit:
+                break
+            point = x.expand(z.shape[0], 1, -1)
+            k_mm = kern(z).to_dense()
+            eye = torch.eye(k_mm.shape[-1], dtype=k_mm.dtype)
+            chol = torch.linalg.cholesky(k_mm + JITTER * eye)
+            v = torch.linalg.solve_triangular(chol, kern(z, point).to_dense(), upper=False)
+            prior = kern(point, point, diag=True)  # (L, 1)
+            explained = (v**2).sum(-2)  # (L, 1)
+            if bool(torch.all(prior - explained <= GROW_TOL * prior)):
+                continue
+            z = torch.cat([z, point], dim=1)
+            grown = True
+        if grown:
+            latents = LatentGPs(
+                z.clone(),
+                linear_mean=self.config["linear_mean"],
+                linear_kernel=self.config["linear_kernel"],
+            ).double()
+            latents.mean_module.load_state_dict(old.mean_module.state_dict())
+            latents.covar_module.load_state_dict(old.covar_module.state_dict())
+            self._latents = latents
+            self._opts = self._make_optimisers()
+        return grown
 
     def snapshot(self) -> tuple[Array, Array, NDArray[np.bool_]]:
         """Copies of the training rows ``X (n, D)``, ``Y (n, d)``, ``mask (n, d)``."""
@@ -353,6 +420,7 @@ class PreferenceGP:
                 "Y": torch.from_numpy(self._Y),
                 "mask": torch.from_numpy(self._mask),
                 "n_fit": self._n_fit,
+                "m_fit": self._m_fit,
             }
             torch.save(state, Path(path))
 
@@ -367,6 +435,7 @@ class PreferenceGP:
         model._mask = state["mask"].numpy().copy()
         model._n_fit = int(state["n_fit"])
         z = state["latents"]["variational_strategy.inducing_points"]
+        model._m_fit = int(state.get("m_fit", z.shape[1]))
         model._latents = LatentGPs(
             z.clone(),
             linear_mean=model.config["linear_mean"],

@@ -110,3 +110,55 @@ def test_concurrent_predict_during_update() -> None:
         t.join()
     assert not errors
     assert model.num_data == 64
+
+
+def _num_inducing(model: PreferenceGP) -> int:
+    assert model._latents is not None
+    return int(model._latents.variational_strategy.inducing_points.shape[1])
+
+
+def test_update_grows_inducing_points_where_they_do_not_reach(tmp_path: Path) -> None:
+    X, Y, _, _ = make_problem(60, seed=6)
+    model = PreferenceGP(num_inducing=12, iterations=30, grow_inducing=2)
+    model.fit(X, Y)
+    assert _num_inducing(model) == 12
+    far = np.array([[6.0, -6.0, 6.0]])  # far outside the training box
+    model.update(far, model.predict(far).mean)
+    assert _num_inducing(model) == 13
+    model.update(far, model.predict(far).mean)  # already covered: no second copy
+    assert _num_inducing(model) == 13
+    other = np.array([[-6.0, 6.0, -6.0]])
+    model.update(other, model.predict(other).mean + 1.0)
+    model.update(-far, model.predict(-far).mean)  # the cap of two is reached
+    assert _num_inducing(model) == 14
+    for Xq in (far, other, X[:5]):
+        np.testing.assert_allclose(
+            model.predict(Xq).mean, model.predict_gpytorch(Xq).mean, rtol=1e-4, atol=1e-8
+        )
+        np.testing.assert_allclose(
+            model.predict(Xq).var_f, model.predict_gpytorch(Xq).var_f, rtol=1e-4
+        )
+    path = tmp_path / "grown.pt"
+    model.save(path)
+    loaded = PreferenceGP.load(path)
+    np.testing.assert_array_equal(loaded.predict(other).mean, model.predict(other).mean)
+    loaded.update(np.array([[0.0, 0.0, 9.0]]), Y[:1])  # the cap survives the round trip
+    assert _num_inducing(loaded) == 14
+
+
+def test_grown_inducing_point_lets_one_answer_correct_a_new_region() -> None:
+    X, Y, _, _ = make_problem(80, seed=7)
+    far = np.array([[5.0, 5.0, -5.0]])
+    results = {}
+    for grow in (0, 4):
+        model = PreferenceGP(num_inducing=16, iterations=40, grow_inducing=grow, seed=3)
+        model.fit(X, Y)
+        target = model.predict(far).mean + 3.0 * np.sqrt(model.prior_var)
+        model.update(far, target)
+        results[grow] = np.abs(model.predict(far).mean - target).sum()
+    assert results[4] < results[0]
+
+
+def test_grow_inducing_must_not_be_negative() -> None:
+    with pytest.raises(ValueError, match="grow_inducing"):
+        PreferenceGP(grow_inducing=-1)
