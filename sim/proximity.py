@@ -125,9 +125,10 @@ class ProximityIndex:
             d, c = _closest(g.kind, p[g.rows], g.center_m, g.half_m)
             dist[g.flat] = d
             close[g.flat] = c
-        far = ~(dist <= radius_m)
-        dist[far] = np.inf
-        close[far] = p[np.flatnonzero(far) // width]
+        far = np.flatnonzero(~(dist <= radius_m))
+        if len(far):
+            dist[far] = np.inf
+            close[far] = p[far // width]
         return dist.reshape(n, width), close.reshape(n, width, 3)
 
 

@@ -109,7 +109,7 @@ class SafetyMonitor:
         if self._cap_mps is None:
             self._cap_mps = behaviour.speed_mps
         speed = np.sqrt(np.einsum("ij,ij->i", velocities_mps, velocities_mps))
-        self.speed_violations += int(np.sum(speed > self._cap_mps + SPEED_TOLERANCE_MPS))
+        self.speed_violations += int(np.count_nonzero(speed > self._cap_mps + SPEED_TOLERANCE_MPS))
         self._cap_mps = self.dynamics.braking_envelope(self._cap_mps, behaviour.speed_mps, dt)
         if settled:
             self.min_inner_ratio = min(self.min_inner_ratio, inter / behaviour.inner_m)
