@@ -384,8 +384,8 @@ def inscribed_ellipsoid(
             except np.linalg.LinAlgError:
                 break
             lam2 = float(rhs @ step)
-            if lam2 <= 0.0625:
-                z[:5] += step  # λ ≤ 1/4: the full step stays feasible (self-concordance)
+            if lam2 <= 0.14:
+                z[:5] += step  # λ ≤ 0.38: the full step stays inside and converges
             else:
                 # the best of a few lengths that stay inside, else the damped step
                 ph, ok = _along(q, phi, (L5 @ step).reshape(rows, 3), _STEP_POWERS)
