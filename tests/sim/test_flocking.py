@@ -138,3 +138,60 @@ def test_acceleration_rows_equal_the_array_version(seed: int) -> None:
     cmd[1] = v[1]  # on its command
     rows = np.array(dyn.acceleration_rows(v.tolist(), cmd.tolist()))
     np.testing.assert_allclose(rows, dyn.acceleration(v, cmd), rtol=0, atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000), st.floats(0.5, 8.0), st.floats(0.0, 12.0))
+def test_braking_projection_leaves_allowed_velocities_alone(
+    seed: int, safety: float, speed: float
+) -> None:
+    from sim.flocking import brake_toward_obstacles
+
+    rng = np.random.default_rng(seed)
+    params = FlockingParams()
+    pos = rng.uniform(-5.0, 5.0, (4, 3))
+    point = pos[:, None] + rng.normal(size=(4, 5, 3)) * rng.uniform(0.5, 25.0, (4, 5, 1))
+    dist = np.linalg.norm(point - pos[:, None], axis=2)
+    dist[1, 3:] = np.inf  # padding
+    point[1, 3:] = pos[1]
+    v = cap_speed(rng.normal(0.0, 10.0, (4, 3)), speed)
+    out = brake_toward_obstacles(v, pos, dist, point, safety, params)
+    unit = (point - pos[:, None]) / np.maximum(dist, 1e-9)[..., None]
+    gap = dist - safety
+    limit = np.where(
+        gap > 0.0,
+        braking_curve(gap, params.a_shill_mps2, params.p_shill_per_s),
+        params.p_shill_per_s * gap,
+    )
+    limit = np.where(np.isfinite(dist), limit, np.inf)
+    if np.all(np.einsum("ik,ijk->ij", v, unit) <= limit):
+        np.testing.assert_array_equal(out, v)  # nothing to project, however it is tested
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.floats(0.0, 1.2))
+def test_no_alignment_term_while_velocities_differ_by_less_than_v_frict(
+    seed: int, spread: float
+) -> None:
+    # spread up to twice v_frict: the term is then computed in full, and it is still
+    # zero while no two velocities differ by more than v_frict
+    rng = np.random.default_rng(seed)
+    params = FlockingParams()
+    pos = rng.uniform(-10.0, 10.0, (5, 3))
+    vel = rng.normal(0.0, 3.0, 3) + rng.uniform(-1.0, 1.0, (5, 3)) * spread / np.sqrt(3.0)
+    behaviour = Behaviour(4.0, 20.0, 6.0, 3.0, 0.5)
+    kwargs = dict(
+        slots_m=pos + rng.normal(0.0, 2.0, (5, 3)),
+        direction=np.array([0.85, 0.0, 0.0]),
+        behaviour=behaviour,
+        obstacle_dist_m=np.zeros((5, 0)),
+        obstacle_point_m=np.zeros((5, 0, 3)),
+    )
+    v = flocking_velocity(pos, vel, params=params, **kwargs)  # type: ignore[arg-type]
+    without = FlockingParams(c_frict=0.0)
+    v0 = flocking_velocity(pos, vel, params=without, **kwargs)  # type: ignore[arg-type]
+    dv = np.linalg.norm(vel[:, None] - vel[None], axis=2)
+    if dv.max() < params.v_frict_mps - 1e-6:
+        np.testing.assert_allclose(v, v0, rtol=0, atol=1e-12)
+    else:
+        assert np.all(np.isfinite(v))
