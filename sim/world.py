@@ -141,7 +141,9 @@ class World:
         pb.setTimeStep(1.0 / self.dynamics.physics_hz, physicsClientId=cid)
         self.kind_of: dict[int, str] = {}
         # One static compound body per (tile, class): Bullet's per-step cost grows with
-        # the number of bodies, not with the children of a compound.
+        # the number of bodies, not with the children of a compound. Static bodies are
+        # made in maximal coordinates (plain static rigid bodies): a fixed-base
+        # multibody still costs the multibody world a little every step.
         groups: dict[tuple[int, str], list[int]] = {}
         for k, body in enumerate(site.bodies):
             tile = next((i for i, t in enumerate(site.scenes) if t.contains(body.center_m)), -1)
@@ -161,6 +163,7 @@ class World:
                 baseMass=0.0,
                 baseCollisionShapeIndex=shape,
                 basePosition=[0.0, 0.0, 0.0],
+                useMaximalCoordinates=True,  # a static rigid body, see below
                 physicsClientId=cid,
             )
             self.kind_of[uid] = kind
@@ -172,6 +175,7 @@ class World:
             baseMass=0.0,
             baseCollisionShapeIndex=water,
             basePosition=[half / 2, half / 2, site.water_level_m - 0.25],
+            useMaximalCoordinates=True,
             physicsClientId=cid,
         )
         self.kind_of[uid] = KIND_WATER
