@@ -12,6 +12,7 @@ from models.base import (
     NotFittedError,
     Prediction,
     PreferenceModel,
+    behaviour_prior_sd,
 )
 from models.environments import SCENES
 from models.gp import PreferenceGP
@@ -34,6 +35,7 @@ __all__ = [
     "PreferenceGP",
     "PreferenceModel",
     "QueryPolicy",
+    "behaviour_prior_sd",
     "calibrate",
     "normalised_variance",
 ]

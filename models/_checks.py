@@ -124,9 +124,17 @@ class Standardiser:
 
     @classmethod
     def from_data(
-        cls, X: NDArray[np.float64], Y: NDArray[np.float64], mask: NDArray[np.bool_]
+        cls,
+        X: NDArray[np.float64],
+        Y: NDArray[np.float64],
+        mask: NDArray[np.bool_],
+        *,
+        y_sd_floor: NDArray[np.float64] | None = None,
     ) -> Standardiser:
-        """Per-column statistics; outputs use only their observed entries."""
+        """Per-column statistics; outputs use only their observed entries.
+
+        ``y_sd_floor (d,)``: the output scale is at least this (raw units).
+        """
         x_mean = X.mean(axis=0)
         x_sd = X.std(axis=0)
         x_sd = np.where(x_sd > _SD_FLOOR, x_sd, 1.0)
@@ -136,6 +144,8 @@ class Standardiser:
         y_var = (resid**2).sum(axis=0) / np.maximum(count, 1)
         y_sd = np.sqrt(y_var)
         y_sd = np.where((count > 1) & (y_sd > _SD_FLOOR), y_sd, 1.0)
+        if y_sd_floor is not None:
+            y_sd = np.maximum(y_sd, y_sd_floor)
         return cls(x_mean, x_sd, y_mean, y_sd)
 
     def x(self, X: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -66,6 +66,13 @@ BEHAVIOUR_RANGES: dict[str, tuple[float, float]] = {
 """Default (low, high) range of each output in its unit (m, m, m/s, m, code)."""
 
 
+def behaviour_prior_sd() -> NDArray[np.float64]:
+    """``(5,)`` spread of a preference spread uniformly over its range: ``(high − low) / √12``."""
+    span = np.array([hi - lo for lo, hi in (BEHAVIOUR_RANGES[n] for n in BEHAVIOUR_NAMES)])
+    out: NDArray[np.float64] = span / np.sqrt(12.0)
+    return out
+
+
 class ModelError(RuntimeError):
     """Base class of the errors a caller of :mod:`models` can act on."""
 

@@ -30,6 +30,7 @@ from scipy.stats import spearmanr
 from tqdm import tqdm
 
 from models import _figures as figures
+from models.base import behaviour_prior_sd
 from models.environments import SCENES
 from models.experiments import (
     EnvironmentPool,
@@ -102,7 +103,9 @@ def settings_for(quick: bool, variant: str, seed: int) -> Settings:
 def factories(s: Settings) -> dict[str, ModelFactory]:
     """One fresh model per call, for each method."""
     return {
-        "plba": lambda seed: PreferenceGP(seed=seed, iterations=s.gp_iterations),
+        "plba": lambda seed: PreferenceGP(
+            seed=seed, iterations=s.gp_iterations, output_scale=behaviour_prior_sd()
+        ),
         "linear": lambda seed: LinearPreference(seed=seed),
         "nn": lambda seed: NeuralPreference(seed=seed, iterations=s.nn_iterations),
     }

@@ -39,6 +39,13 @@ Same protocol, 100 fit iterations, targets narrow street / bridge / park /
 forest: without growth 0.100 / 0.058 / 0.030 / 0.021, with it 0.100 / 0.046 /
 0.025 / 0.018 (ridge 0.192 / 0.085 / 0.036 / 0.026).
 
+Standardising outputs by their sample spread alone makes a first fit on one
+environment conclude that preferences hardly vary (narrow street → park, two
+people, 300 iterations: 0.74 after 5 updates, 0.43 after 10; ridge 0.044 /
+0.030); with ``output_scale`` = a behaviour's uniform-prior spread as a floor,
+0.36 / 0.17, at 0.026 instead of 0.025 after 5 updates in the protocol above.
+The console's learner and ``models.evaluate`` pass it.
+
 Adam steps on a handful of new answers move the hyperparameters towards
 noise; the closed-form refresh of ``q(u)`` is the exact Bayesian update for
 the current hyperparameters, so :meth:`PreferenceGP.update` does only that
@@ -91,6 +98,12 @@ class PreferenceGP:
         linear_kernel: add a Bayesian linear kernel to each latent's SE kernel.
         noise_prior_sd: prior standard deviation τ of each noise slope ``β_ij``
             (standardised inputs, log-variance units).
+        output_scale: ``(d,)`` a priori spread of each output, raw units (for the
+            behaviours, :func:`models.base.behaviour_prior_sd`); the outputs are
+            standardised by the larger of it and their sample spread, so that a
+            first fit on one environment's answers does not conclude that
+            preferences hardly vary and then ignore a new environment's answers.
+            ``None``: the sample spread alone.
         grow_inducing: the most inducing points :meth:`update` may add beyond those of
             :meth:`fit` (0: never). An answer becomes an inducing input when the
             current ones explain less than ``1 -`` :data:`GROW_TOL` of its prior
@@ -116,6 +129,7 @@ class PreferenceGP:
         linear_kernel: bool = True,
         noise_prior_sd: float = 0.3,
         grow_inducing: int = 64,
+        output_scale: ArrayLike | None = None,
     ) -> None:
         for name, value in (
             ("num_inducing", num_inducing),
@@ -126,6 +140,12 @@ class PreferenceGP:
         ):
             if int(value) < 1:
                 raise ValueError(f"{name} must be positive, got {value}")
+        scale: list[float] | None = None
+        if output_scale is not None:
+            arr = np.asarray(output_scale, dtype=np.float64)
+            if arr.ndim != 1 or arr.size == 0 or not np.all(np.isfinite(arr) & (arr > 0)):
+                raise ValueError("output_scale must be a 1-D array of positive finite numbers")
+            scale = arr.tolist()
         if grow_inducing < 0:
             raise ValueError(f"grow_inducing must be non-negative, got {grow_inducing}")
         if num_latents is not None and num_latents < 1:
@@ -147,6 +167,7 @@ class PreferenceGP:
             "linear_kernel": bool(linear_kernel),
             "noise_prior_sd": float(noise_prior_sd),
             "grow_inducing": int(grow_inducing),
+            "output_scale": scale,
         }
         self._lock = threading.RLock()
         self._cache: CachedPredictor | None = None
@@ -198,11 +219,18 @@ class PreferenceGP:
         bad input (NaN/inf, shapes, fewer than :attr:`min_rows` rows, all masked).
         """
         Xa, Ya, Ma = check_training(X, Y, mask, min_rows=self.min_rows)
+        floor = self.config["output_scale"]
+        if floor is not None and len(floor) != Ya.shape[1]:
+            raise ValueError(
+                f"output_scale has {len(floor)} entries but Y has {Ya.shape[1]} columns"
+            )
         with self._lock:
             seed = self.config["seed"]
             torch_gen = torch.Generator().manual_seed(seed)
             self._rng = np.random.default_rng(seed)
-            std = Standardiser.from_data(Xa, Ya, Ma)
+            std = Standardiser.from_data(
+                Xa, Ya, Ma, y_sd_floor=None if floor is None else np.asarray(floor)
+            )
             xs, ys = std.x(Xa), np.where(Ma, std.y(Ya), 0.0)
             latents, lik = init_modules(
                 xs, ys, Ma, config=self.config, rng=self._rng, gen=torch_gen

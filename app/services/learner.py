@@ -50,7 +50,7 @@ def model_factory(kind: ModelKind, seed: int = 0) -> ModelFactory:
 
     def make() -> PreferenceModel | None:
         if kind == "plba":
-            return PreferenceGP(seed=seed)
+            return PreferenceGP(seed=seed, output_scale=np.sqrt(_UNIFORM_VAR))
         if kind == "linear":
             return LinearPreference(seed=seed)
         return None

@@ -162,3 +162,31 @@ def test_grown_inducing_point_lets_one_answer_correct_a_new_region() -> None:
 def test_grow_inducing_must_not_be_negative() -> None:
     with pytest.raises(ValueError, match="grow_inducing"):
         PreferenceGP(grow_inducing=-1)
+
+
+def test_output_scale_floors_the_output_standardisation() -> None:
+    X, Y, _, _ = make_problem(40, seed=8)
+    narrow = Y[:, :2] * 0.01 + 3.0  # one environment's answers: hardly any spread
+    floor = np.array([2.0, 5.0])
+    model = PreferenceGP(num_inducing=8, iterations=10, output_scale=floor)
+    model.fit(X, narrow)
+    assert model._std is not None
+    np.testing.assert_array_equal(model._std.y_sd, floor)
+    assert np.all(model.prior_var > 0.05 * floor**2)  # the prior is on the floor's scale
+    plain = PreferenceGP(num_inducing=8, iterations=10)
+    plain.fit(X, narrow)
+    assert np.all(plain.prior_var < 0.01 * floor**2)
+
+
+@pytest.mark.parametrize("bad", [[1.0, -1.0], [np.nan, 1.0], [[1.0, 1.0]], []])
+def test_output_scale_must_be_positive_finite_1d(bad: object) -> None:
+    with pytest.raises(ValueError, match="output_scale"):
+        PreferenceGP(output_scale=bad)  # type: ignore[arg-type]
+
+
+def test_output_scale_length_must_match_the_outputs() -> None:
+    X, Y, _, _ = make_problem(20, seed=8)
+    model = PreferenceGP(num_inducing=8, iterations=5, output_scale=[1.0, 1.0])
+    with pytest.raises(ValueError, match="output_scale"):
+        model.fit(X, Y)
+    assert not model.is_fitted
