@@ -118,6 +118,9 @@ def run(
         model.update(X_test[i : i + 1], Y_test[i : i + 1])
         update_ms.append((time.perf_counter() - start) * 1e3)
     out["update_ms_p50"] = float(np.median(update_ms))
+    # updates may add inducing points (grow_inducing): the hot path after them
+    out["inducing_after_updates"] = model.num_inducing
+    out["predict_one_us_p50_after_updates"] = _p50_us(lambda: model.predict(one), repeats)
     steps.update()
 
     homo = PreferenceGP(

@@ -189,6 +189,12 @@ class PreferenceGP:
         return int(self._X.shape[0])
 
     @property
+    def num_inducing(self) -> int:
+        """Inducing points per latent now (``fit``'s plus any :meth:`update` added)."""
+        latents = self._latents
+        return 0 if latents is None else int(latents.variational_strategy.inducing_points.shape[1])
+
+    @property
     def is_fitted(self) -> bool:
         return self._cache is not None
 

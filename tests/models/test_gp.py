@@ -112,25 +112,20 @@ def test_concurrent_predict_during_update() -> None:
     assert model.num_data == 64
 
 
-def _num_inducing(model: PreferenceGP) -> int:
-    assert model._latents is not None
-    return int(model._latents.variational_strategy.inducing_points.shape[1])
-
-
 def test_update_grows_inducing_points_where_they_do_not_reach(tmp_path: Path) -> None:
     X, Y, _, _ = make_problem(60, seed=6)
     model = PreferenceGP(num_inducing=12, iterations=30, grow_inducing=2)
     model.fit(X, Y)
-    assert _num_inducing(model) == 12
+    assert model.num_inducing == 12
     far = np.array([[6.0, -6.0, 6.0]])  # far outside the training box
     model.update(far, model.predict(far).mean)
-    assert _num_inducing(model) == 13
+    assert model.num_inducing == 13
     model.update(far, model.predict(far).mean)  # already covered: no second copy
-    assert _num_inducing(model) == 13
+    assert model.num_inducing == 13
     other = np.array([[-6.0, 6.0, -6.0]])
     model.update(other, model.predict(other).mean + 1.0)
     model.update(-far, model.predict(-far).mean)  # the cap of two is reached
-    assert _num_inducing(model) == 14
+    assert model.num_inducing == 14
     for Xq in (far, other, X[:5]):
         np.testing.assert_allclose(
             model.predict(Xq).mean, model.predict_gpytorch(Xq).mean, rtol=1e-4, atol=1e-8
@@ -143,7 +138,7 @@ def test_update_grows_inducing_points_where_they_do_not_reach(tmp_path: Path) ->
     loaded = PreferenceGP.load(path)
     np.testing.assert_array_equal(loaded.predict(other).mean, model.predict(other).mean)
     loaded.update(np.array([[0.0, 0.0, 9.0]]), Y[:1])  # the cap survives the round trip
-    assert _num_inducing(loaded) == 14
+    assert loaded.num_inducing == 14
 
 
 def test_grown_inducing_point_lets_one_answer_correct_a_new_region() -> None:
