@@ -21,7 +21,7 @@ SWITCH_MARGIN_M2 = 25.0
 
 def window_half_m(n: int, behaviour: Behaviour) -> float:
     """Half side of the local IRIS window: room for the formation plus the safety margin."""
-    return float(np.clip(0.6 * n * behaviour.inner_m + behaviour.safety_m + 20.0, 40.0, 160.0))
+    return min(max(0.6 * n * behaviour.inner_m + behaviour.safety_m + 20.0, 40.0), 160.0)
 
 
 def local_region(

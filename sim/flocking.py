@@ -144,8 +144,10 @@ def flocking_velocity(
     centred = slots_m - slots_m.sum(axis=0) / max(n, 1)  # what .mean(axis=0) computes
     spread = math.sqrt(float(np.einsum("ij,ij->i", centred, centred).max())) if n else 0.0
     r0_att = params.att_factor * behaviour.inner_m + 2.0 * spread
-    pull = np.maximum(dist - r0_att, 0.0) * params.p_att_per_s
-    coef = (coef - pull / max(n - 1, 1)) * inv_dist
+    if float(dist.max()) > r0_att:  # else no pull (the usual case in formation)
+        pull = np.maximum(dist - r0_att, 0.0) * params.p_att_per_s
+        coef = coef - pull / max(n - 1, 1)
+    coef = coef * inv_dist
     np.fill_diagonal(coef, 0.0)
     # total = self-propulsion along the path + slot attraction + repulsion/attraction
     total = direction * speed + v_fmt

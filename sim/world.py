@@ -277,17 +277,16 @@ class World:
         apply, frame = pb.applyExternalForce, pb.WORLD_FRAME
         for _ in range(steps):
             acc = self.dynamics.acceleration_rows(vel, v_cmd_mps)
-            for uid, (ax, ay, az), x in zip(self.drone_ids, acc, pos, strict=True):
+            next_vel, next_pos = [], []
+            for uid, (ax, ay, az), x, (vx, vy, vz) in zip(
+                self.drone_ids, acc, pos, vel, strict=True
+            ):
                 apply(uid, -1, [m * ax, m * ay, m * (az + g)], x, frame, physicsClientId=cid)
+                vx, vy, vz = vx + ax * dt, vy + ay * dt, vz + az * dt
+                next_vel.append([vx, vy, vz])
+                next_pos.append([x[0] + vx * dt, x[1] + vy * dt, x[2] + vz * dt])
             pb.stepSimulation(physicsClientId=cid)
-            vel = [
-                [vx + ax * dt, vy + ay * dt, vz + az * dt]
-                for (vx, vy, vz), (ax, ay, az) in zip(vel, acc, strict=True)
-            ]
-            pos = [
-                [px + vx * dt, py + vy * dt, pz + vz * dt]
-                for (px, py, pz), (vx, vy, vz) in zip(pos, vel, strict=True)
-            ]
+            vel, pos = next_vel, next_pos
 
     def contacts(self) -> set[tuple[int, int]]:
         """Current contact pairs ``(drone uid, other uid)`` involving a drone."""
