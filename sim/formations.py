@@ -18,6 +18,7 @@ data and calls Clarabel, without re-running cvxpy's canonicalisation.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any, Final
 
@@ -47,6 +48,8 @@ PROTOTYPE_CODES: Final[dict[str, float]] = {
 
 MAX_PLANES: Final = 40
 """Planes a compiled program accepts; regions with more are trimmed to the nearest."""
+SOLVED_CACHE: Final = 32
+"""Solutions a compiled program keeps by their exact parameter values."""
 
 
 def prototype_offsets(name: str, n: int) -> NDArray[np.float64]:
@@ -162,6 +165,9 @@ class CompiledProgram:
         self.status: str = "unsolved"
         self.value = math.nan
         self._x = np.zeros(n)
+        # the latest solves by exact parameter vector (a swarm that waits for its
+        # formation repeats a decision's programs); a solve is deterministic
+        self._solved: OrderedDict[bytes, tuple[str, float, NDArray[np.float64]]] = OrderedDict()
 
     def solve(
         self, values: dict[Any, NDArray[np.float64] | float], *, reference: bool = False
@@ -185,6 +191,12 @@ class CompiledProgram:
         if reference:
             return self._reference_solve(values)
         vec[self._const_col] = 1.0
+        key = vec.tobytes()
+        cached = self._solved.get(key)
+        if cached is not None:  # these exact parameters were solved lately
+            self._solved.move_to_end(key)
+            self.status, self.value, self._x = cached
+            return self.status
         qd = self._q_map @ vec
         a_vals = self._a_map @ vec
         np.negative(a_vals[: self._a_nnz], out=self._A.data)
@@ -200,6 +212,10 @@ class CompiledProgram:
             self.value = float(solution.obj_val) + float(qd[-1])
         else:
             self.value = math.nan
+            self._x = np.full(self._n, np.nan)
+        self._solved[key] = (self.status, self.value, self._x)
+        if len(self._solved) > SOLVED_CACHE:
+            self._solved.popitem(last=False)
         return self.status
 
     def _reference_solve(self, values: dict[Any, NDArray[np.float64] | float]) -> str:
@@ -224,7 +240,7 @@ class CompiledProgram:
         """The value of ``var`` in the last solve (cvxpy's shape, column-major)."""
         col = self._var_cols[var.id]
         flat = self._x[col : col + var.size]
-        return np.asarray(flat.reshape(var.shape, order="F"), dtype=np.float64)
+        return np.array(flat.reshape(var.shape, order="F"), dtype=np.float64)  # a copy
 
 
 @dataclass(frozen=True, eq=False)

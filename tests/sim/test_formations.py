@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 from typing import Any
 
 import cvxpy
@@ -238,6 +239,10 @@ def test_compiled_program_with_a_parametrised_quadratic_and_infeasibility() -> N
             values[r] = np.array([-6.0, 1.0, 1.0, 1.0])
         status = program.solve(values)
         value, xs = program.value, program.variable(x)
+        assert program.solve(values) == status  # again, from the cache of latest solves
+        assert program.value == value or (math.isnan(value) and math.isnan(program.value))
+        if status == cvxpy.OPTIMAL:
+            np.testing.assert_array_equal(program.variable(x), xs)
         assert program.solve(values, reference=True) == status
         if trial == 0:
             assert status == cvxpy.INFEASIBLE
