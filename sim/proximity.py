@@ -171,7 +171,7 @@ def _closest(
         q = np.abs(rel) - h
         qp = np.maximum(q, 0.0)
         d = np.sqrt(np.einsum("ij,ij->i", qp, qp)) + np.minimum(q.max(axis=1), 0.0)
-        return d, c + np.clip(rel, -h, h)
+        return d, c + np.minimum(np.maximum(rel, -h), h)  # np.clip, with less overhead
     if kind == _CYL:  # vertical
         rho = np.hypot(rel[:, 0], rel[:, 1])
         dr, dz = rho - h[:, 0], np.abs(rel[:, 2]) - h[:, 2]
@@ -179,7 +179,7 @@ def _closest(
         scale = np.minimum(1.0, h[:, 0] / np.maximum(rho, 1e-9))
         close = np.empty_like(rel)
         close[:, :2] = c[:, :2] + rel[:, :2] * scale[:, None]
-        close[:, 2] = c[:, 2] + np.clip(rel[:, 2], -h[:, 2], h[:, 2])
+        close[:, 2] = c[:, 2] + np.minimum(np.maximum(rel[:, 2], -h[:, 2]), h[:, 2])
         return d, close
     norm = np.sqrt(np.einsum("ij,ij->i", rel, rel))  # spheres
     return norm - h[:, 0], c + rel * (h[:, 0] / np.maximum(norm, 1e-9))[:, None]
