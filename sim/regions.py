@@ -237,17 +237,19 @@ def _newton_blocks(L: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
-def _plane_block_basis() -> NDArray[np.float64]:
-    """A plane's block is a polynomial in ``a`` (no ``b``, no constant):
-    ``[a1², a1 a2, a2², a1, a2] @ basis``, ``basis`` ``(5, 13·30)``."""
+def _plane_bases() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A plane's block is a polynomial in ``a`` (no ``b``, no constant) and its ``L_i``
+    linear in ``(a, b)``: ``[a1², a1 a2, a2², a1, a2] @ blocks`` (``(5, 13·30)``),
+    ``[a1, a2, b] @ rows`` (``(3, 18)``)."""
     a = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0], [1.0, 1.0]])
     B = _newton_blocks(_plane_rows(a, np.zeros(5))).reshape(5, -1)
     p, x = (B[0] + B[1]) / 2.0, (B[0] - B[1]) / 2.0  # a1², a1
     r, y = (B[2] + B[3]) / 2.0, (B[2] - B[3]) / 2.0  # a2², a2
-    return np.stack([p, B[4] - p - r - x - y, r, x, y])
+    rows = _plane_rows(np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]]), np.array([0.0, 0.0, 1.0]))
+    return np.stack([p, B[4] - p - r - x - y, r, x, y]), rows.reshape(3, 18)
 
 
-_PLANE_BASIS = _plane_block_basis()
+_PLANE_BLOCKS, _PLANE_ROWS = _plane_bases()
 _DET_BLOCK = _newton_blocks(_L_DET[None]).reshape(-1)
 # trial lengths of a long Newton step, and fractions of a predictor jump
 _STEPS = np.array([1.0, 0.7, 0.5, 0.35, 0.25, 0.17, 0.1, 0.05, 0.02])
@@ -303,7 +305,7 @@ def inscribed_ellipsoid(
     *,
     gap_tol: float = ELLIPSE_GAP,
     t_factor: float = 10.0,
-    center_tol: float = 0.2,
+    center_tol: float = 0.5,
     max_newton: int = 60,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """IRIS step 2: maximum-area ellipse ``{C u + d}`` inside ``{x : A x ≤ b}``.
@@ -339,17 +341,19 @@ def inscribed_ellipsoid(
     warm = 1.0 < sigma < 2.0
     C0 = C0 * (0.97 if warm else 0.9 * sigma)
     rows = m + 1
-    L3 = np.empty((rows, 3, 6))
-    L3[0] = _L_DET
-    L3[1:] = _plane_rows(A, b)
-    Lf = L3.reshape(3 * rows, 6)
-    L5 = Lf[:, :5]
-    feats = np.empty((m, 5))
+    # per plane, everything is a product of (a1², a1 a2, a2², a1, a2, b) with a basis
+    feats = np.empty((m, 6))
     feats[:, 0:2] = A * A[:, :1]
     feats[:, 2] = A[:, 1] * A[:, 1]
-    feats[:, 3:] = A
+    feats[:, 3:5] = A
+    feats[:, 5] = b
+    L3 = np.empty((rows, 18))
+    L3[0] = _L_DET.reshape(-1)
+    np.matmul(feats[:, 3:], _PLANE_ROWS, out=L3[1:])
+    Lf = L3.reshape(3 * rows, 6)
+    L5 = Lf[:, :5]
     blocks = np.empty((rows, 13 * 30))
-    blocks[1:] = feats @ _PLANE_BASIS
+    np.matmul(feats[:, :5], _PLANE_BLOCKS, out=blocks[1:])
     big = blocks.reshape(13 * rows, 30)
     vec = np.empty((rows, 13))
     v_qq = vec[:, :9].reshape(rows, 3, 3)
@@ -416,19 +420,19 @@ def inscribed_ellipsoid(
     # end game: the first-order extrapolation z + t dz/dt, shrunk until it fits
     q, _, H, _ = system(z)
     try:
-        ze = z[:5] + t * np.linalg.solve(H, _det_gradient(q[0]))
+        z[:5] += t * np.linalg.solve(H, _det_gradient(q[0]))
     except np.linalg.LinAlgError:
         return C, d
-    det_e = ze[0] * ze[2] - ze[1] * ze[1]
-    slack = b - A @ ze[3:5]
-    if not (ze[0] > 0.0 and det_e > 0.0 and slack.min() > 0.0):
+    # the planes' rows (C a_i, b_i − a_iᵀ d) give reach and slack, row 0 det C
+    qe = (Lf @ z).reshape(rows, 3)
+    det_e = float(qe[0] @ (_S * qe[0]))
+    slack, reach = qe[1:, 2], np.sqrt(qe[1:, 0] ** 2 + qe[1:, 1] ** 2)
+    if not (z[0] > 0.0 and det_e > 0.0 and slack.min() > 0.0):
         return C, d
-    Ce = np.array([[ze[0], ze[1]], [ze[1], ze[2]]])
-    reach = np.sqrt(((A @ Ce) ** 2).sum(axis=1))
     fit = min(1.0, 0.999 * float((slack / np.maximum(reach, 1e-300)).min()))
-    if fit * fit * det_e <= z[0] * z[2] - z[1] * z[1]:
+    if fit * fit * det_e <= C[0, 0] * C[1, 1] - C[0, 1] * C[0, 1]:
         return C, d  # no better than the central point
-    return Ce * fit, ze[3:5].copy()
+    return np.array([[z[0], z[1]], [z[1], z[2]]]) * fit, z[3:5].copy()
 
 
 def iris(
