@@ -19,6 +19,9 @@ from scipy.spatial import cKDTree
 from sim.occupancy import ObstacleSet
 
 _BOX, _CYL, _SPH = 0, 1, 2
+SMALL_REACH_M = 8.0
+"""Obstacles whose footprint reaches at most this far from its centre form one search
+class (trunks, canopies, debris), the rest another (buildings, bridges)."""
 
 
 class ProximityIndex:
@@ -42,9 +45,16 @@ class ProximityIndex:
                 np.repeat(o.sph_radius_m[:, None], 3, axis=1),
             ]
         ).reshape(-1, 3)
+        # one k-d tree of centres per reach class (half diagonal of the footprint), each
+        # searched with its own largest reach: a few big buildings do not widen the
+        # search among hundreds of trunks
         reach = np.hypot(self.half_m[:, 0], self.half_m[:, 1])
-        self._max_reach_m = float(reach.max()) if len(reach) else 0.0
-        self._tree = cKDTree(self.center_m[:, :2]) if len(self.center_m) else None
+        small = reach <= SMALL_REACH_M
+        self._trees = [
+            (cKDTree(self.center_m[ids, :2]), ids, float(reach[ids].max()))
+            for ids in (np.flatnonzero(small), np.flatnonzero(~small))
+            if len(ids)
+        ]
 
     @property
     def count(self) -> int:
@@ -59,12 +69,16 @@ class ProximityIndex:
         """
         p = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
         n = len(p)
-        if self._tree is None or n == 0:
+        if not self._trees or n == 0:
             return self._gathered(np.zeros((n, 0), dtype=np.int64), np.zeros((n, 0), dtype=bool))
-        lists = self._tree.query_ball_point(p[:, :2], radius_m + self._max_reach_m)
-        lengths = np.fromiter(map(len, lists), dtype=np.int64, count=n)
-        ix = np.fromiter(itertools.chain.from_iterable(lists), np.int64, int(lengths.sum()))
-        row = np.repeat(np.arange(n), lengths)
+        found_ix, found_row = [], []
+        for tree, ids, reach in self._trees:
+            lists = tree.query_ball_point(p[:, :2], radius_m + reach)
+            lengths = np.fromiter(map(len, lists), dtype=np.int64, count=n)
+            found = np.fromiter(itertools.chain.from_iterable(lists), np.int64, int(lengths.sum()))
+            found_ix.append(ids[found])
+            found_row.append(np.repeat(np.arange(n), lengths))
+        ix, row = np.concatenate(found_ix), np.concatenate(found_row)
         # exact footprint test: box rectangle / circle distance in xy
         rel = np.abs(p[row, :2] - self.center_m[ix, :2])
         h = self.half_m[ix, :2]
@@ -72,6 +86,8 @@ class ProximityIndex:
         disc = np.hypot(rel[:, 0], rel[:, 1]) - h[:, 0]
         keep = np.where(self.kind[ix] == _BOX, box, disc) <= radius_m
         ix, row = ix[keep], row[keep]
+        order = np.lexsort((ix, row))  # by point, then by obstacle index
+        ix, row = ix[order], row[order]
         counts = np.bincount(row, minlength=n)
         col = np.arange(len(row)) - (np.cumsum(counts) - counts)[row]  # rank within its row
         width = int(counts.max()) if n else 0
