@@ -336,10 +336,12 @@ def inscribed_ellipsoid(
     slack0 = b - A @ d0
     if slack0.min() <= 0.0:
         raise ValueError("the ellipsoid centre is outside the polytope")
-    C0 = 0.5 * (C0 + C0.T)
-    sigma = float((slack0 / np.maximum(np.sqrt(((A @ C0) ** 2).sum(axis=1)), 1e-300)).min())
+    (c11, c12), (c21, c22) = C0.tolist()
+    c12 = 0.5 * (c12 + c21)
+    reach = np.sqrt(((A @ np.array([[c11, c12], [c12, c22]])) ** 2).sum(axis=1))
+    sigma = float((slack0 / np.maximum(reach, 1e-300)).min())
     warm = 1.0 < sigma < 2.0
-    C0 = C0 * (0.97 if warm else 0.9 * sigma)
+    scale = 0.97 if warm else 0.9 * sigma
     rows = m + 1
     # per plane, everything is a product of (a1², a1 a2, a2², a1, a2, b) with a basis
     feats = np.empty((m, 6))
@@ -355,25 +357,26 @@ def inscribed_ellipsoid(
     blocks = np.empty((rows, 13 * 30))
     np.matmul(feats[:, :5], _PLANE_BLOCKS, out=blocks[1:])
     big = blocks.reshape(13 * rows, 30)
+    # views made once: every Newton system is a few ufuncs into vec, one product into hg
     vec = np.empty((rows, 13))
-    v_qq = vec[:, :9].reshape(rows, 3, 3)
-    v_q = vec[:, 10:]
+    vec_flat, v_qq, v_q = vec.reshape(-1), vec[:, :9].reshape(rows, 3, 3), vec[:, 10:]
+    v_inv, v_inv_col, v_q_col, v_q_row = vec[:, 9], vec[:, 9:10], v_q[:, :, None], v_q[:, None, :]
+    hg = np.empty(30)
+    H, rhs = hg[:25].reshape(5, 5), hg[25:]  # H and −∇F of the latest system
     wts = np.ones(rows)
 
-    def system(
-        z: NDArray[np.float64],
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """``q``, ``φ``, ``H`` and ``−∇F`` at ``z``."""
+    def system(z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``q`` and ``φ`` at ``z``; ``H`` and ``rhs`` filled in."""
         q = (Lf @ z).reshape(rows, 3)
         phi = (q * q) @ _S
-        inv = 1.0 / phi
-        vec[:, 9] = inv
-        np.multiply(q, inv[:, None], out=v_q)
-        np.multiply(v_q[:, :, None], v_q[:, None, :], out=v_qq)
-        hg = vec.reshape(-1) @ big
-        return q, phi, hg[:25].reshape(5, 5), hg[25:]
+        np.divide(1.0, phi, out=v_inv)
+        np.multiply(q, v_inv_col, out=v_q)
+        np.multiply(v_q_col, v_q_row, out=v_qq)
+        np.matmul(vec_flat, big, out=hg)
+        return q, phi
 
-    z = np.array([C0[0, 0], C0[0, 1], C0[1, 1], d0[0], d0[1], 1.0])
+    (x0, y0) = d0.tolist()
+    z = np.array([scale * c11, scale * c12, scale * c22, x0, y0, 1.0])
     nu = 2.0 * m + 2.0
     t, t_end = nu / (gap_tol if warm else max(0.25, gap_tol)), nu / gap_tol
     newton = 0
@@ -382,7 +385,7 @@ def inscribed_ellipsoid(
         blocks[0] = _DET_BLOCK * t
         while True:
             newton += 1
-            q, phi, H, rhs = system(z)
+            q, phi = system(z)
             try:
                 step = np.linalg.solve(H, rhs)
             except np.linalg.LinAlgError:
@@ -418,7 +421,7 @@ def inscribed_ellipsoid(
     C = np.array([[z[0], z[1]], [z[1], z[2]]])
     d = z[3:5].copy()
     # end game: the first-order extrapolation z + t dz/dt, shrunk until it fits
-    q, _, H, _ = system(z)
+    q, _ = system(z)
     try:
         z[:5] += t * np.linalg.solve(H, _det_gradient(q[0]))
     except np.linalg.LinAlgError:
