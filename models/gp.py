@@ -46,6 +46,16 @@ people, 300 iterations: 0.74 after 5 updates, 0.43 after 10; ridge 0.044 /
 0.36 / 0.17, at 0.026 instead of 0.025 after 5 updates in the protocol above.
 The console's learner and ``models.evaluate`` pass it.
 
+In an unseen environment the noise slopes β extrapolate: trained without the
+forest, a β that explains the narrow street's noise by its buildings calls the
+forest (trees, no buildings) nearly noiseless, and its few noisy answers are
+then fitted rather than averaged. The prior sd τ of β trades that against
+input-dependent noise where the data are: τ = 0.3 / 0.15 / 0.1 / 0.05 gave
+0.026 / 0.023 / 0.022 / 0.021 after 5 updates and 0.019 / 0.017 / 0.017 / 0.017
+after 10 (forest alone 0.052 / 0.040 / 0.037 / 0.037; constant noise 0.023 /
+0.019); on ``models.bench`` (1764 rows) τ = 0.1 keeps the learned noise's log
+correlation at 0.966 and NLPD 0.188 (τ = 0.3: 0.966, 0.186). Default τ = 0.1.
+
 Adam steps on a handful of new answers move the hyperparameters towards
 noise; the closed-form refresh of ``q(u)`` is the exact Bayesian update for
 the current hyperparameters, so :meth:`PreferenceGP.update` does only that
@@ -127,7 +137,7 @@ class PreferenceGP:
         heteroscedastic: bool = True,
         refresh_every: int = 50,
         linear_kernel: bool = True,
-        noise_prior_sd: float = 0.3,
+        noise_prior_sd: float = 0.1,
         grow_inducing: int = 64,
         output_scale: ArrayLike | None = None,
     ) -> None:
