@@ -13,9 +13,16 @@ from models.likelihood import HeteroscedasticMixingLikelihood
 
 Array = NDArray[np.float64]
 
-INIT_LENGTHSCALE_PER_SQRT_D = 1.0
+INIT_LENGTHSCALE_PER_SQRT_D = 2.0
 """Initial SE lengthscale on standardised inputs, times sqrt(D) (the typical
-distance between two standardised points), before ARD learns per-feature ones."""
+distance between two standardised points), before ARD learns per-feature ones.
+
+A few hundred Adam steps leave the lengthscales near where they start. Starting
+at twice the typical distance, a new environment's few answers correct the
+places around them as one smooth surface instead of one bump each: held-out
+loss after 5 updates 0.019 / 0.017 / 0.018 for 1 / 2 / 3 (after 0 updates
+0.077 / 0.054 / 0.050; the :mod:`models.gp` protocol at 300 iterations);
+``models.bench`` RMSE 0.059 → 0.055."""
 
 
 def init_modules(
