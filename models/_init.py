@@ -13,16 +13,14 @@ from models.likelihood import HeteroscedasticMixingLikelihood
 
 Array = NDArray[np.float64]
 
-INIT_LENGTHSCALE_PER_SQRT_D = 2.0
+INIT_LENGTHSCALE_PER_SQRT_D = 1.0
 """Initial SE lengthscale on standardised inputs, times sqrt(D) (the typical
 distance between two standardised points), before ARD learns per-feature ones.
 
-A few hundred Adam steps leave the lengthscales near where they start. Starting
-at twice the typical distance, a new environment's few answers correct the
-places around them as one smooth surface instead of one bump each: held-out
-loss after 5 updates 0.019 / 0.017 / 0.018 for 1 / 2 / 3 (after 0 updates
-0.077 / 0.054 / 0.050; the :mod:`models.gp` protocol at 300 iterations);
-``models.bench`` RMSE 0.059 → 0.055."""
+Twice that was tried: in the held-out protocol it barely helped (after 5 updates
+0.0134 → 0.0133 in the full ``models.evaluate``), narrow street → park got worse
+(0.057 → 0.11 after 5 updates), and on ``models.bench`` the homoscedastic model
+stuck with the noise explaining the signal (RMSE 0.068 → 0.54)."""
 
 
 def init_modules(
