@@ -308,16 +308,22 @@ class PreferenceGP:
             z = torch.cat([z, point], dim=1)
             grown = True
         if grown:
-            latents = LatentGPs(
-                z.clone(),
-                linear_mean=self.config["linear_mean"],
-                linear_kernel=self.config["linear_kernel"],
-            ).double()
+            latents = self._latents_at(z)
             latents.mean_module.load_state_dict(old.mean_module.state_dict())
             latents.covar_module.load_state_dict(old.covar_module.state_dict())
             self._latents = latents
             self._opts = self._make_optimisers()
         return grown
+
+    def _latents_at(self, z: torch.Tensor) -> LatentGPs:
+        """Fresh float64 latents of this configuration on inducing inputs ``z (L, M, D)``."""
+        latents = LatentGPs(
+            z.clone(),
+            linear_mean=self.config["linear_mean"],
+            linear_kernel=self.config["linear_kernel"],
+        )
+        latents.double()
+        return latents
 
     def snapshot(self) -> tuple[Array, Array, NDArray[np.bool_]]:
         """Copies of the training rows ``X (n, D)``, ``Y (n, d)``, ``mask (n, d)``."""
@@ -480,11 +486,7 @@ class PreferenceGP:
         model._n_fit = int(state["n_fit"])
         z = state["latents"]["variational_strategy.inducing_points"]
         model._m_fit = int(state.get("m_fit", z.shape[1]))
-        model._latents = LatentGPs(
-            z.clone(),
-            linear_mean=model.config["linear_mean"],
-            linear_kernel=model.config["linear_kernel"],
-        ).double()
+        model._latents = model._latents_at(z)
         model._latents.load_state_dict(state["latents"])
         d, num_latents = state["lik"]["mixing"].shape
         model._lik = HeteroscedasticMixingLikelihood(
