@@ -24,6 +24,31 @@ def _loss_table(metrics: dict[str, Any]) -> list[str]:
     return rows
 
 
+def _ablation(metrics: dict[str, Any]) -> list[str]:
+    """What the logit link of the bounded behaviours alone is worth (same runs as Fig. 5A)."""
+    ab = metrics.get("ablation_loss_after_updates")
+    if not ab:
+        return []
+    loss = metrics["loss_after_updates"]
+    rows = {
+        "PLBA (SVGP, logit link; the default)": loss["plba"],
+        "PLBA without the link": ab["plba_no_link"],
+        "linear (ridge), as in the table above": loss["linear"],
+        "linear (ridge) with the link": ab["linear_link"],
+    }
+    return [
+        "Ablation of the logit link (same runs; loss after 0 / 1 / 5 / 10 updates):",
+        "",
+        "| model | 0 | 1 | 5 | 10 |",
+        "|---|---|---|---|---|",
+        *[
+            f"| {k} | " + " | ".join(f"{v[i]:.4f}" for i in (0, 1, 5, 10)) + " |"
+            for k, v in rows.items()
+        ],
+        "",
+    ]
+
+
 def _met(flag: bool) -> str:
     return "met" if flag else "not met"
 
@@ -57,6 +82,7 @@ def write_report(path: Path, metrics: dict[str, Any]) -> None:
         f"PLBA's loss after 5 updates is {t['plba_over_best_baseline_at_5']:.2f} × the better "
         f"baseline's (target ≤ 0.33: {_met(t['plba_at_5_le_third_of_best_baseline'])}).",
         "",
+        *_ablation(metrics),
         "## Fig. 5B: adaptation error after one update against environment similarity",
         "",
         "![Fig. 5B](fig5b_similarity.png)",

@@ -73,6 +73,12 @@ def behaviour_prior_sd() -> NDArray[np.float64]:
     return out
 
 
+def behaviour_bounds() -> NDArray[np.float64]:
+    """``(5, 2)`` the (low, high) of each behaviour, for a model's ``output_bounds``."""
+    out: NDArray[np.float64] = np.array([BEHAVIOUR_RANGES[n] for n in BEHAVIOUR_NAMES])
+    return out
+
+
 class ModelError(RuntimeError):
     """Base class of the errors a caller of :mod:`models` can act on."""
 

@@ -30,7 +30,7 @@ from scipy.stats import spearmanr
 from tqdm import tqdm
 
 from models import _figures as figures
-from models.base import behaviour_prior_sd
+from models.base import behaviour_bounds, behaviour_prior_sd
 from models.environments import SCENES
 from models.experiments import (
     EnvironmentPool,
@@ -51,6 +51,9 @@ from models.participants import Population
 log = logging.getLogger(__name__)
 Array = NDArray[np.float64]
 METHODS = ("plba", "linear", "nn")
+ABLATIONS = ("plba_no_link", "linear_link")
+"""Fig. 5A only: PLBA without the logit link of the bounded behaviours, and ridge
+with it, to show how much of PLBA's lead the link alone accounts for."""
 
 
 @dataclass(frozen=True)
@@ -101,27 +104,35 @@ def settings_for(quick: bool, variant: str, seed: int) -> Settings:
 
 
 def factories(s: Settings) -> dict[str, ModelFactory]:
-    """One fresh model per call, for each method."""
+    """One fresh model per call, for each method and ablation."""
+    bounds = behaviour_bounds()
     return {
         "plba": lambda seed: PreferenceGP(
-            seed=seed, iterations=s.gp_iterations, output_scale=behaviour_prior_sd()
+            seed=seed,
+            iterations=s.gp_iterations,
+            output_scale=behaviour_prior_sd(),
+            output_bounds=bounds,
         ),
         "linear": lambda seed: LinearPreference(seed=seed),
         "nn": lambda seed: NeuralPreference(seed=seed, iterations=s.nn_iterations),
+        "plba_no_link": lambda seed: PreferenceGP(
+            seed=seed, iterations=s.gp_iterations, output_scale=behaviour_prior_sd()
+        ),
+        "linear_link": lambda seed: LinearPreference(seed=seed, output_bounds=bounds),
     }
 
 
 def fig5a(
     pool: EnvironmentPool, pop: Population, s: Settings, sd: Array, bar: tqdm[Any]
 ) -> dict[str, Array]:
-    """``(runs, updates + 1)`` loss curves per method (participant × target runs)."""
+    """``(runs, updates + 1)`` loss curves per method and ablation (participant × target runs)."""
     make = factories(s)
-    curves: dict[str, list[Array]] = {m: [] for m in METHODS}
+    curves: dict[str, list[Array]] = {m: [] for m in METHODS + ABLATIONS}
     for pi in range(s.participants):
         for ti, target in enumerate(s.targets):
             sources = [x for x in pool.scenes if x != target]
             seed = s.seed + 1000 * pi + ti
-            for m in METHODS:
+            for m in METHODS + ABLATIONS:
                 curve = adaptation_curve(
                     make[m], pop[pi], pool, sources, target, s.protocol, sd, seed
                 )
@@ -207,10 +218,8 @@ def evaluate(
     pop = Population.sample(size=20, seed=seed, variant=variant)  # type: ignore[arg-type]
     sd = population_sd(pop, pool)
     n_pairs = len(pool.scenes) * min(s.pairs_per_source, len(pool.scenes) - 1)
-    total = len(METHODS) * (
-        s.participants * len(s.targets)
-        + n_pairs * s.pair_participants
-        + 2 * max(2, s.pair_participants)
+    total = len(METHODS + ABLATIONS) * s.participants * len(s.targets) + len(METHODS) * (
+        n_pairs * s.pair_participants + 2 * max(2, s.pair_participants)
     )
     with tqdm(total=total, desc="models.evaluate", file=sys.stderr) as bar:
         curves = fig5a(pool, pop, s, sd, bar)
@@ -221,6 +230,7 @@ def evaluate(
     pair_sim = np.array([sim[index[a], index[b]] for a, b in pairs])
     rho = {m: float(spearmanr(pair_sim, errors[m]).statistic) for m in METHODS}
     summary = {m: mean_and_interval(curves[m]) for m in METHODS}
+    ablation = {m: mean_and_interval(curves[m]) for m in ABLATIONS}
     figures.loss_curves(out / "fig5a_loss.png", summary)
     figures.similarity_scatter(out / "fig5b_similarity.png", pair_sim, errors, rho)
     emb, emb_scenes = _tsne(pool, seed)
@@ -229,6 +239,7 @@ def evaluate(
     if panels:
         figures.traces(out / "fig6_traces.png", panels)
     metrics = _metrics(s, pool, dataset, summary, rho, pairs, pair_sim, errors, panels, sim)
+    metrics["ablation_loss_after_updates"] = {m: ablation[m][0].tolist() for m in ABLATIONS}
     metrics["elapsed_s"] = time.perf_counter() - started
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     from models._report import write_report

@@ -56,6 +56,19 @@ after 10 (forest alone 0.052 / 0.040 / 0.037 / 0.037; constant noise 0.023 /
 0.019); on ``models.bench`` (1764 rows) τ = 0.1 keeps the learned noise's log
 correlation at 0.966 and NLPD 0.188 (τ = 0.3: 0.966, 0.186). Default τ = 0.1.
 
+Two changes from the full protocol (10 people would be ``models.evaluate``; here
+5 people × all 8 unseen targets, 300 iterations, loss after 0 / 1 / 5 / 10
+updates): with 64 inducing points 0.0587 / 0.0296 / 0.0133 / 0.0103; with up to
+128 (so a study-sized data set of 140 answers gets nearly one per answer, and
+the ELBO is almost the exact marginal likelihood) 0.0587 / 0.0292 / 0.0124 /
+0.0097; and with the behaviours learned through a logit link of their ranges
+(``output_bounds``, :mod:`models._link`) as well, 0.0349 / 0.0238 / 0.0113 /
+0.0090. The link mostly helps where the first guess is far off (forest after 0
+updates 0.29 → 0.14): averaging noisy answers of a bounded slider in its own
+units pulls them towards mid-range, in the link space it does not. Ridge gains
+from the same link too (0.0360 → 0.0208 after 5 updates), which
+``models.evaluate`` reports as an ablation.
+
 Adam steps on a handful of new answers move the hyperparameters towards
 noise; the closed-form refresh of ``q(u)`` is the exact Bayesian update for
 the current hyperparameters, so :meth:`PreferenceGP.update` does only that
@@ -74,6 +87,7 @@ import numpy as np
 import torch
 from numpy.typing import ArrayLike, NDArray
 
+from models import _link
 from models._cache import CachedPredictor, build_cache
 from models._checks import Standardiser, appended, as_matrix, check_training
 from models._core import JITTER, LatentGPs, elbo, kernel_log_prior, refresh_posterior
@@ -118,6 +132,10 @@ class PreferenceGP:
             :meth:`fit` (0: never). An answer becomes an inducing input when the
             current ones explain less than ``1 -`` :data:`GROW_TOL` of its prior
             variance, so a new environment gets inducing points of its own.
+        output_bounds: ``(d, 2)`` low and high of each output, when the outputs are
+            bounded (the behaviours are): the model then learns them through a logit
+            link (:mod:`models._link`), predictions stay inside the bounds and
+            ``output_scale`` is read as a spread inside them. ``None``: no link.
     """
 
     min_rows: ClassVar[int] = 2
@@ -126,7 +144,7 @@ class PreferenceGP:
         self,
         *,
         num_latents: int | None = None,
-        num_inducing: int = 64,
+        num_inducing: int = 128,
         seed: int = 0,
         iterations: int = 300,
         lr: float = 0.03,
@@ -140,6 +158,7 @@ class PreferenceGP:
         noise_prior_sd: float = 0.1,
         grow_inducing: int = 64,
         output_scale: ArrayLike | None = None,
+        output_bounds: ArrayLike | None = None,
     ) -> None:
         for name, value in (
             ("num_inducing", num_inducing),
@@ -156,6 +175,7 @@ class PreferenceGP:
             if arr.ndim != 1 or arr.size == 0 or not np.all(np.isfinite(arr) & (arr > 0)):
                 raise ValueError("output_scale must be a 1-D array of positive finite numbers")
             scale = arr.tolist()
+        bounds = None if output_bounds is None else _link.check_bounds(output_bounds).tolist()
         if grow_inducing < 0:
             raise ValueError(f"grow_inducing must be non-negative, got {grow_inducing}")
         if num_latents is not None and num_latents < 1:
@@ -178,7 +198,9 @@ class PreferenceGP:
             "noise_prior_sd": float(noise_prior_sd),
             "grow_inducing": int(grow_inducing),
             "output_scale": scale,
+            "output_bounds": bounds,
         }
+        self._bounds: Array | None = None if bounds is None else np.asarray(bounds)
         self._lock = threading.RLock()
         self._cache: CachedPredictor | None = None
         self._std: Standardiser | None = None
@@ -219,7 +241,9 @@ class PreferenceGP:
     @property
     def prior_var(self) -> Array:
         """``(d,)`` prior variance of f per output (raw units squared)."""
-        return self._require().prior_var
+        prior = self._require().prior_var
+        bounds = self._bounds
+        return prior if bounds is None else _link.prior_from_link(prior, bounds)
 
     def _require(self) -> CachedPredictor:
         cache = self._cache
@@ -240,14 +264,18 @@ class PreferenceGP:
             raise ValueError(
                 f"output_scale has {len(floor)} entries but Y has {Ya.shape[1]} columns"
             )
+        Yl = self._to_model_units(Ya, Ma, "Y")
+        bounds = self._bounds
+        if floor is not None and bounds is not None:
+            floor = _link.link_scale(np.asarray(floor), bounds).tolist()
         with self._lock:
             seed = self.config["seed"]
             torch_gen = torch.Generator().manual_seed(seed)
             self._rng = np.random.default_rng(seed)
             std = Standardiser.from_data(
-                Xa, Ya, Ma, y_sd_floor=None if floor is None else np.asarray(floor)
+                Xa, Yl, Ma, y_sd_floor=None if floor is None else np.asarray(floor)
             )
-            xs, ys = std.x(Xa), np.where(Ma, std.y(Ya), 0.0)
+            xs, ys = std.x(Xa), np.where(Ma, std.y(Yl), 0.0)
             latents, lik = init_modules(
                 xs, ys, Ma, config=self.config, rng=self._rng, gen=torch_gen
             )
@@ -268,9 +296,9 @@ class PreferenceGP:
         self._require()
         with self._lock:
             n_old = self.num_data
-            self._X, self._Y, self._mask = appended(
-                (self._X, self._Y, self._mask), X_new, Y_new, mask
-            )
+            X, Y, M = appended((self._X, self._Y, self._mask), X_new, Y_new, mask)
+            self._to_model_units(Y[n_old:], M[n_old:], "Y_new")  # bounds checked first
+            self._X, self._Y, self._mask = X, Y, M
             if self._grow_inducing(n_old) and self.config["update_steps"] > 0:
                 # the new inducing values start at the prior: set q(u) before Adam
                 assert self._latents is not None and self._lik is not None
@@ -325,6 +353,11 @@ class PreferenceGP:
         latents.double()
         return latents
 
+    def _to_model_units(self, Y: Array, mask: NDArray[np.bool_], name: str) -> Array:
+        """``Y`` through the logit link when the outputs are bounded (else unchanged)."""
+        bounds = self._bounds
+        return Y if bounds is None else _link.to_link(Y, mask, bounds, name)
+
     def snapshot(self) -> tuple[Array, Array, NDArray[np.bool_]]:
         """Copies of the training rows ``X (n, D)``, ``Y (n, d)``, ``mask (n, d)``."""
         self._require()
@@ -339,7 +372,8 @@ class PreferenceGP:
         if idx is not None:
             X, Y, M = X[idx], Y[idx], M[idx]
         xs = torch.from_numpy(self._std.x(X)).to(dtype)
-        ys = torch.from_numpy(np.where(M, self._std.y(Y), 0.0)).to(dtype)
+        ys = torch.from_numpy(np.where(M, self._std.y(self._to_model_units(Y, M, "Y")), 0.0))
+        ys = ys.to(dtype)
         return xs, ys, torch.from_numpy(M)
 
     def _make_optimisers(self) -> tuple[torch.optim.Optimizer, torch.optim.Optimizer]:
@@ -421,6 +455,9 @@ class PreferenceGP:
         cache = self._require()
         Xa = as_matrix(X, "X", cols=cache.x_mean.shape[0])
         mean, var_f, var_y = cache.predict(Xa)
+        bounds = self._bounds
+        if bounds is not None:
+            mean, var_f, var_y = _link.from_link(mean, var_f, var_y, bounds)
         return Prediction(mean=mean, var_f=var_f, var_y=var_y)
 
     def predict_noise(self, X: ArrayLike) -> Array:
@@ -444,7 +481,11 @@ class PreferenceGP:
         sd = self._std.y_sd
         mean = f_mean.numpy() * sd + self._std.y_mean
         var_f = f_var.numpy() * sd**2
-        return Prediction(mean=mean, var_f=var_f, var_y=var_f + noise.numpy() * sd**2)
+        var_y = var_f + noise.numpy() * sd**2
+        bounds = self._bounds
+        if bounds is not None:
+            mean, var_f, var_y = _link.from_link(mean, var_f, var_y, bounds)
+        return Prediction(mean=mean, var_f=var_f, var_y=var_y)
 
     @torch.no_grad()  # type: ignore[misc]
     def elbo(self) -> float:

@@ -50,7 +50,11 @@ def model_factory(kind: ModelKind, seed: int = 0) -> ModelFactory:
 
     def make() -> PreferenceModel | None:
         if kind == "plba":
-            return PreferenceGP(seed=seed, output_scale=np.sqrt(_UNIFORM_VAR))
+            return PreferenceGP(
+                seed=seed,
+                output_scale=np.sqrt(_UNIFORM_VAR),
+                output_bounds=np.c_[RANGE_LOW, RANGE_HIGH],
+            )
         if kind == "linear":
             return LinearPreference(seed=seed)
         return None

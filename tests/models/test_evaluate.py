@@ -43,7 +43,10 @@ def _check(out: Path) -> dict[str, Any]:
     for method in ("plba", "linear", "nn"):
         assert len(metrics["loss_after_updates"][method]) == 11
         assert np.isfinite(metrics["similarity_spearman"][method])
-    assert "fig5a_loss.png" in (out / "report.md").read_text()
+    for ablation in ("plba_no_link", "linear_link"):
+        assert len(metrics["ablation_loss_after_updates"][ablation]) == 11
+    report = (out / "report.md").read_text()
+    assert "fig5a_loss.png" in report and "Ablation of the logit link" in report
     return metrics
 
 
