@@ -48,6 +48,12 @@ _COMMON: Final[dict[str, Column]] = {
         "narrow_street|city_block|bridge|river|lake|park|forest|county",
     ),
     "condition": _c("study condition of the session"),
+    "pilot": _c(
+        "pilot session (the experimenter's scripted participant, app.bot): trained no "
+        "model and counted in no condition assignment; drop these rows for analysis",
+        "bool",
+        "0|1",
+    ),
 }
 
 TABLES: Final[dict[str, dict[str, Column]]] = {

@@ -28,8 +28,8 @@ def update_study(database: Database, study_id: str, name: str, config: dict[str,
 def session_rows(database: Database, study_id: str) -> list[dict[str, Any]]:
     """Every session of a study with its participant and query counts, newest first."""
     return database.query(
-        "SELECT s.id, s.participant_id, p.label AS participant_label, s.condition, s.state, "
-        "s.sim_time_s, s.created_at, s.started_at, s.finished_at, "
+        "SELECT s.id, s.participant_id, p.label AS participant_label, s.condition, s.pilot, "
+        "s.state, s.sim_time_s, s.created_at, s.started_at, s.finished_at, "
         "COALESCE(SUM(q.state = 'answered'), 0) AS answered, "
         "COALESCE(SUM(q.state = 'expired'), 0) AS expired, "
         "COALESCE(SUM(q.state = 'pending'), 0) AS pending "
@@ -78,9 +78,9 @@ def learning_curve(versions: list[dict[str, Any]]) -> list[tuple[str, int, float
 def preference_table(database: Database, study_id: str) -> list[dict[str, Any]]:
     """Mean and variance of the preferred behaviour per environment type (paper Fig. 4).
 
-    Built from the answers of the study's non-withdrawn participants; one row per
-    scene type with ``n`` answers, ``mean`` and ``var`` (population variance,
-    unit squared) per behaviour.
+    Built from the answers of the study's non-withdrawn participants in real (not
+    pilot) sessions; one row per scene type with ``n`` answers, ``mean`` and
+    ``var`` (population variance, unit squared) per behaviour.
     """
     columns = ", ".join(
         f"AVG(f.pref_{n}) AS mean_{n}, AVG(f.pref_{n} * f.pref_{n}) AS sq_{n}"
@@ -90,7 +90,8 @@ def preference_table(database: Database, study_id: str) -> list[dict[str, Any]]:
         f"SELECT q.scene, COUNT(*) AS n, {columns} FROM feedback f "
         "JOIN queries q ON q.id = f.query_id JOIN sessions s ON s.id = f.session_id "
         "JOIN participants p ON p.id = s.participant_id "
-        "WHERE s.study_id = ? AND p.withdrawn = 0 GROUP BY q.scene ORDER BY q.scene",
+        "WHERE s.study_id = ? AND p.withdrawn = 0 AND s.pilot = 0 "
+        "GROUP BY q.scene ORDER BY q.scene",
         (study_id,),
     )
     table = []

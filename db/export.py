@@ -21,7 +21,7 @@ _QUERIES: dict[str, str] = {
     "participants": "SELECT id, study_id, label, consent_at, declined_at, withdrawn, created_at "
     "FROM participants WHERE study_id = :study ORDER BY created_at",
     "sessions": "SELECT s.id, s.study_id, s.participant_id, p.label AS participant_label, "
-    "s.condition, s.seed, s.state, s.sim_time_s, s.completion_code, s.created_at, "
+    "s.condition, s.pilot, s.seed, s.state, s.sim_time_s, s.completion_code, s.created_at, "
     "s.started_at, s.finished_at FROM sessions s JOIN participants p ON p.id = s.participant_id "
     "WHERE s.study_id = :study ORDER BY s.created_at",
     "decisions": "SELECT d.* FROM decisions d JOIN sessions s ON s.id = d.session_id "
@@ -29,7 +29,7 @@ _QUERIES: dict[str, str] = {
     "queries": "SELECT q.* FROM queries q JOIN sessions s ON s.id = q.session_id "
     "WHERE s.study_id = :study ORDER BY q.asked_at",
     "feedback": "SELECT f.*, s.participant_id, p.label AS participant_label, s.condition, "
-    "q.scene, q.sim_time_s FROM feedback f JOIN queries q ON q.id = f.query_id "
+    "s.pilot, q.scene, q.sim_time_s FROM feedback f JOIN queries q ON q.id = f.query_id "
     "JOIN sessions s ON s.id = f.session_id JOIN participants p ON p.id = s.participant_id "
     "WHERE s.study_id = :study ORDER BY f.id",
     "trajectories": "SELECT t.* FROM trajectories t JOIN sessions s ON s.id = t.session_id "

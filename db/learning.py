@@ -189,13 +189,14 @@ def study_training_rows(
     database: Database, study_id: str, condition: str | None = None
 ) -> list[dict[str, Any]]:
     """Every answered query of a study's non-withdrawn participants, with its features,
-    oldest first; only the sessions of ``condition`` when given."""
+    oldest first; only the sessions of ``condition`` when given. Pilot sessions'
+    answers are never training rows."""
     rows = database.query(
         "SELECT q.features, f.* FROM feedback f "
         "JOIN queries q ON q.id = f.query_id "
         "JOIN sessions s ON s.id = f.session_id "
         "JOIN participants p ON p.id = s.participant_id "
-        "WHERE s.study_id = :study AND p.withdrawn = 0 "
+        "WHERE s.study_id = :study AND p.withdrawn = 0 AND s.pilot = 0 "
         "AND (:condition IS NULL OR s.condition = :condition) ORDER BY f.id",
         {"study": study_id, "condition": condition},
     )

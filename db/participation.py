@@ -17,10 +17,14 @@ SESSION_TABLES = ("feedback", "queries", "decisions", "trajectories", "events")
 
 
 def find_session_by_label(database: Database, study_id: str, label: str) -> dict[str, Any] | None:
-    """The newest session of the study's non-withdrawn participant called ``label``."""
+    """The newest session of the study's non-withdrawn participant called ``label``.
+
+    Pilot sessions are never found: a visitor whose label happens to be a pilot
+    bot's (``bot-0`` …) gets a session of their own, not the bot's.
+    """
     rows = database.query(
         "SELECT s.* FROM sessions s JOIN participants p ON p.id = s.participant_id "
-        "WHERE s.study_id = ? AND p.label = ? AND p.withdrawn = 0 "
+        "WHERE s.study_id = ? AND p.label = ? AND p.withdrawn = 0 AND s.pilot = 0 "
         "ORDER BY s.created_at DESC LIMIT 1",
         (study_id, label),
     )

@@ -102,8 +102,14 @@ def create_session(
     condition: str,
     seed: int,
     token_hash: str,
+    pilot: bool = False,
 ) -> None:
-    """Create a participant (unless it exists) and a session for it, atomically."""
+    """Create a participant (unless it exists) and a session for it, atomically.
+
+    ``pilot`` marks a session of the experimenter's scripted participants: it is
+    stored and exported like any other, but trains no model and counts in no
+    condition assignment.
+    """
     now = utc_now()
     with database.transaction() as tx:
         if not list(tx.query("SELECT id FROM participants WHERE id = ?", (participant_id,))):
@@ -126,6 +132,7 @@ def create_session(
                 "condition": condition,
                 "seed": seed,
                 "token_hash": token_hash,
+                "pilot": int(bool(pilot)),
                 "state": "created",
                 "sim_time_s": 0.0,
                 "completion_code": None,
@@ -137,7 +144,12 @@ def create_session(
         add_event(
             tx,
             "session_created",
-            {"participant_id": participant_id, "condition": condition, "seed": seed},
+            {
+                "participant_id": participant_id,
+                "condition": condition,
+                "seed": seed,
+                "pilot": bool(pilot),
+            },
             study_id=study_id,
             session_id=session_id,
         )
@@ -161,6 +173,15 @@ def list_sessions(database: Database, study_id: str | None = None) -> list[dict[
     return database.query(
         "SELECT * FROM sessions WHERE study_id = ? ORDER BY created_at", (study_id,)
     )
+
+
+def count_sessions(database: Database, study_id: str, *, pilot: bool) -> int:
+    """How many sessions of the study there are, pilot ones or real ones."""
+    rows = database.query(
+        "SELECT COUNT(*) AS n FROM sessions WHERE study_id = ? AND pilot = ?",
+        (study_id, int(pilot)),
+    )
+    return int(rows[0]["n"])
 
 
 def set_session_state(

@@ -9,6 +9,7 @@ import pytest
 
 from db import Database, NotFound, dashboard, participation, records
 from db import learning as store
+from tests.db.conftest import answered
 
 
 def _session(db: Database, session_id: str, participant_id: str, label: str) -> None:
@@ -24,32 +25,6 @@ def _session(db: Database, session_id: str, participant_id: str, label: str) -> 
     )
 
 
-def _answered(db: Database, query_id: str, session_id: str, scene: str, height: float) -> None:
-    store.open_query(
-        db,
-        query_id=query_id,
-        session_id=session_id,
-        study_id="st1",
-        decision_idx=0,
-        sim_time_s=1.0,
-        scene=scene,
-        features=[0.0],
-        current=(8, 20, 4, 5, 0.5),
-        predicted=(8, 20, 4, 5, 0.5),
-        variance=(1, 1, 1, 1, 1),
-        deadline_at="2099-01-01T00:00:00+00:00",
-    )
-    store.answer_query(
-        db,
-        session_id=session_id,
-        query_id=query_id,
-        ratings={"quality": 5, "progress": 4, "safety": 6},
-        preferred=(10.0, height, 4.0, 5.0, 0.5),
-        source="viewer",
-        response_time_s=2.0,
-    )
-
-
 @pytest.fixture
 def database() -> Database:
     db = Database(":memory:")
@@ -57,9 +32,9 @@ def database() -> Database:
     records.create_study(db, "st1", "study", {})
     _session(db, "s1", "p1", "P-1")
     _session(db, "s2", "p2", "P-2")
-    _answered(db, "q1", "s1", "park", 20.0)
-    _answered(db, "q2", "s2", "park", 40.0)
-    _answered(db, "q3", "s2", "river", 60.0)
+    answered(db, "q1", "s1", scene="park", height=20.0)
+    answered(db, "q2", "s2", scene="park", height=40.0)
+    answered(db, "q3", "s2", scene="river", height=60.0)
     return db
 
 

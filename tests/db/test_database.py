@@ -11,9 +11,10 @@ import pytest
 
 from db import Database, NotFound, records
 from db import learning as store
+from db.database import _migrations
 from db.export import export_study
-
-PREF = (8.0, 20.0, 4.0, 5.0, 0.5)
+from tests.db.conftest import answer as _answer
+from tests.db.conftest import open_query as _open
 
 
 @pytest.fixture
@@ -34,39 +35,13 @@ def database() -> Database:
     return db
 
 
-def _open(db: Database, query_id: str = "q1", session_id: str = "s1") -> None:
-    store.open_query(
-        db,
-        query_id=query_id,
-        session_id=session_id,
-        study_id="st1",
-        decision_idx=0,
-        sim_time_s=1.0,
-        scene="park",
-        features=[0.1, 0.2],
-        current=PREF,
-        predicted=PREF,
-        variance=(1, 1, 1, 1, 1),
-        deadline_at="2099-01-01T00:00:00+00:00",
-    )
-
-
-def _answer(db: Database, query_id: str, *, session_id: str = "s1", quality: int = 5) -> None:
-    store.answer_query(
-        db,
-        session_id=session_id,
-        query_id=query_id,
-        ratings={"quality": quality, "progress": 4, "safety": 6},
-        preferred=PREF,
-        source="rest",
-        response_time_s=2.0,
-    )
-
-
 def test_migrate_is_idempotent_and_versioned(tmp_path: Path) -> None:
     db = Database(tmp_path / "x.sqlite")
-    assert db.migrate() == 1
-    assert db.migrate() == 1
+    latest = max(number for number, _, _ in _migrations())
+    assert latest >= 2
+    assert db.migrate() == latest
+    assert db.migrate() == latest
+    assert len(db.query("SELECT * FROM schema_migrations")) == latest
     assert db.query("PRAGMA journal_mode")[0]["journal_mode"] == "wal"
     assert {"studies", "sessions", "feedback", "events"} <= set(db.table_names())
 

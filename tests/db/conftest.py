@@ -1,0 +1,56 @@
+"""Helpers shared by the database tests: raising and answering a query of study ``st1``."""
+
+from __future__ import annotations
+
+from db import Database
+from db import learning as store
+
+BEHAVIOUR = (8.0, 20.0, 4.0, 5.0, 0.5)
+
+
+def open_query(
+    db: Database, query_id: str = "q1", session_id: str = "s1", *, scene: str = "park"
+) -> None:
+    """Raise a pending query in ``session_id`` (its deadline far in the future)."""
+    store.open_query(
+        db,
+        query_id=query_id,
+        session_id=session_id,
+        study_id="st1",
+        decision_idx=0,
+        sim_time_s=1.0,
+        scene=scene,
+        features=[0.1, 0.2],
+        current=BEHAVIOUR,
+        predicted=BEHAVIOUR,
+        variance=(1, 1, 1, 1, 1),
+        deadline_at="2099-01-01T00:00:00+00:00",
+    )
+
+
+def answer(
+    db: Database,
+    query_id: str,
+    *,
+    session_id: str = "s1",
+    height: float = 20.0,
+    quality: int = 5,
+) -> None:
+    """Answer ``query_id``: the default behaviour at ``height``, rated ``quality``, 4, 6."""
+    store.answer_query(
+        db,
+        session_id=session_id,
+        query_id=query_id,
+        ratings={"quality": quality, "progress": 4, "safety": 6},
+        preferred=(8.0, height, 4.0, 5.0, 0.5),
+        source="rest",
+        response_time_s=2.0,
+    )
+
+
+def answered(
+    db: Database, query_id: str, session_id: str, *, scene: str = "park", height: float = 20.0
+) -> None:
+    """Raise ``query_id`` in ``session_id`` and answer it at once."""
+    open_query(db, query_id, session_id, scene=scene)
+    answer(db, query_id, session_id=session_id, height=height)
