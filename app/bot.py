@@ -4,6 +4,11 @@ Each bot creates a session (admin token), answers every pending query over REST
 with a simulated participant's noisy preference and ratings
 (:mod:`models.participants`), finishes, and the run prints one JSON line:
 ``{"sessions": …, "answered": …, "expired": …, "errors": …}``.
+
+With ``--pilot`` (and always in a pilot run started from the dashboard) the bots'
+sessions are created as pilot sessions (``"pilot": true``, which only the admin
+token can ask for): their answers are stored and exported, marked, but train no
+model and do not move the real participants' condition turn.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ class BotConfig:
     poll_s: float
     max_wall_s: float
     seed: int
+    pilot: bool = False
 
 
 def _first_study(client: httpx.Client, admin_token: str) -> str:
@@ -81,6 +87,7 @@ def _session(config: BotConfig, index: int, client: httpx.Client) -> BotResult:
             "study_id": config.study_id,
             "participant_label": f"bot-{index}",
             "speed": config.speed,
+            "pilot": config.pilot,
         },
         headers=admin,
     )
@@ -158,6 +165,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--poll-s", type=float, default=0.1)
     parser.add_argument("--max-wall-s", type=float, default=600.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--pilot",
+        action="store_true",
+        help="create pilot sessions: stored and exported, marked, but they train no model "
+        "and take no turn in the real participants' condition assignment",
+    )
     args = parser.parse_args(argv)
     for name in ("sessions", "max_queries"):
         if getattr(args, name) < 0:
@@ -176,6 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         args.poll_s,
         args.max_wall_s,
         args.seed,
+        args.pilot,
     )
     results: list[BotResult] = [BotResult() for _ in range(args.sessions)]
 

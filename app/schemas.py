@@ -108,6 +108,11 @@ class SessionCreate(_Request):
     study_id: str = Field(min_length=1, max_length=64)
     participant_label: str | None = Field(default=None, min_length=1, max_length=200)
     speed: float | None = Field(default=None, gt=0.0, le=500.0)
+    pilot: bool = Field(
+        default=False,
+        description="a pilot session (the experimenter's scripted participant): its "
+        "answers are stored but train no model, and it counts in no condition assignment",
+    )
 
 
 class SessionCreated(BaseModel):

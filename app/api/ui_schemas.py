@@ -67,6 +67,8 @@ class SessionRow(BaseModel):
     participant_id: str
     participant_label: str | None
     condition: str
+    pilot: bool
+    """A scripted participant of a pilot run (trains no model, takes no condition turn)."""
     state: str
     progress: float
     sim_time_s: float

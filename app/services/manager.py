@@ -80,16 +80,26 @@ class SessionManager:
     # --- sessions ------------------------------------------------------------------------
 
     def create_session(
-        self, study_id: str, participant_label: str | None, speed: float | None
+        self,
+        study_id: str,
+        participant_label: str | None,
+        speed: float | None,
+        *,
+        pilot: bool = False,
     ) -> tuple[str, str]:
         """Create a session of ``study_id``; returns ``(session_id, token)``.
+
+        A ``pilot`` session (a scripted participant of the experimenter's) is served
+        by its condition's model like any other but never trains it, and it is left
+        out of the real participants' turn: pilots take the conditions in a turn of
+        their own.
 
         Raises:
             db.NotFound: no such study.
         """
         study = records.get_study(self._database, study_id)
         config = study_config(study)
-        existing = len(records.list_sessions(self._database, study_id))
+        existing = records.count_sessions(self._database, study_id, pilot=pilot)
         # Counterbalanced assignment: conditions in turn, in order of arrival.
         condition = config.conditions[existing % len(config.conditions)]
         session_id = new_id("s")
@@ -104,6 +114,7 @@ class SessionManager:
             condition=condition,
             seed=config.site_seed,
             token_hash=hash_token(token),
+            pilot=pilot,
         )
         if speed is not None:
             with self._lock:
@@ -168,6 +179,7 @@ class SessionManager:
                 speed=self._speeds.get(session_id, config.speed),
                 query_timeout_s=config.query_timeout_s,
                 first_query_after_s=config.first_query_after_s,
+                learn=not row["pilot"],
             ),
             learner=learner,
             policy=QueryPolicy(

@@ -1,7 +1,10 @@
 """Pilot runs: scripted participants (:mod:`app.bot`) started from the dashboard.
 
 Each bot runs in its own thread of the console's process and talks to the
-console over HTTP at its own base URL, exactly as ``python -m app.bot`` would.
+console over HTTP at its own base URL, exactly as ``python -m app.bot --pilot``
+would: it creates its session with the admin token and ``"pilot": true``, so the
+session is served like a real one but trains no model and takes no turn in the
+real participants' condition assignment.
 """
 
 from __future__ import annotations
@@ -59,6 +62,7 @@ class PilotRunner:
             poll_s=0.2,
             max_wall_s=600.0,
             seed=len(self._runs),
+            pilot=True,
         )
 
         def work(i: int) -> None:

@@ -69,11 +69,15 @@ class RunnerConfig:
         query_timeout_s: wall seconds a person has to answer.
         first_query_after_s: simulated seconds the swarm flies before the first query,
             so that a person has seen it move before rating it.
+        learn: hand each answer to the study's learner. Off for a pilot session,
+            whose answers are stored and flown but must not train the model that
+            real participants are served.
     """
 
     speed: float
     query_timeout_s: float
     first_query_after_s: float = 0.0
+    learn: bool = True
 
 
 def record_answer(
@@ -332,7 +336,8 @@ class SessionRunner:
                 [feedback[f"pref_{n}"] for n in records.BEHAVIOUR_COLUMNS]
             )
         try:
-            self._learner.learn(query.features, preferred)
+            if self._config.learn:
+                self._learner.learn(query.features, preferred)
         except (ValueError, RuntimeError):
             # The answer is stored and flown; a model that cannot learn it must not
             # end the participant's session.

@@ -226,7 +226,7 @@ function sessionRow(s) {
   const label = s.participant_label || s.participant_id;
   Object.assign(row.dataset, { label, watch: s.watch_url, participant: s.participant_id });
   cell(row, 0, label);
-  cell(row, 1, s.condition);
+  cell(row, 1, s.pilot ? `${s.condition} (pilot)` : s.condition);
   cell(row, 2, s.state.replaceAll("_", " "));
   row.cells[3].firstChild.value = s.progress;
   row.cells[3].lastChild.textContent = ` ${Math.round(s.progress * 100)} %`;

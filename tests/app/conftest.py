@@ -27,11 +27,13 @@ FAST_STUDY: dict[str, Any] = {
 }
 
 
+def settings_for(tmp_path: Path, port: int = 8123) -> Settings:
+    """The console's settings for a test: a database in ``tmp_path``, on 127.0.0.1."""
+    return Settings(db_path=tmp_path / "plba.sqlite", admin_token=ADMIN, seed_demo=False, port=port)
+
+
 def make_client(tmp_path: Path, *, with_viewer: bool = False) -> TestClient:
-    settings = Settings(
-        db_path=tmp_path / "plba.sqlite", admin_token=ADMIN, seed_demo=False, port=8123
-    )
-    return TestClient(create_app(settings, with_viewer=with_viewer))
+    return TestClient(create_app(settings_for(tmp_path), with_viewer=with_viewer))
 
 
 @pytest.fixture

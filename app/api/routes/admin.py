@@ -105,6 +105,7 @@ def _session_row(state: AppState, row: dict[str, object]) -> SessionRow:
         participant_id=str(row["participant_id"]),
         participant_label=None if label is None else str(label),
         condition=str(row["condition"]),
+        pilot=bool(row["pilot"]),
         state=str(row["state"]),
         progress=live.progress,
         sim_time_s=live.sim_time_s,

@@ -31,10 +31,14 @@ def _behaviour(values: list[float]) -> BehaviourOut:
 
 @router.post("", status_code=status.HTTP_201_CREATED)
 def create_session(body: SessionCreate, state: StateDep, _: AdminDep) -> SessionCreated:
-    """Create a session; its token goes in the participant's link and nowhere else."""
+    """Create a session; its token goes in the participant's link and nowhere else.
+
+    ``pilot: true`` marks a scripted participant's session (what a pilot run's bots
+    send): it trains no model and does not move the real participants' condition turn.
+    """
     try:
         session_id, token = state.manager.create_session(
-            body.study_id, body.participant_label, body.speed
+            body.study_id, body.participant_label, body.speed, pilot=body.pilot
         )
     except NotFound as exc:
         raise HTTPException(status_code=404, detail=str(exc)) from exc
