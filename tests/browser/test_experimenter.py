@@ -13,6 +13,7 @@ from typing import Any
 import httpx
 import pytest
 
+from app.bot import BotConfig, run_bot
 from tests.browser.conftest import LiveConsole
 
 pytestmark = pytest.mark.browser
@@ -103,13 +104,31 @@ def test_experimenter_journey(console: LiveConsole, browser: Any, artifacts: Pat
         )
         page.screenshot(path=str(artifacts / "experimenter-03-watching.png"))
 
-        # Pilot: one scripted participant answers four prompts; the model learns.
+        # Pilot: one scripted participant answers four prompts as a pilot session,
+        # which trains nothing; then a real scripted participant's answers do.
         page.get_by_label("Participants").fill("1")
         page.get_by_label("Answers each").fill("4")
         page.get_by_role("button", name="Start pilot").click()
         page.locator("#sessions tr", has_text="bot-0").wait_for(timeout=WAIT_MS)
         page.get_by_text("1 bots, 0 running").wait_for(timeout=4 * WAIT_MS)
         assert "errors" not in page.locator("#pilots").inner_text()
+        assert "(pilot)" in page.locator("#sessions tr", has_text="bot-0").inner_text()
+        pilot_rows = _zip_rows(_export(console, study_id), "feedback")
+        assert pilot_rows and all(f["pilot"] == "1" for f in pilot_rows)
+        real = run_bot(
+            BotConfig(
+                base_url=console.base_url,
+                admin_token=console.admin_token,
+                study_id=study_id,
+                speed=5.0,
+                max_queries=4,
+                poll_s=0.2,
+                max_wall_s=WAIT_MS / 1000,
+                seed=1,
+            ),
+            index=1,
+        )
+        assert real.answered >= 1 and not real.errors, real
         page.locator("#preferences tbody tr").first.wait_for(timeout=WAIT_MS)
         page.locator("#versions tbody tr").first.wait_for(timeout=WAIT_MS)
         page.locator("#curve .uplot").wait_for(timeout=WAIT_MS)
