@@ -2,7 +2,9 @@
 
 One synthetic heteroscedastic problem (N = 1764, D = 16, d = 5, L = 3,
 M = 64), the project's :class:`~models.PreferenceGP` against a reference built
-from stock GPyTorch (:mod:`models._reference`), plus the two baselines.
+from stock GPyTorch (:mod:`models._reference`), plus the two baselines, and
+the one-point prediction of the console's own configuration (the defaults with
+a logit link, 300 rows, 20 updates: ``console_predict_one_us_p50``).
 Progress goes to stderr; the last stdout line is one JSON object.
 """
 
@@ -87,7 +89,7 @@ def run(
     X_test, Y_test, F_test, log_noise_test = make_problem(1000, seed=seed + 1)
     out: dict[str, Any] = {"n": 1764, "D": 16, "d": 5, "L": 3, "M": 64, "iterations": iterations}
     out["kernel"] = "se"  # the reference is SE-only; the linear-kernel option is left out
-    steps = tqdm(total=7, desc="models.bench", file=sys.stderr)
+    steps = tqdm(total=8, desc="models.bench", file=sys.stderr)
     # The first torch.optim.Adam in a process pays a one-off import (~1-3 s
     # here); pay it before either model is timed.
     torch.optim.Adam([torch.zeros(1, requires_grad=True)])
@@ -145,13 +147,25 @@ def run(
     out["ref_train_s"] = min(r["ref_train_s"] for r in ref_runs)
     steps.update(2)
 
+    # The console's model: the defaults (L = d, up to 128 inducing points, linear
+    # kernel) with a logit link, on a study-sized data set; only its hot path is timed.
+    span = Y.max(0) - Y.min(0)
+    console = PreferenceGP(
+        iterations=100, seed=seed, output_bounds=np.c_[Y.min(0) - span, Y.max(0) + span]
+    )
+    console.fit(X[:300], Y[:300])
+    for i in range(20):
+        console.update(X_test[i : i + 1], Y_test[i : i + 1])
+    out["console_inducing"] = console.num_inducing
+    out["console_predict_one_us_p50"] = _p50_us(lambda: console.predict(one), repeats)
+
     linear = LinearPreference()
     linear.fit(X, Y)
     out["linear_rmse"] = _rmse(linear.predict(X_test).mean, F_test)
     nn = NeuralPreference(seed=seed)
     nn.fit(X, Y)
     out["nn_rmse"] = _rmse(nn.predict(X_test).mean, F_test)
-    steps.update(2)
+    steps.update(3)
     steps.close()
     out["torch_threads"] = torch.get_num_threads()
     out["predict_speedup"] = out["ref_predict_one_us_p50"] / out["predict_one_us_p50"]
