@@ -69,10 +69,35 @@ class Database:
             self._conn.close()
 
     @contextmanager
-    def transaction(self) -> Iterator[sqlite_utils.Database]:
-        """One atomic unit of work: committed on success, rolled back on any error."""
-        with self._lock, self.db.atomic():
-            yield self.db
+    def transaction(self, *, immediate: bool = False) -> Iterator[sqlite_utils.Database]:
+        """One atomic unit of work: committed on success, rolled back on any error.
+
+        Args:
+            immediate: take SQLite's write lock when the transaction begins
+                (``BEGIN IMMEDIATE``) rather than at its first write, so that what it
+                reads cannot change before it writes, in this process or any other
+                sharing the file. A block nested in an open transaction is a
+                savepoint of it and keeps the outer transaction's lock.
+        """
+        with self._lock:
+            if not immediate or self._conn.in_transaction:
+                with self.db.atomic():
+                    yield self.db
+                return
+            # Waits up to busy_timeout for another connection's write lock.
+            self._conn.execute("BEGIN IMMEDIATE")
+            try:
+                yield self.db
+            except BaseException:
+                if self._conn.in_transaction:
+                    self._conn.execute("ROLLBACK")
+                raise
+            try:
+                self._conn.execute("COMMIT")
+            except BaseException:
+                if self._conn.in_transaction:
+                    self._conn.execute("ROLLBACK")
+                raise
 
     @contextmanager
     def reading(self) -> Iterator[sqlite_utils.Database]:

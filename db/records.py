@@ -7,6 +7,7 @@ handle) explicitly; nothing here holds state.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from typing import Any
 
 import sqlite_utils
@@ -153,6 +154,55 @@ def create_session(
             study_id=study_id,
             session_id=session_id,
         )
+
+
+def create_session_in_turn(
+    database: Database,
+    *,
+    session_id: str,
+    participant_id: str,
+    study_id: str,
+    participant_label: str | None,
+    conditions: Sequence[str],
+    seed: int,
+    token_hash: str,
+    pilot: bool = False,
+) -> str:
+    """Create a session like :func:`create_session` with the next condition in turn.
+
+    The condition is ``conditions[n % len(conditions)]``, where ``n`` counts the
+    study's sessions of the same kind (pilot or real, see :func:`count_sessions`).
+    Counting and inserting are one write transaction, begun before the count, so
+    sessions created at the same moment, by threads of this process or by other
+    processes on the same file, each take a turn of their own.
+
+    Returns:
+        The condition assigned.
+
+    Raises:
+        NotFound: no such study (nothing is written).
+        ValueError: ``conditions`` is empty.
+    """
+    if not conditions:
+        raise ValueError("conditions must not be empty")
+    with database.transaction(immediate=True):
+        # These reads run inside the transaction, and create_session's own transaction
+        # is a savepoint of it: the count and the insert commit together.
+        get_study(database, study_id)
+        existing = count_sessions(database, study_id, pilot=pilot)
+        condition = conditions[existing % len(conditions)]
+        create_session(
+            database,
+            session_id=session_id,
+            participant_id=participant_id,
+            study_id=study_id,
+            participant_label=participant_label,
+            condition=condition,
+            seed=seed,
+            token_hash=token_hash,
+            pilot=pilot,
+        )
+    return condition
 
 
 def get_session(database: Database, session_id: str) -> dict[str, Any]:

@@ -99,19 +99,18 @@ class SessionManager:
         """
         study = records.get_study(self._database, study_id)
         config = study_config(study)
-        existing = records.count_sessions(self._database, study_id, pilot=pilot)
-        # Counterbalanced assignment: conditions in turn, in order of arrival.
-        condition = config.conditions[existing % len(config.conditions)]
         session_id = new_id("s")
         token = new_token()
-        participant_id = new_id("p")
-        records.create_session(
+        # Counterbalanced assignment: conditions in turn, in order of arrival; the
+        # turn is counted and taken in one write transaction, so two participants
+        # arriving at the same moment never share it.
+        records.create_session_in_turn(
             self._database,
             session_id=session_id,
-            participant_id=participant_id,
+            participant_id=new_id("p"),
             study_id=study_id,
             participant_label=participant_label,
-            condition=condition,
+            conditions=config.conditions,
             seed=config.site_seed,
             token_hash=hash_token(token),
             pilot=pilot,

@@ -1,11 +1,18 @@
-"""Helpers shared by the database tests: raising and answering a query of study ``st1``."""
+"""Helpers shared by the database tests: raising and answering a query of study ``st1``,
+and running many calls at the same moment."""
 
 from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import TypeVar
 
 from db import Database
 from db import learning as store
 
 BEHAVIOUR = (8.0, 20.0, 4.0, 5.0, 0.5)
+
+T = TypeVar("T")
 
 
 def open_query(
@@ -54,3 +61,32 @@ def answered(
     """Raise ``query_id`` in ``session_id`` and answer it at once."""
     open_query(db, query_id, session_id, scene=scene)
     answer(db, query_id, session_id=session_id, height=height)
+
+
+def all_at_once(work: Callable[[int], T], count: int, timeout_s: float = 120.0) -> list[T]:
+    """``work(0)`` … ``work(count - 1)``, each in a thread of its own, all released by one
+    barrier; their results in that order. The timeout (generous: CI machines are loaded)
+    only guards against a hang; an error in any thread fails the caller."""
+    barrier = threading.Barrier(count, timeout=timeout_s)
+    results: dict[int, T] = {}
+    errors: list[BaseException] = []
+    guard = threading.Lock()
+
+    def run(i: int) -> None:
+        try:
+            barrier.wait()
+            result = work(i)
+            with guard:
+                results[i] = result
+        except BaseException as exc:  # reported to the caller below
+            with guard:
+                errors.append(exc)
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(count)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout_s)
+    assert not any(t.is_alive() for t in threads), "a thread hung"
+    assert not errors, errors
+    return [results[i] for i in range(count)]
