@@ -6,10 +6,11 @@ Every function takes the :class:`~db.database.Database`; each is one transaction
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from typing import Any
 
 from db.database import Database, utc_now
-from db.records import NotFound, add_event
+from db.records import NotFound, add_event, create_session_in_turn, get_session
 
 SESSION_TABLES = ("feedback", "queries", "decisions", "trajectories", "events")
 """Tables whose rows belong to one session, deleted when its participant withdraws
@@ -41,6 +42,71 @@ def replace_token_hash(database: Database, session_id: str, token_hash: str) -> 
         add_event(
             tx, "session_link_renewed", {}, study_id=rows[0]["study_id"], session_id=session_id
         )
+
+
+def resume_by_label(
+    database: Database, study_id: str, label: str, token_hash: str
+) -> dict[str, Any] | None:
+    """The session :func:`find_session_by_label` finds, its link renewed to ``token_hash``.
+
+    The lookup and the renewal are one write transaction. Returns the session's row
+    (with its new ``token_hash``), or None when the label has no session (nothing is
+    written).
+    """
+    with database.transaction(immediate=True):
+        row = find_session_by_label(database, study_id, label)
+        if row is None:
+            return None
+        replace_token_hash(database, str(row["id"]), token_hash)
+    return {**row, "token_hash": token_hash}
+
+
+def join_with_consent(
+    database: Database,
+    *,
+    study_id: str,
+    label: str | None,
+    session_id: str,
+    participant_id: str,
+    conditions: Sequence[str],
+    seed: int,
+    token_hash: str,
+) -> tuple[dict[str, Any], bool]:
+    """A consenting visitor's session: their label's session resumed, or a new one.
+
+    With a ``label`` that has a session (:func:`find_session_by_label`; never a
+    pilot's), that session is resumed with its link renewed to ``token_hash``.
+    Otherwise a session ``session_id`` is created with the next condition in turn
+    (:func:`~db.records.create_session_in_turn`) and its participant's consent
+    recorded. The lookup, the creation and the consent are one write transaction
+    (``BEGIN IMMEDIATE``): all of it is written or none, and a second join of the
+    same label at the same moment resumes the first one's session.
+
+    Returns:
+        The session's row, and True when it was created now (False: resumed).
+
+    Raises:
+        NotFound: no such study (nothing is written).
+    """
+    with database.transaction(immediate=True):
+        # Everything below runs inside this transaction; the helpers' own
+        # transactions are savepoints of it.
+        if label is not None:
+            resumed = resume_by_label(database, study_id, label, token_hash)
+            if resumed is not None:
+                return resumed, False
+        create_session_in_turn(
+            database,
+            session_id=session_id,
+            participant_id=participant_id,
+            study_id=study_id,
+            participant_label=label,
+            conditions=conditions,
+            seed=seed,
+            token_hash=token_hash,
+        )
+        record_consent(database, session_id)
+        return get_session(database, session_id), True
 
 
 def record_consent(database: Database, session_id: str) -> None:

@@ -19,7 +19,7 @@ from app.core.security import hash_token, new_token
 from app.schemas import StudyConfig
 from app.services.learner import ModelKind, StudyLearner, model_factory
 from app.services.runner import RunnerConfig, SessionRunner, new_id, record_answer
-from db import Database, NotFound, records
+from db import Database, NotFound, participation, records
 from db import learning as store
 from models import QueryPolicy
 from sim.behaviour import Behaviour
@@ -119,6 +119,35 @@ class SessionManager:
             with self._lock:
                 self._speeds[session_id] = speed
         return session_id, token
+
+    def join_with_consent(
+        self, study_id: str, participant_label: str | None
+    ) -> tuple[str, str, bool]:
+        """A consenting visitor's session of ``study_id``: the one their label already
+        has (never a pilot's), or a new one with the next condition in turn and their
+        consent recorded, in one write transaction
+        (:func:`db.participation.join_with_consent`).
+
+        Returns:
+            ``(session_id, token, created)``; a resumed session's link is renewed to
+            ``token``.
+
+        Raises:
+            db.NotFound: no such study (nothing is written).
+        """
+        config = study_config(records.get_study(self._database, study_id))
+        token = new_token()
+        row, created = participation.join_with_consent(
+            self._database,
+            study_id=study_id,
+            label=participant_label,
+            session_id=new_id("s"),
+            participant_id=new_id("p"),
+            conditions=config.conditions,
+            seed=config.site_seed,
+            token_hash=hash_token(token),
+        )
+        return str(row["id"]), token, created
 
     def session_for_token(self, token: str) -> dict[str, Any] | None:
         return records.find_session_by_token_hash(self._database, hash_token(token))

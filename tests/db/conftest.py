@@ -1,5 +1,5 @@
 """Helpers shared by the database tests: raising and answering a query of study ``st1``,
-and running many calls at the same moment."""
+running many calls at the same moment, and a consent write that fails."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import threading
 from collections.abc import Callable
 from typing import TypeVar
 
-from db import Database
+from db import Database, participation
 from db import learning as store
 
 BEHAVIOUR = (8.0, 20.0, 4.0, 5.0, 0.5)
@@ -90,3 +90,21 @@ def all_at_once(work: Callable[[int], T], count: int, timeout_s: float = 120.0) 
     assert not any(t.is_alive() for t in threads), "a thread hung"
     assert not errors, errors
     return [results[i] for i in range(count)]
+
+
+class ConsentFailed(RuntimeError):
+    """The failure :func:`failing_consent` injects."""
+
+
+def failing_consent(when: str) -> Callable[[Database, str], None]:
+    """A stand-in for ``db.participation.record_consent`` that raises ``before`` or
+    ``after`` writing the consent, once the session has been inserted."""
+    record_consent = participation.record_consent
+
+    def failing(database: Database, session_id: str) -> None:
+        assert database.query("SELECT id FROM sessions WHERE id = ?", (session_id,))
+        if when == "after":
+            record_consent(database, session_id)
+        raise ConsentFailed(f"consent write failed {when} the update")
+
+    return failing

@@ -64,32 +64,36 @@ def study_intro(study_id: str, state: StateDep) -> StudyIntro:
     )
 
 
-def _resume(
-    state: StateDep, study_id: str, body: JoinIn, cookie_token: str | None
-) -> tuple[dict[str, object], str] | None:
-    """The session this visitor already has, and a working token for it."""
+def _from_cookie(state: StateDep, study_id: str, cookie_token: str | None) -> str | None:
+    """The session of the study this browser's cookie opens (its token stays valid)."""
     if cookie_token:
         row = state.manager.session_for_token(cookie_token)
         if row is not None and row["study_id"] == study_id:
-            return row, cookie_token
+            return str(row["id"])
+    return None
+
+
+def _resume(
+    state: StateDep, study_id: str, body: JoinIn, cookie_token: str | None
+) -> tuple[str, str] | None:
+    """The session this visitor already has, and a working token for it."""
+    session_id = _from_cookie(state, study_id, cookie_token)
+    if session_id is not None:
+        return session_id, str(cookie_token)
     label = body.label
     if label is None:
         return None
-    row = participation.find_session_by_label(state.database, study_id, label)
-    if row is None:
-        return None
     token = new_token()
-    participation.replace_token_hash(state.database, str(row["id"]), hash_token(token))
-    return row, token
+    row = participation.resume_by_label(state.database, study_id, label, hash_token(token))
+    return None if row is None else (str(row["id"]), token)
 
 
 def _joined(
-    state: StateDep, response: Response, study_id: str, row: dict[str, object], token: str
+    state: StateDep, response: Response, study_id: str, session_id: str, token: str
 ) -> JoinOut:
     response.set_cookie(
         _cookie_name(study_id), token, httponly=True, samesite="lax", max_age=7 * 24 * 3600
     )
-    session_id = str(row["id"])
     return JoinOut(
         status="resumed",
         session_url=f"/s/{token}",
@@ -117,21 +121,23 @@ def consent(
 ) -> JoinOut:
     """Agree (a session is created, or the existing one resumed) or decline.
 
-    Declining stores only the decline: a participant row with its time.
+    Declining stores only the decline: a participant row with its time. Agreeing
+    looks the label up, creates the session and records the consent in one write
+    transaction, so a double submit resumes the first session instead of making a
+    second, and a failure leaves neither a session nor a consent behind.
     """
     _study(state, study_id)
     if not body.agree:
         participation.record_decline(state.database, study_id, new_id("p"), body.label)
         response.delete_cookie(_cookie_name(study_id))
         return JoinOut(status="declined")
-    found = _resume(state, study_id, body, request.cookies.get(_cookie_name(study_id)))
-    if found is not None:
-        return _joined(state, response, study_id, *found)
-    session_id, token = state.manager.create_session(study_id, body.label, None)
-    participation.record_consent(state.database, session_id)
-    row = records.get_session(state.database, session_id)
-    joined = _joined(state, response, study_id, row, token)
-    return joined.model_copy(update={"status": "joined"})
+    cookie_token = request.cookies.get(_cookie_name(study_id))
+    resumed = _from_cookie(state, study_id, cookie_token)
+    if resumed is not None:
+        return _joined(state, response, study_id, resumed, str(cookie_token))
+    session_id, token, created = state.manager.join_with_consent(study_id, body.label)
+    joined = _joined(state, response, study_id, session_id, token)
+    return joined.model_copy(update={"status": "joined"}) if created else joined
 
 
 @router.post("/api/sessions/{session_id}/events", status_code=status.HTTP_204_NO_CONTENT)
