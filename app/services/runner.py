@@ -164,7 +164,8 @@ class SessionRunner:
     def request_stop(self) -> None:
         """Ask the mission to stop without waiting for it."""
         self._stop.set()
-        pending = self._pending
+        with self._pending_lock:
+            pending = self._pending
         if pending is not None:
             pending.answered.set()
 
@@ -315,6 +316,10 @@ class SessionRunner:
         )
         with self._pending_lock:
             self._pending = pending
+            # A stop requested while the query was being opened found no pending
+            # query to wake; without this the mission would wait the whole timeout.
+            if self._stop.is_set():
+                pending.answered.set()
         if self.view is not None:
             self.view.show_prompt(pending)
         pending.answered.wait(self._config.query_timeout_s)

@@ -221,3 +221,29 @@ def test_no_question_before_the_swarm_has_flown(client: TestClient) -> None:
     session_id, auth = create_session(client, study_id)
     query = wait_pending(client, session_id, auth)
     assert query["sim_time_s"] >= 8.0
+
+
+def test_finish_while_a_query_is_being_opened_does_not_wait_for_its_timeout(
+    client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A stop that arrives after the policy decided to ask, but before the query is
+    pending, must still end the mission at once (not after ``query_timeout_s``)."""
+    from app.services import runner as runner_module
+
+    manager = client.app.state.plba.manager  # type: ignore[attr-defined]
+    open_query = runner_module.store.open_query
+
+    def stop_then_open(database: Any, **kwargs: Any) -> None:
+        manager._runners[kwargs["session_id"]].request_stop()
+        open_query(database, **kwargs)
+
+    monkeypatch.setattr(runner_module.store, "open_query", stop_then_open)
+    study_id = create_study(client, query_timeout_s=600.0)
+    session_id, auth = create_session(client, study_id)
+    assert client.get(f"/api/sessions/{session_id}", headers=auth).status_code == 200
+    runner = wait_for(lambda: manager._runners.get(session_id), what="the mission to start")
+    wait_for(lambda: runner._stop.is_set(), what="the policy to ask")
+    # Only that one stop request (runner.stop() would send another, after the query
+    # is pending, and hide the bug); 60 s is far below the 600 s query timeout.
+    runner._thread.join(60.0)
+    assert not runner.alive, "the mission waited for the query's timeout"
