@@ -217,14 +217,6 @@ def find_session_by_token_hash(database: Database, token_hash: str) -> dict[str,
     return rows[0] if rows else None
 
 
-def list_sessions(database: Database, study_id: str | None = None) -> list[dict[str, Any]]:
-    if study_id is None:
-        return database.query("SELECT * FROM sessions ORDER BY created_at")
-    return database.query(
-        "SELECT * FROM sessions WHERE study_id = ? ORDER BY created_at", (study_id,)
-    )
-
-
 def count_sessions(database: Database, study_id: str, *, pilot: bool) -> int:
     """How many sessions of the study there are, pilot ones or real ones."""
     rows = database.query(
