@@ -8,6 +8,22 @@ space, scaled and shifted per person, squashed into each behaviour's range.
 cluttered); "simple" ones answer their true preference exactly. All numbers
 are synthetic, not the paper's data. The console's bots (``app.bot``) use
 :meth:`Participant.answer` and :meth:`Participant.rate`.
+
+That is the **well-specified** world (``world="logit"``): its generative story
+is the one PLBA assumes (smooth in the descriptors, noise symmetric in a logit
+link of each range). ``Population.sample(..., world="misspecified")`` draws
+:class:`MisspecifiedParticipant` instead, with the same methods, for which every
+one of those assumptions is wrong:
+
+* answer noise is added in raw behaviour units and then clipped to the ranges
+  (answers pile up at the bounds), not added in logit space;
+* the preference is a step function of the place: it depends only on the
+  nearest archetype's scene (Euclidean in the descriptors), plus the person's
+  offsets (in logit space, as in the logit world, and a raw-unit shift), so it
+  is constant within a scene and jumps between scenes;
+* :data:`DISSENT_SHARE` of the people (every pid with ``pid % 10`` in
+  :data:`DISSENTER_DIGITS`) disagree with the pool's trend on two behaviours:
+  the gain there is negated or multiplied by :data:`DISSENT_GAIN`.
 """
 
 from __future__ import annotations
@@ -24,6 +40,15 @@ from models.environments import SCENES, archetype, check_scene
 
 Array = NDArray[np.float64]
 Variant = Literal["complex", "simple"]
+World = Literal["logit", "misspecified"]
+WORLDS: tuple[World, ...] = ("logit", "misspecified")
+
+DISSENTER_DIGITS: tuple[int, ...] = (1, 4, 7)
+"""Misspecified world: participants whose ``pid % 10`` is one of these dissent."""
+DISSENT_SHARE: float = len(DISSENTER_DIGITS) / 10.0
+DISSENT_GAIN: float = 2.5
+"""A dissenter's gain on a behaviour is ``-gain`` or ``DISSENT_GAIN * gain``."""
+_ARCHETYPE_Z: Array = np.stack([archetype(s) for s in SCENES])
 
 LOW: Array = np.array([BEHAVIOUR_RANGES[n][0] for n in BEHAVIOUR_NAMES])
 HIGH: Array = np.array([BEHAVIOUR_RANGES[n][1] for n in BEHAVIOUR_NAMES])
@@ -59,6 +84,23 @@ def population_trend(z: Array) -> Array:
 def noise_sd(z: Array) -> Array:
     """``(n,)`` answer-noise standard deviation in logit space: larger where cluttered."""
     return 0.05 + 0.6 * z[:, 0] ** 2
+
+
+def raw_noise_sd(z: Array) -> Array:
+    """``(n,)`` misspecified world's answer-noise sd as a fraction of each range.
+
+    Larger where cluttered, like :func:`noise_sd`, and about the same size as the
+    logit-space noise mid-range (whose raw size is ``span / 4`` times it there),
+    but it does not shrink near the bounds: answers are clipped there instead.
+    """
+    return 0.02 + 0.15 * z[:, 0] ** 2
+
+
+def nearest_archetype(z: Array) -> NDArray[np.int64]:
+    """``(n,)`` index into :data:`~models.environments.SCENES` of the nearest archetype."""
+    d2 = ((z[:, None, :] - _ARCHETYPE_Z[None, :, :]) ** 2).sum(-1)
+    out: NDArray[np.int64] = np.argmin(d2, axis=1)
+    return out
 
 
 def _squash(u: Array) -> Array:
@@ -135,20 +177,91 @@ class Participant:
 
 
 @dataclass(frozen=True)
+class MisspecifiedParticipant(Participant):
+    """A participant of the misspecified world (see the module docstring).
+
+    Same methods and attributes as :class:`Participant`, plus:
+
+    Attributes:
+        raw_offset: ``(5,)`` personal shift in raw units, as a fraction of each range.
+        dissenter: whether this person's trend disagrees with the pool's.
+    """
+
+    raw_offset: Array
+    dissenter: bool
+
+    def preference_at(self, z: ArrayLike) -> Array:
+        """``(n, 5)`` noiseless preference: a step function of the nearest archetype."""
+        za = np.atleast_2d(np.asarray(z, dtype=np.float64))
+        centres = _ARCHETYPE_Z[nearest_archetype(za)]
+        pref = _squash(self.gain * population_trend(centres) + self.offset)
+        out: Array = np.clip(pref + self.raw_offset * (HIGH - LOW), LOW, HIGH)
+        return out
+
+    def answer_at(self, z: ArrayLike, rng: np.random.Generator) -> Array:
+        """``(n, 5)`` an answer: raw-unit noise on the preference, clipped to the ranges."""
+        za = np.atleast_2d(np.asarray(z, dtype=np.float64))
+        pref = self.preference_at(za)
+        if self.variant != "complex":
+            return pref
+        noise = raw_noise_sd(za)[:, None] * (HIGH - LOW) * rng.standard_normal(pref.shape)
+        out: Array = np.clip(pref + noise, LOW, HIGH)
+        return out
+
+    def answer_noise_sd(self, z: ArrayLike) -> Array:
+        """``(n,)`` raw answer-noise sd as a fraction of the range (zero for "simple")."""
+        za = np.atleast_2d(np.asarray(z, dtype=np.float64))
+        scale = 1.0 if self.variant == "complex" else 0.0
+        return scale * raw_noise_sd(za)
+
+
+def _misspecify(p: Participant, rng: np.random.Generator) -> MisspecifiedParticipant:
+    """``p`` in the misspecified world (draws from ``rng`` the same way for everyone)."""
+    raw_offset = 0.05 * rng.standard_normal(5)
+    flip = rng.permutation(5)[:2]
+    negate = rng.random(2) < 0.5
+    dissenter = p.pid % 10 in DISSENTER_DIGITS
+    gain = p.gain.copy()
+    if dissenter:
+        gain[flip] = np.where(negate, -gain[flip], DISSENT_GAIN * gain[flip])
+    return MisspecifiedParticipant(
+        pid=p.pid,
+        gain=gain,
+        offset=p.offset,
+        variant=p.variant,
+        raw_offset=raw_offset,
+        dissenter=bool(dissenter),
+    )
+
+
+@dataclass(frozen=True)
 class Population(Sequence[Participant]):
     """An indexable, sized group of :class:`Participant`."""
 
     participants: tuple[Participant, ...]
 
     @classmethod
-    def sample(cls, size: int = 20, seed: int = 0, variant: Variant = "complex") -> Population:
-        """``size`` participants drawn with ``seed``; ``variant`` "complex" or "simple"."""
+    def sample(
+        cls,
+        size: int = 20,
+        seed: int = 0,
+        variant: Variant = "complex",
+        world: World = "logit",
+    ) -> Population:
+        """``size`` participants drawn with ``seed``; ``variant`` "complex" or "simple".
+
+        ``world`` "logit" (the default, :class:`Participant`) or "misspecified"
+        (:class:`MisspecifiedParticipant`: the same people's gains and offsets,
+        drawn identically, plus a raw-unit offset and the dissenters' gains).
+        """
         if size < 1:
             raise ValueError(f"size must be positive, got {size}")
         if variant not in ("complex", "simple"):
             raise ValueError(f"variant must be 'complex' or 'simple', got {variant!r}")
+        if world not in WORLDS:
+            raise ValueError(f"world must be 'logit' or 'misspecified', got {world!r}")
         rng = np.random.default_rng(seed)
-        people = tuple(
+        people: tuple[Participant, ...] = tuple(
             Participant(
                 pid=i,
                 gain=np.clip(1.0 + 0.15 * rng.standard_normal(5), 0.6, 1.4),
@@ -157,6 +270,9 @@ class Population(Sequence[Participant]):
             )
             for i in range(size)
         )
+        if world == "misspecified":
+            extra = np.random.default_rng([seed, 1])
+            people = tuple(_misspecify(p, extra) for p in people)
         return cls(people)
 
     def __len__(self) -> int:
