@@ -5,6 +5,11 @@ browser reaches them through FastAPI, which checks the session's token first.
 The client derives its websocket URL from the page URL without its trailing
 slash (page ``/s/<token>/view/`` → websocket ``/s/<token>/view``) and offers a
 ``viser-v<version>`` subprotocol that must be forwarded both ways.
+
+What the browser sends is allow-listed: a participant's view may send only its GUI
+input (a control's new value) and its camera, a watcher's only its camera. Anything
+else (viser's share-tunnel request, file uploads, scene clicks, text frames, bytes that
+are not a viser message) is dropped and logged, never reaching viser.
 """
 
 from __future__ import annotations
@@ -16,12 +21,51 @@ from collections.abc import Callable
 from functools import cache
 from pathlib import Path
 
+import msgspec
 import viser
 import websockets
 from fastapi import WebSocket, WebSocketDisconnect
 from websockets.asyncio.client import connect
 
 logger = logging.getLogger(__name__)
+
+
+PARTICIPANT_MESSAGES = frozenset({"GuiUpdateMessage", "ViewerCameraMessage"})
+"""What a participant's viser client sends (viser ``client/src``): a control's value
+(sliders, checkbox, the Submit button) and its camera. Every other client message, the
+share request among them, is dropped."""
+_LOGGED_DROPS = 5
+"""Dropped messages logged one by one per connection (then only counted)."""
+WATCHER_MESSAGES = frozenset({"ViewerCameraMessage"})
+"""What a read-only watcher's client may send: its camera only (no GUI input)."""
+
+
+def _message_type(raw: bytes) -> tuple[str | None, object]:
+    try:
+        message = msgspec.msgpack.decode(raw)
+    except msgspec.DecodeError:
+        return None, None
+    if not isinstance(message, dict) or not isinstance(message.get("type"), str):
+        return None, None
+    return str(message["type"]), message
+
+
+def participant_may_send(raw: bytes) -> bool:
+    """Whether a participant's client message reaches viser (a GUI update may change
+    only a control's value, not its range or label)."""
+    kind, message = _message_type(raw)
+    if kind not in PARTICIPANT_MESSAGES:
+        return False
+    if kind == "GuiUpdateMessage":
+        updates = message.get("updates") if isinstance(message, dict) else None
+        return isinstance(updates, dict) and set(updates) == {"value"}
+    return True
+
+
+def watcher_may_send(raw: bytes) -> bool:
+    """Whether a read-only watcher's client message reaches viser."""
+    kind, _ = _message_type(raw)
+    return kind in WATCHER_MESSAGES
 
 
 @cache
@@ -36,13 +80,16 @@ async def relay(
     port: int,
     host: str = "127.0.0.1",
     *,
-    forward: Callable[[bytes], bool] | None = None,
+    forward: Callable[[bytes], bool],
+    who: str = "participant",
 ) -> None:
     """Relay ``websocket`` (already authorised) to the viser server at ``host:port``.
 
     Args:
-        forward: decides which of the browser's binary messages reach viser (all when
-            None); a read-only watcher's view drops its GUI input this way.
+        forward: decides which of the browser's binary messages reach viser
+            (:func:`participant_may_send`, :func:`watcher_may_send`); the others, and
+            every text frame, are dropped and logged.
+        who: names the client in the log of what was dropped.
     """
     offered = list(websocket.scope.get("subprotocols", []))
     try:
@@ -61,16 +108,22 @@ async def relay(
     try:
         await websocket.accept(subprotocol=upstream.subprotocol)
 
+        dropped = 0
+
         async def to_upstream() -> None:
+            nonlocal dropped
             while True:
                 message = await websocket.receive()
                 if message["type"] == "websocket.disconnect":
                     return
-                if message.get("bytes") is not None:
-                    if forward is None or forward(message["bytes"]):
-                        await upstream.send(message["bytes"])
-                elif message.get("text") is not None:
-                    await upstream.send(message["text"])
+                raw = message.get("bytes")
+                if raw is not None and forward(raw):
+                    await upstream.send(raw)
+                    continue
+                dropped += 1
+                if dropped <= _LOGGED_DROPS:
+                    kind = "text" if raw is None else _message_type(raw)[0] or "undecodable"
+                    logger.warning("dropped a %s's %r message to the viewer", who, kind[:64])
 
         async def to_client() -> None:
             async for data in upstream:
@@ -89,6 +142,8 @@ async def relay(
                 exc, WebSocketDisconnect | websockets.exceptions.ConnectionClosed
             ):
                 logger.warning("viewer relay ended: %r", exc)
+        if dropped > _LOGGED_DROPS:
+            logger.warning("dropped %d messages of a %s to the viewer in all", dropped, who)
     finally:
         await upstream_cm.__aexit__(None, None, None)
         with contextlib.suppress(RuntimeError):

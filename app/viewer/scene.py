@@ -17,7 +17,9 @@ import numpy as np
 import trimesh
 import viser
 from numpy.typing import NDArray
+from pydantic import ValidationError
 
+from app.schemas import AnswerCreate
 from app.services.runner import PendingQuery
 from app.viewer.overlays import SwarmOverlays
 from sim.behaviour import BEHAVIOUR_NAMES, BEHAVIOUR_RANGES, BEHAVIOUR_UNITS, Behaviour
@@ -45,6 +47,37 @@ _LABELS = {
     "safety": "Distance to obstacles",
     "formation": "Formation (0 column … 1 line)",
 }
+_RATING_LABELS = {"quality": "Task quality", "progress": "Task progress", "safety": "Robot safety"}
+
+
+def validated_answer(
+    ratings: dict[str, Any], preferred: dict[str, Any]
+) -> tuple[dict[str, int], Behaviour] | str:
+    """The view's answer checked by the REST route's model (:class:`AnswerCreate`).
+
+    viser does not clamp what a client sends for a slider, so the values are checked
+    here exactly as a REST answer is.
+
+    Returns:
+        ``(ratings, preferred)``, or a sentence naming every control out of range.
+    """
+    try:
+        body = AnswerCreate.model_validate({"ratings": ratings, "preferred": preferred})
+    except ValidationError as exc:
+        problems = []
+        for error in exc.errors():
+            group, name = (*(str(p) for p in error["loc"]), "", "")[:2]
+            if group == "preferred" and name in BEHAVIOUR_RANGES:
+                low, high = BEHAVIOUR_RANGES[name]
+                unit = BEHAVIOUR_UNITS[name]
+                unit = "" if unit == "code" else f" {unit}"
+                problems.append(f"{_LABELS[name]} must be between {low:g} and {high:g}{unit}")
+            elif group == "ratings" and name in _RATING_LABELS:
+                problems.append(f"{_RATING_LABELS[name]} must be a whole number from 1 to 7")
+            else:
+                problems.append(f"{'.'.join(str(p) for p in error['loc'])}: {error['msg']}")
+        return "Please check: " + "; ".join(dict.fromkeys(problems)) + "."
+    return body.ratings.model_dump(), Behaviour.from_dict(body.preferred.model_dump())
 
 
 DRONE_SIZE_M = np.array([3.0, 3.0, 0.8])
@@ -131,9 +164,14 @@ class SessionViewer:
             host=host, port=free_port(host), label=title, verbose=False
         )
         self.port = int(self._server.get_port())
+        # viser's Share button would open a public tunnel to this unauthenticated
+        # server; hide it (the relay drops the request in any case).
+        self._server.gui.configure_theme(show_share_button=False)
         self._on_answer = on_answer
         self._lock = threading.Lock()
         self._modal: Any = None
+        self.prompt_message = ""
+        """What the open prompt last said under its Submit button (a refusal)."""
         self._num_drones = num_drones
         self._server.scene.set_up_direction("+z")
         self._draw_site(site)
@@ -237,11 +275,7 @@ class SessionViewer:
                 )
                 ratings = {
                     key: gui.add_slider(label, min=1, max=7, step=1, initial_value=4)
-                    for key, label in (
-                        ("quality", "Task quality"),
-                        ("progress", "Task progress"),
-                        ("safety", "Robot safety"),
-                    )
+                    for key, label in _RATING_LABELS.items()
                 }
                 controls = {}
                 for name in BEHAVIOUR_NAMES:
@@ -260,13 +294,18 @@ class SessionViewer:
 
             @submit.on_click
             def _(_: Any) -> None:
-                preferred = Behaviour.from_dict({n: float(c.value) for n, c in controls.items()})
-                error = self._on_answer(
-                    query.query_id, {k: int(s.value) for k, s in ratings.items()}, preferred
+                answer = validated_answer(
+                    {k: s.value for k, s in ratings.items()},
+                    {n: c.value for n, c in controls.items()},
+                )
+                error = (
+                    answer if isinstance(answer, str) else self._on_answer(query.query_id, *answer)
                 )
                 if error is not None:
+                    self.prompt_message = error
                     message.content = f"**{error}**"
 
+            self.prompt_message = ""
             self._modal = modal
 
     def _close_modal_locked(self) -> None:

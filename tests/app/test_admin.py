@@ -5,7 +5,8 @@ from __future__ import annotations
 import msgspec
 from fastapi.testclient import TestClient
 
-from app.api.routes.admin import _watcher_may_send, watch_key
+from app.api.routes.admin import watch_key
+from app.viewer.proxy import watcher_may_send
 from tests.app.conftest import (
     ADMIN,
     ADMIN_HEADERS,
@@ -104,7 +105,7 @@ def test_watch_keys_and_read_only_filter(client: TestClient) -> None:
     assert page.status_code == 404 and "not available" in page.text
     assert client.get("/w/s_1.forged/view/").status_code == 404
     encode = msgspec.msgpack.encode
-    assert _watcher_may_send(encode({"type": "ViewerCameraMessage"}))
-    assert not _watcher_may_send(encode({"type": "GuiUpdateMessage"}))
-    assert not _watcher_may_send(encode({"type": "ScenePointerMessage"}))
-    assert not _watcher_may_send(b"\xff not msgpack")
+    assert watcher_may_send(encode({"type": "ViewerCameraMessage"}))
+    assert not watcher_may_send(encode({"type": "GuiUpdateMessage"}))
+    assert not watcher_may_send(encode({"type": "ScenePointerMessage"}))
+    assert not watcher_may_send(b"\xff not msgpack")

@@ -12,7 +12,6 @@ import hashlib
 import hmac
 import logging
 
-import msgspec
 from fastapi import APIRouter, HTTPException, Request, WebSocket, status
 from fastapi.responses import HTMLResponse
 
@@ -32,15 +31,12 @@ from app.frontend import page, problem_page, view_html
 from app.schemas import BehaviourOut, StudyCreate, StudyPublic
 from app.services.manager import study_config
 from app.services.pilot import PilotRun, PilotRunner
-from app.viewer.proxy import relay
+from app.viewer.proxy import relay, watcher_may_send
 from db import NotFound, dashboard, participation, records
 
 logger = logging.getLogger(__name__)
 
 router = APIRouter(tags=["admin"])
-
-_WATCHER_DROPS = ("Gui", "File", "Command", "ScenePointer", "SceneNodeClick")
-"""Message types a read-only watcher may not send (its clicks and inputs)."""
 
 
 def watch_key(admin_token: str, session_id: str) -> str:
@@ -53,14 +49,6 @@ def _watched_session(state: AppState, key: str) -> str | None:
     session_id = key.partition(".")[0]
     expected = watch_key(state.admin_token, session_id)
     return session_id if hmac.compare_digest(expected, key) else None
-
-
-def _watcher_may_send(raw: bytes) -> bool:
-    try:
-        kind = str(msgspec.msgpack.decode(raw).get("type", ""))
-    except (msgspec.DecodeError, AttributeError):
-        return False
-    return not kind.startswith(_WATCHER_DROPS)
 
 
 def _pilots(request: Request, state: AppState) -> PilotRunner:
@@ -230,4 +218,6 @@ async def watch_socket(websocket: WebSocket, key: str) -> None:
     if port is None:
         await websocket.close(code=4404)
         return
-    await relay(websocket, port, host=state.settings.viser_host, forward=_watcher_may_send)
+    await relay(
+        websocket, port, host=state.settings.viser_host, forward=watcher_may_send, who="watcher"
+    )

@@ -9,7 +9,7 @@ from fastapi.responses import HTMLResponse, RedirectResponse
 
 from app.deps import StateDep
 from app.frontend import problem_page, view_html
-from app.viewer.proxy import relay
+from app.viewer.proxy import participant_may_send, relay
 
 router = APIRouter(tags=["viewer"])
 
@@ -68,4 +68,4 @@ async def view_socket(websocket: WebSocket, token: str) -> None:
     if port is None:
         await websocket.close(code=4401 if row is None else 4404)
         return
-    await relay(websocket, port, host=state.settings.viser_host)
+    await relay(websocket, port, host=state.settings.viser_host, forward=participant_may_send)

@@ -1,0 +1,161 @@
+"""The 3D view's relays pass only what a participant (or a watcher) needs; viser's share
+tunnel cannot be opened through them; answers from the view are validated like REST ones."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import pytest
+import viser
+from fastapi.testclient import TestClient
+
+from app.api.routes.admin import watch_key
+from app.viewer.proxy import participant_may_send, watcher_may_send
+from tests.app.conftest import (
+    ADMIN,
+    ADMIN_HEADERS,
+    create_study,
+    make_client,
+    wait_for,
+    wait_pending,
+)
+
+pytestmark = pytest.mark.slow
+encode = msgspec.msgpack.encode
+CAMERA = {
+    "type": "ViewerCameraMessage",
+    "wxyz": [1.0, 0.0, 0.0, 0.0],
+    "position": [1.0, 2.0, 123.0],
+    "fov": 1.0,
+    "near": 0.01,
+    "far": 1000.0,
+    "image_height": 600,
+    "image_width": 800,
+    "look_at": [0.0, 0.0, 0.0],
+    "up_direction": [0.0, 0.0, 1.0],
+}
+
+
+def test_allow_lists() -> None:
+    value = {"type": "GuiUpdateMessage", "uuid": "u", "updates": {"value": 3.0}}
+    assert participant_may_send(encode(value)) and participant_may_send(encode(CAMERA))
+    for kind in (
+        "ShareUrlRequest",
+        "ShareUrlDisconnect",
+        "FileTransferStartUpload",
+        "SceneNodeClickMessage",
+        "CommandTriggerMessage",
+        "ScenePointerMessage",
+    ):
+        assert not participant_may_send(encode({"type": kind})), kind
+        assert not watcher_may_send(encode({"type": kind})), kind
+    # A GUI update may change a control's value only, not its range.
+    assert not participant_may_send(encode({**value, "updates": {"max": 1e9}}))
+    assert not participant_may_send(encode({**value, "updates": {"value": 1, "min": 0}}))
+    assert watcher_may_send(encode(CAMERA)) and not watcher_may_send(encode(value))
+    for junk in (b"\xff not msgpack", encode([1, 2]), encode({"type": 3})):
+        assert not participant_may_send(junk) and not watcher_may_send(junk)
+
+
+@pytest.fixture
+def live(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[dict[str, Any]]:
+    shares: list[str] = []
+    monkeypatch.setattr(viser.ViserServer, "request_share_url", lambda self, *a: shares.append("x"))
+    themes: list[dict[str, Any]] = []
+    original = viser.GuiApi.configure_theme
+
+    def configure_theme(self: Any, **kwargs: Any) -> None:
+        themes.append(kwargs)
+        original(self, **kwargs)
+
+    monkeypatch.setattr(viser.GuiApi, "configure_theme", configure_theme)
+    with make_client(tmp_path, with_viewer=True) as client:
+        study_id = create_study(client, query_timeout_s=120.0)
+        created = client.post(
+            "/api/sessions", json={"study_id": study_id}, headers=ADMIN_HEADERS
+        ).json()
+        manager = client.app.state.plba.manager  # type: ignore[attr-defined]
+        client.get(f"/s/{created['token']}")
+        wait_for(lambda: manager.viewer_port(created["session_id"]), what="the viewer")
+        yield {
+            "client": client,
+            "created": created,
+            "manager": manager,
+            "shares": shares,
+            "themes": themes,
+        }
+
+
+def _viser(live: dict[str, Any]) -> Any:
+    return live["manager"]._viewers[live["created"]["session_id"]]._server
+
+
+def _camera_z(server: Any) -> list[float]:
+    return [float(c.camera.position[2]) for c in server.get_clients().values()]
+
+
+def test_share_button_hidden_and_share_request_never_reaches_viser(live: dict[str, Any]) -> None:
+    assert live["themes"] and all(t.get("show_share_button") is False for t in live["themes"])
+    client: TestClient = live["client"]
+    server = _viser(live)
+    protocol = f"viser-v{viser.__version__}"
+    token = live["created"]["token"]
+    key = watch_key(ADMIN, live["created"]["session_id"])
+    for path in (f"/s/{token}/view", f"/w/{key}/view"):
+        with client.websocket_connect(path, subprotocols=[protocol]) as ws:
+            ws.receive_bytes()
+            # viser counts a client once its first camera arrives (and then points
+            # that camera at the swarm); the second camera follows the share request.
+            ws.send_bytes(encode(CAMERA))
+            wait_for(lambda: len(server.get_clients()) == 1, timeout_s=30, what="a client")
+            ws.send_bytes(encode({"type": "ShareUrlRequest"}))
+            ws.send_text("not a viser message")
+            ws.send_bytes(encode(CAMERA))
+            # Messages reach viser in order: once the camera arrived, so would the share.
+            wait_for(lambda: 123.0 in _camera_z(server), timeout_s=30, what="the camera")
+            time.sleep(0.3)
+    assert live["shares"] == [], "viser was asked to open a share tunnel"
+
+
+def _handle(server: Any, label: str) -> Any:
+    for handle in server.gui._gui_input_handle_from_uuid.values():
+        if getattr(handle, "label", None) == label:
+            return handle
+    raise AssertionError(f"no control {label!r}")
+
+
+def test_out_of_range_answer_from_the_view_is_refused_with_a_message(live: dict[str, Any]) -> None:
+    client: TestClient = live["client"]
+    created = live["created"]
+    headers = {"Authorization": f"Bearer {created['token']}"}
+    query = wait_pending(client, created["session_id"], headers)
+    server = _viser(live)
+    protocol = f"viser-v{viser.__version__}"
+    height = wait_for(lambda: _handle(server, "Flying height (m)"), what="the prompt")
+    submit = _handle(server, "Submit")
+    with client.websocket_connect(f"/s/{created['token']}/view", subprotocols=[protocol]) as ws:
+        ws.receive_bytes()
+        ws.send_bytes(encode(CAMERA))  # viser acts on a client's input once it is connected
+        wait_for(lambda: len(server.get_clients()) == 1, timeout_s=30, what="a client")
+        ws.send_bytes(
+            encode(
+                {"type": "GuiUpdateMessage", "uuid": height._impl.uuid, "updates": {"value": 1e6}}
+            )
+        )
+        ws.send_bytes(
+            encode(
+                {"type": "GuiUpdateMessage", "uuid": submit._impl.uuid, "updates": {"value": True}}
+            )
+        )
+
+        view = live["manager"]._viewers[created["session_id"]]
+        text = wait_for(lambda: view.prompt_message, timeout_s=30, what="the refusal")
+    assert "Flying height" in text and "5" in text and "80" in text
+    database = client.app.state.plba.database  # type: ignore[attr-defined]
+    assert database.query("SELECT * FROM feedback") == []
+    pending = client.get(f"/api/sessions/{created['session_id']}/queries/pending", headers=headers)
+    assert pending.status_code == 200 and pending.json()["query_id"] == query["query_id"]
