@@ -12,7 +12,14 @@ from typing import Any
 from db.database import Database, utc_now
 from db.records import NotFound, add_event, create_session_in_turn, get_session
 
-SESSION_TABLES = ("feedback", "queries", "decisions", "trajectories", "events")
+SESSION_TABLES = (
+    "feedback_out_of_range",
+    "feedback",
+    "queries",
+    "decisions",
+    "trajectories",
+    "events",
+)
 """Tables whose rows belong to one session, deleted when its participant withdraws
 (children first, so that foreign keys hold at every step)."""
 
