@@ -7,8 +7,9 @@ bad input is answered with a 422 that names the field.
 from __future__ import annotations
 
 from typing import Annotated, Literal
+from urllib.parse import urlsplit
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from sim.behaviour import BEHAVIOUR_RANGES
 
@@ -89,7 +90,22 @@ class StudyConfig(_Request):
         "would like it to behave. Your answers are stored under a pseudonym.",
         max_length=20000,
     )
-    prolific_return_url: str | None = Field(default=None, max_length=2000)
+    prolific_return_url: str | None = Field(
+        default=None,
+        max_length=2000,
+        description="where the debrief sends the participant (http or https; {code} is "
+        "replaced by the completion code)",
+    )
+
+    @field_validator("prolific_return_url")
+    @classmethod
+    def _http_only(cls, url: str | None) -> str | None:
+        # The debrief page links to it: javascript:, data: … would run in the console's origin.
+        if url is not None:
+            parts = urlsplit(url)
+            if parts.scheme.lower() not in ("http", "https") or not parts.netloc:
+                raise ValueError("must be an http:// or https:// URL")
+        return url
 
 
 class StudyCreate(_Request):

@@ -259,6 +259,34 @@ def set_session_state(
         )
 
 
+def finish_session(
+    database: Database, session_id: str, completion_code: str, *, sim_time_s: float | None
+) -> str:
+    """Mark the session finished with ``completion_code``, unless it already is.
+
+    The check and the write are one write transaction, so of simultaneous finishes
+    only the first writes its code; every caller gets the code that was stored.
+
+    Returns:
+        The session's completion code.
+
+    Raises:
+        NotFound: no such session.
+    """
+    with database.transaction(immediate=True):
+        row = get_session(database, session_id)
+        if row["state"] == "finished" and row["completion_code"]:
+            return str(row["completion_code"])
+        set_session_state(
+            database,
+            session_id,
+            "finished",
+            sim_time_s=sim_time_s,
+            completion_code=completion_code,
+        )
+        return completion_code
+
+
 def add_study_event(
     database: Database, study_id: str, kind: str, payload: dict[str, Any] | None = None
 ) -> None:

@@ -320,14 +320,13 @@ class SessionManager:
         if row["state"] == "aborted":
             raise SessionGone(f"session {session_id!r} was aborted")
         self._stop_session(session_id)
-        code = completion_code()
         runner = self._runners.get(session_id)
-        records.set_session_state(
+        # Of simultaneous finishes only the first stores its code; all get that one.
+        code = records.finish_session(
             self._database,
             session_id,
-            "finished",
+            completion_code(),
             sim_time_s=None if runner is None else runner.sim_time_s,
-            completion_code=code,
         )
         return code
 
