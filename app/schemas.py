@@ -11,12 +11,13 @@ from urllib.parse import urlsplit
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from app.calibration import calibrated_threshold
 from sim.behaviour import BEHAVIOUR_RANGES
 
 SceneType = Literal[
     "narrow_street", "city_block", "bridge", "river", "lake", "park", "forest", "county"
 ]
-Condition = Literal["plba", "fixed", "linear"]
+Condition = Literal["plba", "fixed", "linear", "last_answer"]
 _DEFAULT_CONDITIONS: tuple[Condition, ...] = ("plba",)
 
 
@@ -78,9 +79,34 @@ class StudyConfig(_Request):
     conditions: list[Condition] = Field(
         default_factory=lambda: list(_DEFAULT_CONDITIONS), min_length=1
     )
-    query_threshold: float = Field(default=0.5, gt=0.0, le=10.0)
+    query_threshold: float = Field(
+        default_factory=calibrated_threshold,
+        gt=0.0,
+        le=2.0,
+        description="uncertainty (predictive spread over the spread of a uniform "
+        "preference; 1 = knowing nothing) above which the swarm asks; the default is "
+        "calibrated by `python -m app.closed_loop --calibrate`",
+    )
     query_budget: int = Field(default=12, ge=0, le=1000)
     query_interval_s: float = Field(default=10.0, ge=0.0, le=3600.0)
+    query_entry_window_s: float = Field(
+        default=5.0,
+        gt=0.0,
+        le=3600.0,
+        description="questions are raised only this long after entering a scene segment",
+    )
+    yoked: bool = Field(
+        default=False,
+        description="every condition asks on the uncertainty of a plba model of its own "
+        "answers, so every condition gets the same question schedule",
+    )
+    prior_study_id: str | None = Field(
+        default=None,
+        min_length=1,
+        max_length=64,
+        description="start every model from the answers of this earlier study "
+        "(its pilot rows excluded)",
+    )
     query_timeout_s: float = Field(default=90.0, gt=0.0, le=3600.0)
     first_query_after_s: float = Field(default=5.0, ge=0.0, le=3600.0)
     mission_duration_s: float = Field(default=600.0, gt=0.0, le=7200.0)

@@ -17,8 +17,9 @@ class QueryConflict(RuntimeError):
 def add_decision(database: Database, session_id: str, decision: dict[str, Any]) -> None:
     """Store one decision point.
 
-    ``decision`` has ``idx``, ``sim_time_s``, ``scene``, ``features`` (list),
-    ``pred``, ``var``, ``adj`` (five values each), ``var_norm_max``, ``asked``,
+    ``decision`` has ``idx``, ``sim_time_s``, ``scene``, ``descriptors`` and
+    ``features`` (lists), ``pred``, ``var``, ``adj`` (five values each),
+    ``var_norm_max``, ``asked``, ``held`` (the target was a held answer),
     ``formation``, ``loss`` and ``region_area_m2``.
     """
     row = {
@@ -27,6 +28,8 @@ def add_decision(database: Database, session_id: str, decision: dict[str, Any]) 
         "sim_time_s": float(decision["sim_time_s"]),
         "scene": str(decision["scene"]),
         "features": json.dumps([float(v) for v in decision["features"]]),
+        "descriptors": json.dumps([float(v) for v in decision["descriptors"]]),
+        "target_held": int(bool(decision.get("held", False))),
         **behaviour_columns("pred", decision["pred"]),
         **behaviour_columns("var", decision["var"]),
         "var_norm_max": float(decision["var_norm_max"]),
@@ -60,6 +63,7 @@ def open_query(
     decision_idx: int,
     sim_time_s: float,
     scene: str,
+    descriptors: Sequence[float],
     features: Sequence[float],
     current: Sequence[float],
     predicted: Sequence[float],
@@ -76,6 +80,7 @@ def open_query(
                 "state": "pending",
                 "scene": scene,
                 "features": json.dumps([float(v) for v in features]),
+                "descriptors": json.dumps([float(v) for v in descriptors]),
                 **behaviour_columns("cur", list(current)),
                 **behaviour_columns("pred", list(predicted)),
                 **behaviour_columns("var", list(variance)),
@@ -188,19 +193,22 @@ def get_feedback(database: Database, query_id: str) -> dict[str, Any]:
 def study_training_rows(
     database: Database, study_id: str, condition: str | None = None
 ) -> list[dict[str, Any]]:
-    """Every answered query of a study's non-withdrawn participants, with its features,
-    oldest first; only the sessions of ``condition`` when given. Pilot sessions'
-    answers are never training rows."""
+    """Every answered query of a study's non-withdrawn participants, with its place
+    ``descriptors`` (the model's inputs; rows stored before descriptors existed are
+    left out), its ``scene`` and its session's ``session_state``, oldest first; only
+    the sessions of ``condition`` when given. Pilot sessions' answers are never
+    training rows."""
     rows = database.query(
-        "SELECT q.features, f.* FROM feedback f "
+        "SELECT q.descriptors, q.scene, s.state AS session_state, f.* FROM feedback f "
         "JOIN queries q ON q.id = f.query_id "
         "JOIN sessions s ON s.id = f.session_id "
         "JOIN participants p ON p.id = s.participant_id "
         "WHERE s.study_id = :study AND p.withdrawn = 0 AND s.pilot = 0 "
+        "AND q.descriptors IS NOT NULL "
         "AND (:condition IS NULL OR s.condition = :condition) ORDER BY f.id",
         {"study": study_id, "condition": condition},
     )
-    return [{**r, "features": json.loads(r["features"])} for r in rows]
+    return [{**r, "descriptors": json.loads(r["descriptors"])} for r in rows]
 
 
 def add_trajectory(

@@ -450,11 +450,15 @@ class PreferenceGP:
         return float(np.mean(np.einsum("nd,nd->n", xs, xs)))
 
     # -------------------------------------------------------------- prediction
+    def predict_link(self, X: ArrayLike) -> tuple[Array, Array, Array]:
+        """Mean, var_f, var_y ``(n, d)`` in the model's own units (the link space when
+        ``output_bounds`` is set, else raw units) at raw features ``X (n, D)``."""
+        cache = self._require()
+        return cache.predict(as_matrix(X, "X", cols=cache.x_mean.shape[0]))
+
     def predict(self, X: ArrayLike) -> Prediction:
         """Mean, var_f, var_y ``(n, d)`` in raw output units at raw features ``X (n, D)``."""
-        cache = self._require()
-        Xa = as_matrix(X, "X", cols=cache.x_mean.shape[0])
-        mean, var_f, var_y = cache.predict(Xa)
+        mean, var_f, var_y = self.predict_link(X)
         bounds = self._bounds
         if bounds is not None:
             mean, var_f, var_y = _link.from_link(mean, var_f, var_y, bounds)

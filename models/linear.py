@@ -117,6 +117,14 @@ class LinearPreference:
 
     def predict(self, X: ArrayLike) -> Prediction:
         """Mean, var_f, var_y ``(n, d)`` in raw units at ``X (n, D)``."""
+        mean, var_f, var_y = self.predict_link(X)
+        if self._bounds is not None:
+            mean, var_f, var_y = _link.from_link(mean, var_f, var_y, self._bounds)
+        return Prediction(mean=mean, var_f=var_f, var_y=var_y)
+
+    def predict_link(self, X: ArrayLike) -> tuple[Array, Array, Array]:
+        """Mean, var_f, var_y ``(n, d)`` in the model's own units (the link space when
+        ``output_bounds`` is set) at ``X (n, D)``."""
         std = self._require()
         Xa = as_matrix(X, "X", cols=self._X.shape[1])
         design = np.c_[std.x(Xa), np.ones(Xa.shape[0])]
@@ -124,9 +132,7 @@ class LinearPreference:
         quad = np.einsum("nj,ijk,nk->ni", design, self._cov, design)
         var_f = quad * self._noise * std.y_sd**2
         var_y = var_f + self._noise * std.y_sd**2
-        if self._bounds is not None:
-            mean, var_f, var_y = _link.from_link(mean, var_f, var_y, self._bounds)
-        return Prediction(mean=mean, var_f=var_f, var_y=var_y)
+        return mean, var_f, var_y
 
     def save(self, path: Path | str) -> None:
         """Write the data and penalty as ``.npz`` (the fit is closed form)."""

@@ -1,43 +1,66 @@
 """Active query policy (paper Algorithm 1, DESIGN §2.4).
 
-Ask a person for guidance when the normalised epistemic variance
-``var f_p(x) / prior var_p`` of any output exceeds a threshold, no sooner
-than ``min_interval_s`` after the last question and at most ``budget`` times
-per session. Aleatoric noise (``var_y − var_f``) never raises a query.
+Ask a person for guidance when the epistemic uncertainty of any behaviour
+exceeds a threshold, on one scale for every model: the epistemic sd in the
+behaviour's logit link space over that of a preference uniform over its range
+(:func:`models.hierarchy.uncertainty`; about 1 for the prior, 0 for certainty). Aleatoric noise never raises a query. Questions respect a minimum
+interval and a per-session budget, and are raised only on entering a scene
+segment (within ``entry_window_s`` of it), because an answer is flown for the
+rest of its segment.
+
+The threshold is calibrated, not guessed: :func:`calibrate_threshold` bisects
+it until simulated participants get a target number of questions per session
+(``python -m app.closed_loop --calibrate`` runs it through the console's own
+code).
 """
 
 from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-from models._checks import as_matrix
-from models.base import PreferenceModel
+MAX_UNCERTAINTY = math.sqrt(3.0)
+"""The largest value of the uncertainty scale (a spread over the whole range)."""
 
 
 class QueryPolicy:
     """When to ask for guidance, per session.
 
     Args:
-        threshold: normalised epistemic variance (dimensionless, ~0 … 1) above
-            which an output counts as uncertain.
+        threshold: uncertainty (0 … √3, 1 = the prior) above which a behaviour
+            counts as uncertain.
         min_interval_s: fewest seconds between two questions.
         budget: most questions per session.
+        entry_window_s: ask only within this many seconds of entering a scene
+            segment (``None``: anywhere in a segment).
     """
 
-    def __init__(self, *, threshold: float, min_interval_s: float, budget: int) -> None:
+    def __init__(
+        self,
+        *,
+        threshold: float,
+        min_interval_s: float,
+        budget: int,
+        entry_window_s: float | None = None,
+    ) -> None:
         if not math.isfinite(threshold) or threshold <= 0:
             raise ValueError(f"threshold must be finite and positive, got {threshold!r}")
         if not math.isfinite(min_interval_s) or min_interval_s < 0:
             raise ValueError(f"min_interval_s must be finite and >= 0, got {min_interval_s!r}")
         if int(budget) != budget or budget < 0:
             raise ValueError(f"budget must be a non-negative integer, got {budget!r}")
+        if entry_window_s is not None and not (
+            math.isfinite(entry_window_s) and entry_window_s > 0
+        ):
+            raise ValueError(f"entry_window_s must be positive and finite, got {entry_window_s!r}")
         self.threshold = float(threshold)
         self.min_interval_s = float(min_interval_s)
         self.budget = int(budget)
+        self.entry_window_s = entry_window_s
         self._asked = 0
         self._last_ask_s: float | None = None
         self._lock = threading.Lock()
@@ -51,27 +74,33 @@ class QueryPolicy:
     def remaining(self) -> int:
         return self.budget - self._asked
 
-    @property
-    def last_ask_s(self) -> float | None:
-        return self._last_ask_s
+    def restore(self, asked: int, last_ask_s: float | None) -> None:
+        """Continue a session that already asked ``asked`` questions (after a restart)."""
+        with self._lock:
+            self._asked = int(asked)
+            self._last_ask_s = last_ask_s
 
-    @staticmethod
-    def calibrate(model: PreferenceModel, X: ArrayLike, quantile: float = 0.95) -> float:
-        """See :func:`calibrate`."""
-        return calibrate(model, X, quantile)
+    def should_ask(
+        self, uncertainty: ArrayLike, now_s: float, *, segment_start_s: float | None = None
+    ) -> bool:
+        """True if any ``uncertainty (d,)`` entry is over the threshold and the interval,
+        the budget and (with ``entry_window_s``) the segment entry allow.
 
-    def should_ask(self, var_norm: ArrayLike, now_s: float) -> bool:
-        """True if any ``var_norm (d,)`` entry is over the threshold and interval and budget allow.
-
-        ``now_s`` is the (simulated or wall) time in seconds on the caller's clock.
+        ``now_s`` and ``segment_start_s`` are times in seconds on the caller's clock.
         """
-        v = np.asarray(var_norm, dtype=np.float64)
+        v = np.asarray(uncertainty, dtype=np.float64)
         if v.ndim != 1 or v.size == 0:
-            raise ValueError(f"var_norm must be a non-empty 1-D array, got shape {v.shape}")
+            raise ValueError(f"uncertainty must be a non-empty 1-D array, got shape {v.shape}")
         if not np.all(np.isfinite(v)):
-            raise ValueError("var_norm contains NaN or inf")
+            raise ValueError("uncertainty contains NaN or inf")
         if not math.isfinite(now_s):
             raise ValueError(f"now_s must be finite, got {now_s!r}")
+        if (
+            self.entry_window_s is not None
+            and segment_start_s is not None
+            and now_s - segment_start_s > self.entry_window_s
+        ):
+            return False
         with self._lock:
             if self._asked >= self.budget:
                 return False
@@ -88,22 +117,37 @@ class QueryPolicy:
             self._last_ask_s = float(now_s)
 
 
-def normalised_variance(model: PreferenceModel, X: ArrayLike) -> NDArray[np.float64]:
-    """``(n, d)`` epistemic variance over prior variance at raw features ``X (n, D)``."""
-    pred = model.predict(as_matrix(X, "X"))
-    out: NDArray[np.float64] = pred.var_f / model.prior_var
-    return out
+def calibrate_threshold(
+    questions_at: Callable[[float], float],
+    target: float,
+    *,
+    low: float = 0.05,
+    high: float = MAX_UNCERTAINTY,
+    iterations: int = 8,
+) -> tuple[float, float]:
+    """Bisect the threshold until ``questions_at(threshold)`` (the mean questions per
+    session that simulated participants get; non-increasing in the threshold) is
+    closest to ``target``.
 
-
-def calibrate(model: PreferenceModel, X: ArrayLike, quantile: float = 0.95) -> float:
-    """A threshold: the ``quantile`` of in-distribution normalised variance.
-
-    ``X (n, D)`` are features the model is considered to know (e.g. its
-    training inputs); per row the largest output's normalised variance is used,
-    so about ``1 - quantile`` of such inputs would raise a query.
+    Returns:
+        ``(threshold, questions)``: the best threshold tried and its question rate.
     """
-    if not 0.0 < quantile < 1.0:
-        raise ValueError(f"quantile must be in (0, 1), got {quantile!r}")
-    worst = normalised_variance(model, X).max(axis=1)
-    threshold = float(np.quantile(worst, quantile))
-    return max(threshold, 1e-9)
+    if not (math.isfinite(target) and target > 0):
+        raise ValueError(f"target must be positive and finite, got {target!r}")
+    if not (0.0 < low < high):
+        raise ValueError(f"need 0 < low < high, got low={low!r}, high={high!r}")
+    if iterations < 1:
+        raise ValueError(f"iterations must be positive, got {iterations!r}")
+    best: tuple[float, float] | None = None
+    lo, hi = low, high
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        rate = float(questions_at(mid))
+        if best is None or abs(rate - target) < abs(best[1] - target):
+            best = (mid, rate)
+        if rate > target:
+            lo = mid  # too many questions: raise the threshold
+        else:
+            hi = mid
+    assert best is not None
+    return best

@@ -1,17 +1,20 @@
-"""Environment features at points across the eight scene types, for ``models.evaluate``.
+"""Place descriptors at points across the eight scene types, for ``models.evaluate``.
 
 ``python -m sim.dataset --out FILE --samples-per-env 220 --seed S`` writes an
 ``.npz`` with
 
-* ``X`` ``(n, D)`` float64 — features in :data:`sim.features.FEATURE_NAMES` order;
+* ``X`` ``(n, D)`` float64 — standardised place descriptors, the model's inputs
+  (:data:`sim.descriptors.DESCRIPTOR_NAMES` order; site-wide statistics);
 * ``scene`` ``(n,)`` str — scene type of each sample;
-* ``feature_names`` ``(D,)`` str;
+* ``feature_names`` ``(D,)`` str — the descriptor names;
+* ``swarm_features`` ``(n, F)`` float64 — the swarm-state features there
+  (:data:`sim.features.FEATURE_NAMES`), for analysis only;
 * ``behaviour`` ``(n, 5)`` float64 — the behaviour the swarm flew when sampled
   (:data:`sim.behaviour.BEHAVIOUR_NAMES` order), ``position_m`` ``(n, 3)`` its centre.
 
 Each sample places a swarm in a random prototype formation, at a random
 behaviour drawn from the default ranges, at a random free point of a tile of the
-scene, and computes the features from pybullet ray casts there.
+scene; the descriptors depend on the place only, the swarm features on both.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from tqdm import tqdm
 
 from sim.behaviour import RANGE_HIGH, RANGE_LOW, Behaviour
 from sim.decision import local_region, window_half_m
+from sim.descriptors import DESCRIPTOR_NAMES, place_descriptors
 from sim.features import FEATURE_NAMES, compute_features
 from sim.formations import nearest_prototype, prototype_offsets
 from sim.occupancy import ObstacleSet
@@ -47,9 +51,11 @@ def sample_features(
         raise ValueError(f"samples_per_env must be at least 1, got {samples_per_env}")
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 11]))
     site = generate_site(seed)
+    places = place_descriptors(site)
     obstacles = ObstacleSet.from_site(site)
     world = World(site, np.tile([1.0, 1.0, 100.0], (num_drones, 1)))
     rows: list[NDArray[np.float64]] = []
+    swarm: list[NDArray[np.float64]] = []
     scenes: list[str] = []
     behaviours: list[NDArray[np.float64]] = []
     centres: list[NDArray[np.float64]] = []
@@ -64,7 +70,8 @@ def sample_features(
             tiles = site.tiles_of(scene)
             for _ in range(samples_per_env):
                 x, behaviour, centre = _one_sample(rng, site, tiles, obstacles, world, num_drones)
-                rows.append(x)
+                rows.append(places.at(centre[:2]))
+                swarm.append(x)
                 scenes.append(scene)
                 behaviours.append(behaviour.to_array())
                 centres.append(centre)
@@ -75,7 +82,9 @@ def sample_features(
     return {
         "X": np.array(rows, dtype=np.float64),
         "scene": np.array(scenes, dtype=str),
-        "feature_names": np.array(FEATURE_NAMES, dtype=str),
+        "feature_names": np.array(DESCRIPTOR_NAMES, dtype=str),
+        "swarm_features": np.array(swarm, dtype=np.float64),
+        "swarm_feature_names": np.array(FEATURE_NAMES, dtype=str),
         "behaviour": np.array(behaviours, dtype=np.float64),
         "position_m": np.array(centres, dtype=np.float64),
     }

@@ -180,7 +180,7 @@ def obstacle_window(
 def check_estimate(estimate: PreferenceEstimate) -> None:
     """ValueError unless the variances of ``estimate`` are finite ``(5,)`` arrays (the mean
     is a :class:`Behaviour`, finite by construction)."""
-    for name in ("var_f", "var_norm"):
+    for name in ("var_f", "uncertainty"):
         arr = np.asarray(getattr(estimate, name), dtype=np.float64)
         if arr.shape != (5,) or not np.all(np.isfinite(arr)):
             raise ValueError(f"preference estimate {name} must be a finite (5,) array, got {arr}")

@@ -2,10 +2,14 @@
 
 A :class:`Mission` owns a site, a pybullet :class:`~sim.world.World` and the
 swarm. :meth:`Mission.step` advances one control period; when a decision is due
-it runs Algorithm 1's body: features → ``preference.predict`` → maybe
-``guidance.ask`` (the call may block; simulated time stands still meanwhile, so
-the swarm hovers) → free region → formation adjustment → H''. Snapshots and
-metrics may be read from other threads.
+it runs Algorithm 1's body: place descriptors at the swarm's centroid →
+``preference.predict`` → maybe ``guidance.ask`` (the call may block; simulated
+time stands still meanwhile, so the swarm hovers) → free region → formation
+adjustment → H''. An answer (or, when a question expired, the conservative
+fallback) is held as the target for the rest of its scene segment: the stretch
+of flight over one scene type, which ends when the scene under the centroid
+changes. No question is raised while a hold is in force. Snapshots and metrics
+may be read from other threads.
 """
 
 from __future__ import annotations
@@ -30,12 +34,13 @@ from sim.decision import (
     obstacle_window,
     window_half_m,
 )
+from sim.descriptors import place_descriptors
 from sim.features import compute_features
 from sim.flocking import FlockingParams, flocking_velocity, pairwise_dist, shill_range_m
 from sim.formations import FormationAdjuster, assign_slots
 from sim.navigator import Navigator
 from sim.occupancy import ObstacleSet
-from sim.protocols import Guidance, GuidanceQuery, PreferenceEstimate, PreferenceSource
+from sim.protocols import Guidance, GuidanceQuery, PreferenceSource
 from sim.proximity import ProximityIndex
 from sim.records import DecisionRecord, MissionConfig, MissionMetrics, SwarmSnapshot
 from sim.regions import ConvexRegion
@@ -48,6 +53,9 @@ log = logging.getLogger(__name__)
 MAX_TURN_RATE_RAD_S = math.radians(40.0)
 MAX_HEIGHT_M = 80.0
 CARROT_FRACTION = 0.85
+SEGMENT_CONFIRM_DECISIONS = 3
+"""A new scene under the centroid starts a new segment once it has been seen at this
+many decisions in a row (a route along a tile edge must not flicker between two)."""
 CANDIDATE_STEPS = 10
 """The formation centre travels at this share of the speed cap, so drones behind their
 slots can catch up without exceeding the cap."""
@@ -75,6 +83,7 @@ class Mission:
             config.seed, scene_types=config.scene_types, size_m=config.size_m
         )
         self._obstacles = ObstacleSet.from_site(self._site)
+        self._places = place_descriptors(self._site)
         n = config.num_drones
         start, positions = spawn_positions(self._site, self._obstacles, n, DEFAULT)
         self._world = World(self._site, positions, DroneDynamics(physics_hz=config.physics_hz))
@@ -103,6 +112,11 @@ class Mission:
         self._decisions = 0
         self._decision_ms: list[float] = []
         self._last_change_s = 0.0
+        self._segment_scene: str | None = None
+        self._scene_seen: tuple[str, int] = ("", 0)
+        self._segment_index = -1
+        self._segment_start_s = 0.0
+        self._held: Behaviour | None = None
         self._finished = False
         self._positions, self._velocities = self._world.state()
         self._slots = self._positions.copy()
@@ -130,6 +144,11 @@ class Mission:
     def behaviour(self) -> Behaviour:
         """H'' flown now."""
         return self._behaviour
+
+    @property
+    def held(self) -> Behaviour | None:
+        """The answer (or fallback) held for the current segment, if any."""
+        return self._held
 
     def snapshot(self) -> SwarmSnapshot:
         with self._lock:
@@ -191,32 +210,47 @@ class Mission:
         started = time.perf_counter()
         with self._lock:
             pos, vel = self._positions, self._velocities
-            code = self._behaviour.formation
+            centroid = pos.mean(axis=0)[:2]
+            under = self._site.scene_at(centroid)
+            seen, count = self._scene_seen
+            self._scene_seen = (under, count + 1 if under == seen else 1)
+            scene = self._segment_scene or under
+            if under != scene and self._scene_seen[1] >= SEGMENT_CONFIRM_DECISIONS:
+                scene = under
+            if scene != self._segment_scene:
+                # a new scene segment: whatever was held for the last one is released
+                self._segment_scene, self._held = scene, None
+                self._segment_index += 1
+                self._segment_start_s = self._time_s
+            descriptors = self._places.at(centroid)
             area = self._region.area_m2() if self._region is not None else 0.0
             x = compute_features(
                 self._world,
                 pos,
                 vel,
-                formation_code=code,
+                formation_code=self._behaviour.formation,
                 progress=self._coverage.progress,
                 obstacles=self._local,
                 region_area_m2=area,
             )
-            estimate = self._preference.predict(x)
+            estimate = self._preference.predict(descriptors)
             check_estimate(estimate)
-            scene = self._site.scene_at(pos.mean(axis=0)[:2])
             query = GuidanceQuery(
                 decision_index=self._decisions,
                 sim_time_s=self._time_s,
+                descriptors=descriptors,
                 features=x,
                 scene=scene,
+                segment_index=self._segment_index,
+                segment_start_s=self._segment_start_s,
                 current=self._behaviour,
                 estimate=estimate,
             )
-        asked = bool(self._guidance.should_ask(query))
+            held = self._held
+        asked = held is None and bool(self._guidance.should_ask(query))
         preferred: Behaviour | None = None
         expired = False
-        target = estimate.mean.clipped()
+        target = held if held is not None else estimate.mean.clipped()
         if asked:
             waited = time.perf_counter()
             preferred = self._guidance.ask(query)  # may block; no lock held
@@ -225,8 +259,12 @@ class Mission:
                 expired, target = True, CONSERVATIVE
             else:
                 target = preferred.clipped()
+            held = target
         with self._lock:
-            record = self._apply(target, x, scene, estimate, asked, preferred, expired)
+            self._held = held
+            record = self._apply(
+                target, query, asked=asked, preferred=preferred, expired=expired, held=held
+            )
         self._decision_ms.append(1e3 * (time.perf_counter() - started))
         if self._on_decision is not None:
             self._on_decision(record)
@@ -234,15 +272,16 @@ class Mission:
     def _apply(
         self,
         target: Behaviour,
-        x: NDArray[np.float64],
-        scene: str,
-        estimate: PreferenceEstimate,
+        query: GuidanceQuery,
+        *,
         asked: bool,
         preferred: Behaviour | None,
         expired: bool,
+        held: Behaviour | None,
     ) -> DecisionRecord:
         n = self.config.num_drones
         water = self._site.water_level_m
+        wanted = target
         target = self._ensure_path(target)
         z = water + target.height_m
         carrot = self._nav.carrot_m
@@ -278,12 +317,16 @@ class Mission:
         record = DecisionRecord(
             index=self._decisions,
             sim_time_s=self._time_s,
-            features=x,
-            scene=scene,
-            estimate=estimate,
+            descriptors=query.descriptors,
+            features=query.features,
+            scene=query.scene,
+            segment_index=query.segment_index,
+            estimate=query.estimate,
             asked=asked,
             preferred=preferred,
             expired=expired,
+            target=wanted,
+            held=held is not None,
             adjusted=adjustment.behaviour,
             formation=adjustment.formation,
             loss=adjustment.loss,

@@ -21,12 +21,21 @@ class PreferenceEstimate:
     Attributes:
         mean: predicted behaviour H.
         var_f: ``(5,)`` epistemic variance of each behaviour, in its unit squared.
-        var_norm: ``(5,)`` epistemic variance over the prior variance (0 … ~1).
+        uncertainty: ``(5,)`` epistemic spread of each behaviour in its own units over
+            the spread of a preference uniform over its range (0 certain, 1 the prior,
+            at most √3): the one scale on which every condition's query policy reads
+            uncertainty.
     """
 
     mean: Behaviour
     var_f: NDArray[np.float64]
-    var_norm: NDArray[np.float64]
+    uncertainty: NDArray[np.float64]
+
+    @property
+    def var_norm(self) -> NDArray[np.float64]:
+        """``(5,)`` the squared :attr:`uncertainty` (a variance ratio)."""
+        out: NDArray[np.float64] = self.uncertainty**2
+        return out
 
 
 @dataclass(frozen=True)
@@ -36,16 +45,25 @@ class GuidanceQuery:
     Attributes:
         decision_index: running number of the decision point in the mission.
         sim_time_s: simulated time of the decision, seconds.
-        features: ``(D,)`` raw environment features x.
+        descriptors: ``(D,)`` standardised place descriptors x, the model's inputs
+            (:data:`sim.descriptors.DESCRIPTOR_NAMES`).
+        features: ``(F,)`` swarm-state features recorded for analysis
+            (:data:`sim.features.FEATURE_NAMES`); never the model's inputs.
         scene: scene type under the swarm (e.g. ``"park"``).
+        segment_index: running number of the scene segment (a stretch of flight over one
+            scene type) the swarm is in.
+        segment_start_s: simulated time the swarm entered that segment.
         current: the behaviour the swarm flies now.
         estimate: the learner's prediction here.
     """
 
     decision_index: int
     sim_time_s: float
+    descriptors: NDArray[np.float64]
     features: NDArray[np.float64]
     scene: str
+    segment_index: int
+    segment_start_s: float
     current: Behaviour
     estimate: PreferenceEstimate
 
@@ -53,8 +71,8 @@ class GuidanceQuery:
 class PreferenceSource(Protocol):
     """The learner, seen from the mission."""
 
-    def predict(self, features: NDArray[np.float64]) -> PreferenceEstimate:
-        """Predict H at ``features`` ``(D,)``."""
+    def predict(self, descriptors: NDArray[np.float64]) -> PreferenceEstimate:
+        """Predict H at place descriptors ``(D,)`` (standardised, site-wide statistics)."""
         ...
 
 
@@ -69,8 +87,9 @@ class Guidance(Protocol):
         """Ask and wait; the preferred behaviour H', or ``None`` when the query expired.
 
         The mission calls this only after :meth:`should_ask` said yes; while it
-        waits the swarm hovers. ``None`` makes the mission fall back to
-        :data:`sim.behaviour.CONSERVATIVE`.
+        waits the swarm hovers. The answer is flown for the rest of the scene
+        segment; ``None`` makes the mission fall back to
+        :data:`sim.behaviour.CONSERVATIVE` for the rest of the segment.
         """
         ...
 
@@ -79,9 +98,11 @@ class FixedPreference:
     """A :class:`PreferenceSource` that always predicts the same behaviour, certain."""
 
     def __init__(self, behaviour: Behaviour) -> None:
-        self._estimate = PreferenceEstimate(mean=behaviour, var_f=np.zeros(5), var_norm=np.zeros(5))
+        self._estimate = PreferenceEstimate(
+            mean=behaviour, var_f=np.zeros(5), uncertainty=np.zeros(5)
+        )
 
-    def predict(self, features: NDArray[np.float64]) -> PreferenceEstimate:
+    def predict(self, descriptors: NDArray[np.float64]) -> PreferenceEstimate:
         return self._estimate
 
 

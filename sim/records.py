@@ -70,12 +70,19 @@ class DecisionRecord:
     Attributes:
         index: running number in the mission.
         sim_time_s: simulated time of the decision.
-        features: ``(D,)`` raw features x (:data:`sim.features.FEATURE_NAMES`).
+        descriptors: ``(D,)`` standardised place descriptors x, the model's inputs
+            (:data:`sim.descriptors.DESCRIPTOR_NAMES`).
+        features: ``(F,)`` swarm-state features (:data:`sim.features.FEATURE_NAMES`),
+            recorded for analysis only.
         scene: scene type under the swarm.
+        segment_index: running number of the scene segment.
         estimate: the learner's prediction H with variances.
         asked: whether a person was asked.
         preferred: H' from the person, ``None`` if not asked or expired.
         expired: asked but not answered in time (then H' = CONSERVATIVE).
+        target: the behaviour handed to the adjuster: the prediction, or the answer (or
+            the fallback) held for the rest of its segment.
+        held: whether ``target`` is a held answer or fallback rather than the prediction.
         adjusted: H'' flown after the behaviour adjustment.
         formation: prototype flown.
         loss: adjustment loss, ``None`` when no prototype fitted the region.
@@ -84,12 +91,16 @@ class DecisionRecord:
 
     index: int
     sim_time_s: float
+    descriptors: NDArray[np.float64]
     features: NDArray[np.float64]
     scene: str
+    segment_index: int
     estimate: PreferenceEstimate
     asked: bool
     preferred: Behaviour | None
     expired: bool
+    target: Behaviour
+    held: bool
     adjusted: Behaviour
     formation: str
     loss: float | None

@@ -1,12 +1,30 @@
 """A study's preference learner: the model shared by the sessions of one condition.
 
-It adapts a :class:`models.PreferenceModel` to the mission's
-:class:`sim.protocols.PreferenceSource`, learns each answered query at once
-(warm-started online update, DESIGN §2.3) and stores every version in the
-database. Every :data:`REFIT_EVERY` answers a full refit runs in the
-background and replaces the model only if it is valid: finite, and on the most
-recent answers (held out of the refit) no worse than the online model was when
-it predicted those same answers before learning them.
+Conditions:
+
+* ``plba``: :class:`models.hierarchy.HierarchicalPreference` with PLBA's GP as the
+  population model once the answers can support learning its hyperparameters;
+* ``linear``: the same hierarchy with ridge regression as the population model;
+* ``last_answer``: flies the participant's most recent answer for the current scene
+  type (``DEFAULT`` before one), the naive comparison;
+* ``fixed``: always ``DEFAULT``; answers are stored but never flown after their segment.
+
+Each session sees the learner through :meth:`StudyLearner.for_session`, the
+mission's :class:`sim.protocols.PreferenceSource`. A session's answers train its
+participant effect at once and the population when the session ends
+(:meth:`StudyLearner.end_session`), so nobody's answers are counted twice. In a
+``yoked`` study every condition's questions are raised on the uncertainty of a
+``plba`` model of the same answers (its *schedule* model), so every condition
+gets the same question schedule; otherwise each condition's own uncertainty
+decides (``last_answer``: 1 in a scene type not yet answered, else 0; ``fixed``:
+always 1).
+
+Model versions are stored at every answer (the error it corrected, for the
+learning curve) without parameters, and with parameters whenever the population
+model is fitted (:data:`models.hierarchy.HierarchicalPreference.learn_after_rows`
+answers) and at every background refit (every :data:`REFIT_EVERY` population
+answers; it replaces the model only if, on the most recent answers held out, it
+is no worse than the online model was before learning them).
 """
 
 from __future__ import annotations
@@ -14,9 +32,10 @@ from __future__ import annotations
 import logging
 import tempfile
 import threading
-from collections.abc import Callable
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,41 +44,33 @@ from db import Database
 from db.learning import add_model_version, study_training_rows
 from db.records import BEHAVIOUR_COLUMNS, add_study_event
 from models import LinearPreference, PreferenceGP
-from models.base import PreferenceModel
+from models.base import behaviour_prior_sd
+from models.hierarchy import (
+    POPULATION_PRIOR,
+    POPULATION_PRIOR_LINEAR,
+    HierarchicalPreference,
+    LinkModel,
+)
 from sim.behaviour import DEFAULT, RANGE_HIGH, RANGE_LOW, Behaviour
+from sim.descriptors import DESCRIPTOR_NAMES
 from sim.protocols import PreferenceEstimate
+from sim.site import SCENE_TYPES
 
 logger = logging.getLogger(__name__)
 
-ModelKind = Literal["plba", "linear", "fixed"]
-ModelFactory = Callable[[], PreferenceModel | None]
+ModelKind = Literal["plba", "linear", "fixed", "last_answer"]
+MODEL_KINDS: tuple[str, ...] = get_args(ModelKind)
 
 REFIT_EVERY = 10
-"""Answers between background refits."""
+"""Population answers between background refits of a learned population model."""
 HOLDOUT_FRACTION = 0.2
-"""Share of the most recent answers held out to validate a refit."""
+"""Share of the most recent population answers held out to validate a refit."""
+LEARN_AFTER_ROWS = 40
+"""Population answers from which the population model learns its hyperparameters."""
 
-# Before any feedback: the default behaviour with the variance of a uniform prior
-# over each range, (high - low)^2 / 12, i.e. normalised variance 1 everywhere.
 _UNIFORM_VAR = (RANGE_HIGH - RANGE_LOW) ** 2 / 12.0
 _SCALE = RANGE_HIGH - RANGE_LOW
-
-
-def model_factory(kind: ModelKind, seed: int = 0) -> ModelFactory:
-    """A factory of fresh, unfitted models of ``kind`` (None: the fixed condition)."""
-
-    def make() -> PreferenceModel | None:
-        if kind == "plba":
-            return PreferenceGP(
-                seed=seed,
-                output_scale=np.sqrt(_UNIFORM_VAR),
-                output_bounds=np.c_[RANGE_LOW, RANGE_HIGH],
-            )
-        if kind == "linear":
-            return LinearPreference(seed=seed)
-        return None
-
-    return make
+_BOUNDS = np.c_[RANGE_LOW, RANGE_HIGH]
 
 
 def scaled_error(predicted: NDArray[np.float64], observed: NDArray[np.float64]) -> float:
@@ -67,133 +78,283 @@ def scaled_error(predicted: NDArray[np.float64], observed: NDArray[np.float64]) 
     return float(np.mean(((predicted - observed) / _SCALE) ** 2))
 
 
+def learned_population(kind: Literal["plba", "linear"], seed: int = 0) -> LinkModel:
+    """The console's population model that learns its hyperparameters (one preset,
+    used by the console and by :mod:`app.closed_loop`)."""
+    if kind == "plba":
+        return PreferenceGP(
+            seed=seed, iterations=300, output_scale=behaviour_prior_sd(), output_bounds=_BOUNDS
+        )
+    return LinearPreference(seed=seed, output_bounds=_BOUNDS)
+
+
+def hierarchical_model(
+    kind: Literal["plba", "linear"], seed: int = 0, *, learn_after_rows: int = LEARN_AFTER_ROWS
+) -> HierarchicalPreference:
+    """The console's model of a ``plba`` or ``linear`` condition (one preset)."""
+    return HierarchicalPreference(
+        bounds=_BOUNDS,
+        prior_mean=DEFAULT.to_array(),
+        population_prior=POPULATION_PRIOR if kind == "plba" else POPULATION_PRIOR_LINEAR,
+        make_learned=lambda: learned_population(kind, seed),
+        learn_after_rows=learn_after_rows,
+    )
+
+
+def model_kind(condition: str) -> ModelKind:
+    """The model kind of a study condition; ``ValueError`` naming ``condition`` if unknown."""
+    if condition not in MODEL_KINDS:
+        raise ValueError(f"condition must be one of {', '.join(MODEL_KINDS)}, got {condition!r}")
+    return condition  # type: ignore[return-value]
+
+
+@dataclass
+class _Answer:
+    session_id: str
+    descriptors: NDArray[np.float64]
+    behaviour: NDArray[np.float64]
+    scene: str
+    error_before: float | None
+
+
 class StudyLearner:
     """The preference model of one study and condition.
 
     Args:
-        database: where feedback is read from and model versions are written.
+        database: where feedback is read from and model versions are written
+            (``None``: nothing is stored, as in :mod:`app.closed_loop`).
         study_id: the study.
         condition: the condition whose feedback trains this model.
-        factory: makes a fresh model (None for the fixed condition).
-        refit_every: answers between background refits (0 turns them off).
+        yoked: raise questions on a ``plba`` schedule model of the same answers.
+        refit_every: population answers between background refits (0: none).
+        background: run population updates and refits in a background thread (the
+            console) or in the caller's (closed-loop evaluation, tests).
+        seed: seeds the models.
+        prior_study_id: an earlier study whose answers (every condition's, pilots
+            excluded) the population starts from.
+        learn_after_rows: population answers from which the population model learns
+            its hyperparameters.
     """
 
     def __init__(
         self,
-        database: Database,
+        database: Database | None,
         study_id: str,
         condition: str,
-        factory: ModelFactory,
         *,
+        yoked: bool = False,
         refit_every: int = REFIT_EVERY,
+        background: bool = True,
+        seed: int = 0,
+        prior_study_id: str | None = None,
+        learn_after_rows: int = LEARN_AFTER_ROWS,
     ) -> None:
         self._database = database
+        self.prior_study_id = prior_study_id
         self.study_id = study_id
         self.condition = condition
-        self._factory = factory
+        self.kind = model_kind(condition)
+        self._seed = seed
+        self._learn_after_rows = learn_after_rows
         self._refit_every = refit_every
-        self._lock = threading.Lock()
-        self._X: list[NDArray[np.float64]] = []
-        self._Y: list[NDArray[np.float64]] = []
-        # Prequential error of each row: the model's error on it before learning it.
-        self._errors: list[float | None] = []
-        self._model: PreferenceModel | None = None
+        self._background = background
+        self._lock = threading.RLock()
+        self._model = self._new_model(self.kind)
+        self._schedule = self._new_model("plba") if yoked and self.kind != "plba" else self._model
+        self._answers: dict[str, list[_Answer]] = {}
+        self._population: list[_Answer] = []
         self._rows_at_fit = 0
-        self._refit_thread: threading.Thread | None = None
-        # Bumped by load(): a background refit begun on older data must not land.
+        self._worker: threading.Thread | None = None
         self._generation = 0
+
+    def _new_model(self, kind: ModelKind) -> HierarchicalPreference | None:
+        if kind not in ("plba", "linear"):
+            return None
+        return hierarchical_model(kind, self._seed, learn_after_rows=self._learn_after_rows)  # type: ignore[arg-type]
 
     @property
     def num_data(self) -> int:
-        return len(self._X)
-
-    def load(self) -> None:
-        """Train on every stored answer of the study's condition (at start-up)."""
-        rows = study_training_rows(self._database, self.study_id, self.condition)
+        """Answers learned: the population's plus every live session's."""
         with self._lock:
-            self._X = [np.asarray(r["features"], dtype=np.float64) for r in rows]
-            self._Y = [
-                np.array([r[f"pref_{n}"] for n in BEHAVIOUR_COLUMNS], dtype=np.float64)
-                for r in rows
-            ]
-            self._errors = [None] * len(rows)
-            self._model = None
-            self._rows_at_fit = 0
-            self._generation += 1
-            self._fit_locked()
-
-    def predict(self, features: NDArray[np.float64]) -> PreferenceEstimate:
-        """The mission's :class:`~sim.protocols.PreferenceSource` interface."""
-        model = self._model
-        if model is None:
-            return PreferenceEstimate(mean=DEFAULT, var_f=_UNIFORM_VAR.copy(), var_norm=np.ones(5))
-        prediction = model.predict(np.asarray(features, dtype=np.float64)[None, :])
-        mean = np.clip(prediction.mean[0], RANGE_LOW, RANGE_HIGH)
-        var_f = np.maximum(prediction.var_f[0], 0.0)
-        var_norm = var_f / np.maximum(model.prior_var, 1e-12)
-        return PreferenceEstimate(mean=Behaviour.from_array(mean), var_f=var_f, var_norm=var_norm)
-
-    def learn(self, features: NDArray[np.float64], preferred: Behaviour) -> float | None:
-        """Learn one answered query; returns the error of the prediction it corrected
-        (:func:`scaled_error`), or None before the first model."""
-        x = np.asarray(features, dtype=np.float64)
-        y = preferred.to_array()
-        error: float | None = None
-        with self._lock:
-            if self._model is not None:
-                error = scaled_error(self._model.predict(x[None, :]).mean[0], y)
-            self._X.append(x)
-            self._Y.append(y)
-            self._errors.append(error)
-            if self._model is None:
-                self._fit_locked(error=error)
-            else:
-                self._model.update(x[None, :], y[None, :])
-                self._store_locked("update", {"error_before": error} if error is not None else {})
-            due = self._refit_every > 0 and len(self._X) - self._rows_at_fit >= self._refit_every
-            if due and self._model is not None and not self.refitting:
-                self._refit_thread = threading.Thread(
-                    target=self._refit, name=f"refit-{self.study_id}", daemon=True
-                )
-                self._refit_thread.start()
-        return error
+            return len(self._population) + sum(len(a) for a in self._answers.values())
 
     @property
-    def refitting(self) -> bool:
-        return self._refit_thread is not None and self._refit_thread.is_alive()
+    def num_population(self) -> int:
+        return len(self._population)
 
-    def wait_for_refit(self, timeout_s: float | None = None) -> None:
-        thread = self._refit_thread
-        if thread is not None:
-            thread.join(timeout_s)
-
-    def _fit_locked(self, *, error: float | None = None) -> None:
-        model = self._factory()
-        if model is None or len(self._X) < int(getattr(model, "min_rows", 2)):
+    # --------------------------------------------------------------- loading
+    def load(self) -> None:
+        """Rebuild from every stored answer of the study's condition: the answers of
+        ended sessions train the population, a running session's its own effect."""
+        if self._database is None:
             return
-        model.fit(np.stack(self._X), np.stack(self._Y))
-        self._model = model
-        self._rows_at_fit = len(self._X)
-        self._store_locked("fit", {"error_before": error} if error is not None else {})
-
-    def _refit(self) -> None:
-        """Fit a fresh model off the lock; swap it in only if it validates."""
+        rows = study_training_rows(self._database, self.study_id, self.condition)
+        if self.prior_study_id is not None:
+            prior = study_training_rows(self._database, self.prior_study_id)
+            rows = [{**r, "session_state": "finished"} for r in prior] + rows
         with self._lock:
-            X, Y = np.stack(self._X), np.stack(self._Y)
-            errors = list(self._errors)
+            self._generation += 1
+            self._model = self._new_model(self.kind)
+            self._schedule = (
+                self._new_model("plba") if self._schedule is not self._model else self._model
+            )
+            if self._schedule is None or self.kind == "plba":
+                self._schedule = self._model
+            self._answers, self._population = {}, []
+            ended: list[_Answer] = []
+            for r in rows:
+                answer = _Answer(
+                    session_id=str(r["session_id"]),
+                    descriptors=np.asarray(r["descriptors"], dtype=np.float64),
+                    behaviour=np.array(
+                        [r[f"pref_{n}"] for n in BEHAVIOUR_COLUMNS], dtype=np.float64
+                    ),
+                    scene=str(r["scene"]),
+                    error_before=None,
+                )
+                if r["session_state"] in ("created", "running"):
+                    self._answers.setdefault(answer.session_id, []).append(answer)
+                    for model in self._models():
+                        model.add_answer(answer.session_id, answer.descriptors, answer.behaviour)
+                else:
+                    ended.append(answer)
+            self._teach_population(ended, store=True)
+
+    def _models(self) -> list[HierarchicalPreference]:
+        out = [m for m in (self._model, self._schedule) if m is not None]
+        return out if len(out) < 2 or out[0] is not out[1] else out[:1]
+
+    # ------------------------------------------------------------ prediction
+    def for_session(self, session_id: str) -> SessionPreference:
+        """The :class:`sim.protocols.PreferenceSource` a session's mission uses."""
+        return SessionPreference(self, session_id)
+
+    def predict(self, session_id: str, descriptors: NDArray[np.float64]) -> PreferenceEstimate:
+        """The prediction for ``session_id``'s participant at ``descriptors (D,)``."""
+        x = np.asarray(descriptors, dtype=np.float64)
+        with self._lock:
+            model, schedule = self._model, self._schedule
+            answers = self._answers.get(session_id, [])
+            scene_answer = _latest_for_scene(answers, _scene_of(x))
+        if model is not None:
+            pred = model.predict(x[None, :], session_id)
+            mean = np.clip(pred.mean[0], RANGE_LOW, RANGE_HIGH)
+            var_f, unc = pred.var_f[0], pred.uncertainty[0]
+        elif self.kind == "last_answer" and scene_answer is not None:
+            mean, var_f, unc = scene_answer.behaviour, np.zeros(5), np.zeros(5)
+        else:
+            mean, var_f, unc = DEFAULT.to_array(), _UNIFORM_VAR.copy(), np.ones(5)
+        if schedule is not None and schedule is not model:
+            unc = schedule.predict(x[None, :], session_id).uncertainty[0]
+        return PreferenceEstimate(mean=Behaviour.from_array(mean), var_f=var_f, uncertainty=unc)
+
+    # -------------------------------------------------------------- learning
+    def learn(
+        self, session_id: str, descriptors: NDArray[np.float64], preferred: Behaviour
+    ) -> float | None:
+        """Learn one answered query of ``session_id`` at ``descriptors (D,)``; returns
+        the error of the prediction it corrected (:func:`scaled_error`)."""
+        x = np.asarray(descriptors, dtype=np.float64)
+        y = preferred.clipped().to_array()
+        before = self.predict(session_id, x).mean.to_array()
+        error = scaled_error(before, y)
+        with self._lock:
+            answer = _Answer(session_id, x, y, _scene_of(x), error)
+            self._answers.setdefault(session_id, []).append(answer)
+            for model in self._models():
+                model.add_answer(session_id, x, y)
+            self._store("update", {"error_before": error}, params=False)
+        return error
+
+    def end_session(self, session_id: str) -> int:
+        """The session has ended: its answers join the population (in the background
+        when the learner was built so). Returns how many."""
+        with self._lock:
+            answers = self._answers.pop(session_id, [])
+        if not answers:
+            for model in self._models():
+                model.drop_person(session_id)
+            return 0
+        if self._background:
+            self.wait()
+            self._worker = threading.Thread(
+                target=self._teach_population,
+                args=(answers,),
+                name=f"population-{self.study_id}-{self.condition}",
+                daemon=True,
+            )
+            self._worker.start()
+        else:
+            self._teach_population(answers)
+        return len(answers)
+
+    def drop_session(self, session_id: str) -> None:
+        """Forget a live session's answers without teaching the population (withdrawal)."""
+        with self._lock:
+            self._answers.pop(session_id, None)
+            for model in self._models():
+                model.drop_person(session_id)
+
+    def wait(self, timeout_s: float | None = None) -> None:
+        """Wait for a background population update or refit."""
+        worker = self._worker
+        if worker is not None and worker is not threading.current_thread():
+            worker.join(timeout_s)
+
+    wait_for_refit = wait
+
+    def _teach_population(self, answers: Sequence[_Answer], *, store: bool = False) -> None:
+        with self._lock:
             generation = self._generation
-        n = len(X)
-        held = max(1, round(HOLDOUT_FRACTION * n))
-        online = [e for e in errors[n - held :] if e is not None]
-        candidate = self._factory()
-        if candidate is None or not online or n - held < int(getattr(candidate, "min_rows", 2)):
+            sessions = {a.session_id for a in answers}
+            for each in self._models():
+                for session in sessions:
+                    each.drop_person(session)
+                if answers:
+                    each.add_population(
+                        np.stack([a.descriptors for a in answers]),
+                        np.stack([a.behaviour for a in answers]),
+                    )
+            self._population.extend(answers)
+            model = self._model
+            if model is None or not answers:
+                return
+            if model.learns_hyperparameters and self._rows_at_fit == 0:
+                self._rows_at_fit = len(self._population)
+                self._store("fit", {}, params=True)
+            elif store:
+                self._store("fit", {}, params=True)
+            due = (
+                model.learns_hyperparameters
+                and self._refit_every > 0
+                and len(self._population) - self._rows_at_fit >= self._refit_every
+            )
+        if due:
+            self._refit(generation)
+
+    def _refit(self, generation: int) -> None:
+        """Fit a fresh population model off the lock; swap it in only if it validates."""
+        with self._lock:
+            population = list(self._population)
+            model = self._model
+        if model is None:
             return
+        n = len(population)
+        held = max(1, round(HOLDOUT_FRACTION * n))
+        online = [a.error_before for a in population[n - held :] if a.error_before is not None]
+        if not online:
+            return
+        X = np.stack([a.descriptors for a in population])
+        Y = np.stack([a.behaviour for a in population])
+        candidate = learned_population(self.kind, self._seed)  # type: ignore[arg-type]
         try:
             candidate.fit(X[: n - held], Y[: n - held])
-            predicted = candidate.predict(X[n - held :]).mean
+            mean = candidate.predict_link(X[n - held :])[0]
         except (ValueError, RuntimeError):
             logger.exception("background refit of %s failed", self.study_id)
             return
+        low, span = RANGE_LOW, RANGE_HIGH - RANGE_LOW
+        predicted = low + span / (1.0 + np.exp(-mean))
         finite = bool(np.all(np.isfinite(predicted)))
         refit_error = (
             float(
@@ -205,31 +366,79 @@ class StudyLearner:
         online_error = float(np.mean(online))
         metrics = {"heldout": float(held), "refit_error": refit_error, "online_error": online_error}
         if not (finite and refit_error <= online_error):
-            add_study_event(self._database, self.study_id, "model_refit_rejected", metrics)
+            if self._database is not None:
+                add_study_event(self._database, self.study_id, "model_refit_rejected", metrics)
             return
         with self._lock:
             if generation != self._generation:
                 return  # the data changed under the refit (a withdrawal)
-            # The held-out answers and any that arrived during the refit, learnt online.
-            candidate.update(np.stack(self._X[n - held :]), np.stack(self._Y[n - held :]))
-            self._model = candidate
-            self._rows_at_fit = len(self._X)
-            self._store_locked("refit", metrics)
+            candidate.update(X[n - held :], Y[n - held :])
+            extra = self._population[n:]
+            if extra:
+                candidate.update(
+                    np.stack([a.descriptors for a in extra]), np.stack([a.behaviour for a in extra])
+                )
+            model.replace_learned(candidate)
+            self._rows_at_fit = len(self._population)
+            self._store("refit", metrics, params=True)
 
-    def _store_locked(
-        self, kind: Literal["fit", "update", "refit"], extra: dict[str, float]
+    def _store(
+        self, kind: Literal["fit", "update", "refit"], extra: dict[str, float], *, params: bool
     ) -> None:
-        assert self._model is not None
-        metrics: dict[str, float | str] = {"num_data": float(len(self._X)), **extra}
-        with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / "model.pt"
-            self._model.save(path)
-            params = path.read_bytes()
+        if self._database is None or (self._model is None and kind != "update"):
+            return
+        metrics: dict[str, float | str] = {
+            "condition": self.condition,
+            "num_data": float(self.num_data),
+            "population": float(len(self._population)),
+            **extra,
+        }
+        blob = self._model_bytes() if params else None
         add_model_version(
             self._database,
             study_id=self.study_id,
             kind=kind,
-            num_data=len(self._X),
-            metrics={"condition": self.condition, **metrics},
-            params=params,
+            num_data=self.num_data,
+            metrics=metrics,
+            params=blob,
         )
+
+    def _model_bytes(self) -> bytes | None:
+        model = self._model
+        learned = None if model is None else model.learned
+        if learned is None or not hasattr(learned, "save"):
+            return None
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "model.pt"
+            learned.save(path)
+            return path.read_bytes()
+
+
+class SessionPreference:
+    """One session's view of its condition's learner (a ``PreferenceSource``)."""
+
+    def __init__(self, learner: StudyLearner, session_id: str) -> None:
+        self.learner = learner
+        self.session_id = session_id
+
+    def predict(self, descriptors: NDArray[np.float64]) -> PreferenceEstimate:
+        return self.learner.predict(self.session_id, descriptors)
+
+
+_SCENE_COLUMNS = slice(
+    DESCRIPTOR_NAMES.index(f"scene_{SCENE_TYPES[0]}"),
+    DESCRIPTOR_NAMES.index(f"scene_{SCENE_TYPES[0]}") + len(SCENE_TYPES),
+)
+
+
+def _scene_of(descriptors: NDArray[np.float64]) -> str:
+    """The scene type of a place: the largest scene indicator among its descriptors
+    (inside a tile its own indicator is the only one above the site mean)."""
+    return SCENE_TYPES[int(np.argmax(descriptors[_SCENE_COLUMNS]))]
+
+
+def _latest_for_scene(answers: Sequence[_Answer], scene: str) -> _Answer | None:
+    for answer in reversed(answers):
+        if answer.scene == scene:
+            return answer
+    return None

@@ -17,7 +17,7 @@ from typing import Any, Literal
 from app.core.config import Settings
 from app.core.security import hash_token, new_token
 from app.schemas import StudyConfig
-from app.services.learner import ModelKind, StudyLearner, model_factory
+from app.services.learner import StudyLearner
 from app.services.runner import RunnerConfig, SessionRunner, new_id, record_answer
 from db import Database, NotFound, participation, records
 from db import learning as store
@@ -167,8 +167,14 @@ class SessionManager:
         key = (study_id, condition)
         learner = self._learners.get(key)
         if learner is None:
-            kind: ModelKind = condition if condition in ("plba", "linear", "fixed") else "plba"  # type: ignore[assignment]
-            learner = StudyLearner(self._database, study_id, condition, model_factory(kind))
+            config = study_config(records.get_study(self._database, study_id))
+            learner = StudyLearner(
+                self._database,
+                study_id,
+                condition,
+                yoked=config.yoked,
+                prior_study_id=config.prior_study_id,
+            )
             learner.load()
             self._learners[key] = learner
         return learner
@@ -214,6 +220,7 @@ class SessionManager:
                 threshold=config.query_threshold,
                 min_interval_s=config.query_interval_s,
                 budget=config.query_budget,
+                entry_window_s=config.query_entry_window_s,
             ),
             view=view,
             on_end=self._on_mission_end,
@@ -234,6 +241,14 @@ class SessionManager:
         row = records.get_session(self._database, session_id)
         if row["state"] == "running":
             records.set_session_state(self._database, session_id, state)
+        self._end_learning(row)
+
+    def _end_learning(self, row: dict[str, Any]) -> None:
+        """The session's answers join its condition's population model."""
+        with self._lock:
+            learner = self._learners.get((row["study_id"], row["condition"]))
+        if learner is not None:
+            learner.end_session(str(row["id"]))
 
     def viewer_port(self, session_id: str) -> int | None:
         view = self._viewers.get(session_id)
@@ -328,6 +343,7 @@ class SessionManager:
             completion_code(),
             sim_time_s=None if runner is None else runner.sim_time_s,
         )
+        self._end_learning(row)
         return code
 
     def stop(self, session_id: str) -> None:

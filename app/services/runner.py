@@ -105,6 +105,21 @@ def record_answer(
     )
 
 
+def policy_allows(policy: QueryPolicy, query: GuidanceQuery, first_query_after_s: float) -> bool:
+    """Whether a session asks at ``query``: not before ``first_query_after_s`` simulated
+    seconds (a person should see the swarm move first), then as ``policy`` says on the
+    estimate's uncertainty and the segment entry."""
+    if query.sim_time_s < first_query_after_s:
+        return False
+    return policy.should_ask(
+        query.estimate.uncertainty, query.sim_time_s, segment_start_s=query.segment_start_s
+    )
+
+
+def _place(query: GuidanceQuery) -> str:
+    return query.scene.replace("_", " ")
+
+
 def new_id(prefix: str) -> str:
     return f"{prefix}_{secrets.token_hex(8)}"
 
@@ -179,7 +194,10 @@ class SessionRunner:
         ended: Literal["mission_complete", "aborted"] = "aborted"
         try:
             with Mission(
-                self._mission_config, self._learner, self, on_decision=self._record_decision
+                self._mission_config,
+                self._learner.for_session(self.session_id),
+                self,
+                on_decision=self._record_decision,
             ) as mission:
                 self._mission = mission
                 self._loop(mission)
@@ -269,7 +287,9 @@ class SessionRunner:
                 "idx": self._decision_offset + record.index,
                 "sim_time_s": record.sim_time_s,
                 "scene": record.scene,
+                "descriptors": record.descriptors.tolist(),
                 "features": record.features.tolist(),
+                "held": record.held,
                 "pred": estimate.mean.as_tuple(),
                 "var": estimate.var_f.tolist(),
                 "var_norm_max": float(np.max(estimate.var_norm)),
@@ -284,9 +304,7 @@ class SessionRunner:
     # --- Guidance ------------------------------------------------------------------------
 
     def should_ask(self, query: GuidanceQuery) -> bool:
-        if query.sim_time_s < self._config.first_query_after_s:
-            return False
-        return self._policy.should_ask(query.estimate.var_norm, query.sim_time_s)
+        return policy_allows(self._policy, query, self._config.first_query_after_s)
 
     def ask(self, query: GuidanceQuery) -> Behaviour | None:
         """Raise the query and wait for its answer (the swarm hovers meanwhile)."""
@@ -302,6 +320,7 @@ class SessionRunner:
             decision_idx=self._decision_offset + query.decision_index,
             sim_time_s=query.sim_time_s,
             scene=query.scene,
+            descriptors=query.descriptors.tolist(),
             features=query.features.tolist(),
             current=query.current.as_tuple(),
             predicted=query.estimate.mean.as_tuple(),
@@ -334,7 +353,10 @@ class SessionRunner:
             # answer reached the database first.
             if store.expire_query(self._database, self.session_id, query_id):
                 if self.view is not None and not self._stop.is_set():
-                    self.view.notify("No answer in time", "The swarm keeps its safest behaviour.")
+                    self.view.notify(
+                        "No answer in time",
+                        f"The swarm flies its safest behaviour while over the {_place(query)}.",
+                    )
                 return None
             feedback = store.get_feedback(self._database, query_id)
             preferred = Behaviour.from_array(
@@ -342,13 +364,16 @@ class SessionRunner:
             )
         try:
             if self._config.learn:
-                self._learner.learn(query.features, preferred)
+                self._learner.learn(self.session_id, query.descriptors, preferred)
         except (ValueError, RuntimeError):
             # The answer is stored and flown; a model that cannot learn it must not
             # end the participant's session.
             logger.exception("session %s: the learner rejected an answer", self.session_id)
         if self.view is not None:
-            self.view.notify("The swarm has adapted", "It now flies the behaviour you chose.")
+            self.view.notify(
+                "Flying your choice",
+                f"The swarm flies the behaviour you chose while over the {_place(query)}.",
+            )
         return preferred
 
     @property

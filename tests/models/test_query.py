@@ -1,12 +1,11 @@
-"""QueryPolicy: threshold, minimum interval, budget and calibration."""
+"""QueryPolicy: threshold, minimum interval, budget, segment entry and calibration."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from models import LinearPreference, QueryPolicy, calibrate
-from tests.models.conftest import make_problem
+from models import QueryPolicy, calibrate_threshold
 
 
 def test_threshold_interval_and_budget() -> None:
@@ -42,23 +41,39 @@ def test_bad_policy_arguments(kwargs: dict[str, float], name: str) -> None:
         QueryPolicy(**kwargs)  # type: ignore[arg-type]
 
 
-def test_bad_var_norm() -> None:
+def test_bad_uncertainty() -> None:
     policy = QueryPolicy(threshold=0.5, min_interval_s=1.0, budget=3)
-    with pytest.raises(ValueError, match="var_norm"):
+    with pytest.raises(ValueError, match="uncertainty"):
         policy.should_ask(np.array([np.nan, 0.1]), now_s=0.0)
-    with pytest.raises(ValueError, match="var_norm"):
+    with pytest.raises(ValueError, match="uncertainty"):
         policy.should_ask(np.ones((2, 2)), now_s=0.0)
+    with pytest.raises(ValueError, match="entry_window_s"):
+        QueryPolicy(threshold=0.5, min_interval_s=1.0, budget=3, entry_window_s=0.0)
 
 
-def test_calibrate_is_a_quantile_of_in_distribution_variance() -> None:
-    X, Y, _, _ = make_problem(120, seed=3)
-    model = LinearPreference()
-    model.fit(X, Y)
-    threshold = calibrate(model, X, quantile=0.9)
-    assert QueryPolicy.calibrate(model, X, quantile=0.9) == threshold
-    worst = (model.predict(X).var_f / model.prior_var).max(1)
-    assert np.mean(worst > threshold) == pytest.approx(0.1, abs=0.02)
-    far = X * 10.0
-    assert np.all((model.predict(far).var_f / model.prior_var).max(1) > threshold)
-    with pytest.raises(ValueError, match="quantile"):
-        calibrate(model, X, quantile=1.5)
+def test_asks_only_on_entering_a_segment() -> None:
+    policy = QueryPolicy(threshold=0.5, min_interval_s=0.0, budget=5, entry_window_s=5.0)
+    high = np.ones(5)
+    assert policy.should_ask(high, now_s=104.0, segment_start_s=100.0)
+    assert not policy.should_ask(high, now_s=106.0, segment_start_s=100.0)
+
+
+def test_restore_continues_the_budget() -> None:
+    policy = QueryPolicy(threshold=0.5, min_interval_s=10.0, budget=3)
+    policy.restore(3, 50.0)
+    assert policy.remaining == 0 and not policy.should_ask(np.ones(5), now_s=100.0)
+
+
+def test_calibration_bisects_to_the_target_rate() -> None:
+    """A rate that falls with the threshold: the bisection finds where it meets the target."""
+    calls: list[float] = []
+
+    def rate(threshold: float) -> float:
+        calls.append(threshold)
+        return 12.0 * (1.0 - threshold / 1.8)
+
+    threshold, got = calibrate_threshold(rate, 6.0, iterations=10)
+    assert abs(got - 6.0) < 0.05 and abs(threshold - 0.9) < 0.01
+    assert len(calls) == 10
+    with pytest.raises(ValueError, match="target"):
+        calibrate_threshold(rate, 0.0)

@@ -1,4 +1,4 @@
-"""The feature dataset written for ``models.evaluate --dataset``."""
+"""The descriptor dataset written for ``models.evaluate --dataset``."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from sim.dataset import main, sample_features
+from sim.descriptors import DESCRIPTOR_NAMES
 from sim.features import FEATURE_MEANINGS, FEATURE_NAMES, FEATURE_UNITS
 from sim.site import SCENE_TYPES
 
@@ -17,10 +18,11 @@ def test_cli_writes_the_agreed_npz(tmp_path: Path, capsys: pytest.CaptureFixture
     assert main(["--out", str(out), "--samples-per-env", "3", "--seed", "4"]) == 0
     assert str(out) in capsys.readouterr().out
     data = np.load(out)
-    assert data["X"].dtype == np.float64 and data["X"].shape == (24, len(FEATURE_NAMES))
+    assert data["X"].dtype == np.float64 and data["X"].shape == (24, len(DESCRIPTOR_NAMES))
     assert np.all(np.isfinite(data["X"]))
     assert data["scene"].shape == (24,) and set(data["scene"].tolist()) == set(SCENE_TYPES)
-    assert data["feature_names"].tolist() == list(FEATURE_NAMES)
+    assert data["feature_names"].tolist() == list(DESCRIPTOR_NAMES)
+    assert data["swarm_features"].shape == (24, len(FEATURE_NAMES))
 
 
 def test_same_seed_same_features() -> None:
@@ -32,8 +34,10 @@ def test_same_seed_same_features() -> None:
 def test_scenes_differ_in_their_features() -> None:
     data = sample_features(samples_per_env=12, seed=1)
     X, scene = data["X"], data["scene"]
-    cover = FEATURE_NAMES.index("obstacle_count_50m")
-    assert X[scene == "forest", cover].mean() > 3 * X[scene == "lake", cover].mean()
+    trees = DESCRIPTOR_NAMES.index("tree_frac_60m")
+    water = DESCRIPTOR_NAMES.index("open_water_frac_60m")
+    assert X[scene == "forest", trees].mean() > X[scene == "lake", trees].mean() + 1.0
+    assert X[scene == "lake", water].mean() > X[scene == "city_block", water].mean() + 1.0
 
 
 def test_every_feature_has_a_unit_and_meaning() -> None:

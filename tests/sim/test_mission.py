@@ -121,7 +121,7 @@ def test_bad_config_is_rejected() -> None:
 
 class NanVariance:
     def predict(self, features: np.ndarray) -> PreferenceEstimate:
-        return PreferenceEstimate(mean=DEFAULT, var_f=np.full(5, np.nan), var_norm=np.zeros(5))
+        return PreferenceEstimate(mean=DEFAULT, var_f=np.full(5, np.nan), uncertainty=np.zeros(5))
 
 
 def test_nan_preferences_are_a_clear_error() -> None:
@@ -186,5 +186,42 @@ def test_swarm_hovers_while_a_person_is_asked() -> None:
         assert m.finished
         times, positions = m.trajectory()
     assert records[1].asked and records[1].adjusted.speed_mps == 2.0
-    assert not records[2].asked and records[2].adjusted.speed_mps == DEFAULT.speed_mps
+    # the answer holds for the rest of the segment (it used to last one decision)
+    assert not records[2].asked and records[2].adjusted.speed_mps == 2.0
     assert times.shape == (3,) and positions.shape == (3, 5, 3)
+
+
+def test_an_answer_is_flown_for_the_rest_of_its_segment() -> None:
+    """Asked once on a one-scene site: the answer is the target at every later decision,
+    and no second question is raised while it holds."""
+    wanted = Behaviour(inner_m=6.0, height_m=25.0, speed_mps=3.0, safety_m=4.0, formation=1.0)
+    guidance = AlwaysAsk(wanted)
+    records: list[DecisionRecord] = []
+    config = MissionConfig(seed=2, scene_types=("lake",), max_duration_s=20.0)
+    with Mission(config, FixedPreference(DEFAULT), guidance, on_decision=records.append) as mission:
+        mission.run()
+    assert len(guidance.queries) == 1 and records[0].asked
+    assert all(r.target == wanted and r.held for r in records)
+    assert {r.segment_index for r in records} == {0}
+
+
+def test_a_new_segment_releases_the_answer() -> None:
+    """On a site of two scene types the held answer ends when the swarm's scene changes."""
+    wanted = Behaviour(inner_m=6.0, height_m=25.0, speed_mps=6.0, safety_m=4.0, formation=1.0)
+
+    class AskOnce(AlwaysAsk):
+        def should_ask(self, query: GuidanceQuery) -> bool:
+            return not self.queries
+
+    records: list[DecisionRecord] = []
+    config = MissionConfig(seed=0, scene_types=("lake", "park"), max_duration_s=240.0)
+    with Mission(
+        config, FixedPreference(DEFAULT), AskOnce(wanted), on_decision=records.append
+    ) as mission:
+        mission.run()
+    first = records[0].segment_index
+    same = [r for r in records if r.segment_index == first]
+    later = [r for r in records if r.segment_index != first]
+    assert later, "the route should leave the first scene segment"
+    assert all(r.target == wanted for r in same)
+    assert all(r.target == DEFAULT and not r.held for r in later)

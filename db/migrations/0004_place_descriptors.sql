@@ -1,0 +1,6 @@
+-- The preference model's inputs are place descriptors (sim.descriptors), which do not
+-- depend on the swarm; the swarm-state features stay in `features` for analysis.
+-- NULL in rows written before this migration: such rows are not training rows.
+ALTER TABLE decisions ADD COLUMN descriptors TEXT;
+ALTER TABLE decisions ADD COLUMN target_held INTEGER NOT NULL DEFAULT 0;
+ALTER TABLE queries ADD COLUMN descriptors TEXT;

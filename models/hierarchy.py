@@ -1,0 +1,439 @@
+"""Population model plus a per-participant effect, for the live study.
+
+Use it when one model serves a study's participants one after another (or at
+once) and each of them should get their own behaviour within a few answers:
+
+    u_p(x) = f(x) + δ_p(x),   y = low + span · σ(u_p(x) + ε)
+
+in the logit link space of the behaviours (:mod:`models._link`). ``f`` is the
+population preference, shared by everyone; ``δ_p`` is participant ``p``'s own
+deviation, a Gaussian process with a constant part (a person who likes
+everything a bit higher) and a smooth part over the place descriptors (a person
+who likes the park more open than the pool does). A person's own answers move
+``δ_p``, and so their own predictions, at once; the population learns them when
+their session ends (:meth:`HierarchicalPreference.end_person`), so a person's
+answers are never counted twice.
+
+The population ``f`` is an exact GP with **fixed, sane hyperparameters** while
+the data cannot support learning them (fewer than ``learn_after_rows``
+answers): with no data at all it predicts the prior behaviour (the console's
+``DEFAULT``) with the prior spread. From ``learn_after_rows`` answers on, a
+model that learns its hyperparameters takes over (:class:`~models.PreferenceGP`
+in the ``plba`` condition, ridge in ``linear``); it is updated online from then
+on. ``δ_p`` keeps fixed hyperparameters: a dozen answers per person cannot
+support more.
+
+Uncertainty is reported on one scale for every model (:func:`uncertainty`): the
+epistemic sd of a behaviour in the link space over the link-space sd of a
+preference spread uniformly over its range (π/√3): about 1 for the prior, 0 for
+certainty, capped at √3. Read in the link space it never mixes the slope of the
+link at the mean with the slope elsewhere, and every answer can only lower it
+(in output units an answer that moves a prediction from the edge of the range
+to its middle would raise the spread).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from models import _link
+from models._checks import as_matrix
+
+Array = NDArray[np.float64]
+_JITTER = 1e-8
+MAX_SCALE = math.sqrt(3.0)
+"""The cap of the uncertainty scale (a spread beyond the whole range)."""
+
+
+class LinkModel(Protocol):
+    """A population model that learns its hyperparameters (fit, update, link-space
+    predictions): :class:`~models.PreferenceGP` or :class:`~models.LinearPreference`
+    built with ``output_bounds``."""
+
+    def fit(self, X: Array, Y: Array) -> None: ...
+    def update(self, X_new: Array, Y_new: Array) -> None: ...
+    def predict_link(self, X: ArrayLike) -> tuple[Array, Array, Array]: ...
+
+
+@dataclass(frozen=True)
+class KernelSpec:
+    """Fixed hyperparameters of an exact GP in the link space (all variances in link
+    units squared; inputs are standardised place descriptors).
+
+    Attributes:
+        constant_var: variance of a constant offset.
+        se_var: variance of the squared-exponential part.
+        lengthscale: SE lengthscale, standardised descriptor units.
+        linear_var: variance of a Bayesian linear part, per unit-variance descriptor
+            divided by the number of descriptors (0: none).
+        noise_var: observation noise variance.
+    """
+
+    constant_var: float
+    se_var: float
+    lengthscale: float
+    noise_var: float
+    linear_var: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("constant_var", "se_var", "linear_var"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        for name in ("lengthscale", "noise_var"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be finite and positive, got {value!r}")
+
+    @property
+    def prior_var(self) -> float:
+        """Prior variance at a point with ``‖x‖² = D`` (a typical standardised point)."""
+        return self.constant_var + self.se_var + self.linear_var
+
+    def __call__(self, A: Array, B: Array) -> Array:
+        """``(n, m)`` kernel matrix between ``A (n, D)`` and ``B (m, D)``."""
+        sq = (A * A).sum(1)[:, None] + (B * B).sum(1)[None, :] - 2.0 * A @ B.T
+        out = self.constant_var + self.se_var * np.exp(
+            -0.5 * np.maximum(sq, 0.0) / self.lengthscale**2
+        )
+        if self.linear_var > 0.0:
+            out = out + self.linear_var * (A @ B.T) / A.shape[1]
+        result: Array = out
+        return result
+
+    def diag(self, A: Array) -> Array:
+        """``(n,)`` prior variance at each row of ``A (n, D)``."""
+        out = np.full(A.shape[0], self.constant_var + self.se_var)
+        if self.linear_var > 0.0:
+            out = out + self.linear_var * (A * A).sum(1) / A.shape[1]
+        result: Array = out
+        return result
+
+
+POPULATION_PRIOR = KernelSpec(
+    constant_var=1.0, se_var=1.5, lengthscale=3.0, noise_var=0.5, linear_var=0.0
+)
+"""The population GP before it learns (link units): a prior spread of √2.5 ≈ 1.6
+around the prior behaviour (the spread of a uniform preference is π/√3 ≈ 1.8),
+places of one scene type correlated (lengthscale 3 over descriptors whose scene
+indicators alone put two scene types about 4 apart), and the noise of pooled
+answers: a person's own deviation plus their answer noise (``PERSON_PRIOR``)."""
+POPULATION_PRIOR_LINEAR = KernelSpec(
+    constant_var=1.0, se_var=0.0, lengthscale=1.0, noise_var=0.5, linear_var=1.5
+)
+"""The ``linear`` condition's fixed-hyperparameter stage: Bayesian linear regression
+with the same prior spread and noise as :data:`POPULATION_PRIOR`."""
+PERSON_PRIOR = KernelSpec(constant_var=0.25, se_var=0.15, lengthscale=3.0, noise_var=0.1)
+"""A person's deviation from the pool (link units): an offset of sd 0.5, a per-scene
+part of sd 0.4, and answer noise of sd 0.3."""
+
+
+class FixedGP:
+    """Exact GP regression per output with shared fixed hyperparameters.
+
+    Args:
+        kernel: the hyperparameters.
+        prior_mean: ``(d,)`` constant prior mean, link units.
+    """
+
+    def __init__(self, kernel: KernelSpec, prior_mean: ArrayLike) -> None:
+        self.kernel = kernel
+        self.prior_mean = np.asarray(prior_mean, dtype=np.float64)
+        self._X: Array = np.zeros((0, 0))
+        self._alpha: Array = np.zeros((0, self.prior_mean.size))
+        self._inv: Array = np.zeros((0, 0))
+
+    @property
+    def num_data(self) -> int:
+        return int(self._X.shape[0])
+
+    def fit(self, X: Array, U: Array) -> None:
+        """Condition on ``X (n, D)`` and link-space targets ``U (n, d)`` (n may be 0)."""
+        if X.shape[0] == 0:
+            self._X, self._alpha = X, np.zeros((0, self.prior_mean.size))
+            self._inv = np.zeros((0, 0))
+            return
+        gram = self.kernel(X, X) + (self.kernel.noise_var + _JITTER) * np.eye(X.shape[0])
+        inv = np.asarray(np.linalg.inv(gram), dtype=np.float64)
+        self._X, self._inv = X, inv
+        self._alpha = inv @ (U - self.prior_mean)
+
+    def predict_link(self, X: ArrayLike) -> tuple[Array, Array, Array]:
+        """Mean, var_f, var_y ``(n, d)`` in link units at ``X (n, D)``."""
+        Xa = np.asarray(X, dtype=np.float64)
+        prior = self.kernel.diag(Xa)
+        d = self.prior_mean.size
+        if self.num_data == 0:
+            mean = np.tile(self.prior_mean, (Xa.shape[0], 1))
+            var = np.tile(prior[:, None], (1, d))
+        else:
+            k = self.kernel(Xa, self._X)
+            mean = self.prior_mean + k @ self._alpha
+            reduce = np.einsum("nm,mk,nk->n", k, self._inv, k)
+            var = np.tile(np.maximum(prior - reduce, 1e-12)[:, None], (1, d))
+        return mean, var, var + self.kernel.noise_var
+
+
+class PersonEffect:
+    """One participant's deviation δ_p from the population, an exact GP on residuals.
+
+    The residual of an answer is its link-space value minus the population's mean
+    there; the population's epistemic variance at the answer adds to its noise.
+    """
+
+    def __init__(self, kernel: KernelSpec, num_outputs: int) -> None:
+        self.kernel = kernel
+        self.d = num_outputs
+        self.X: Array = np.zeros((0, 0))
+        self.U: Array = np.zeros((0, num_outputs))
+        self._alpha: Array = np.zeros((num_outputs, 0))
+        self._inv: Array = np.zeros((num_outputs, 0, 0))
+
+    @property
+    def num_data(self) -> int:
+        return int(self.U.shape[0])
+
+    def add(self, x: Array, u: Array) -> None:
+        """Record an answer: descriptors ``x (D,)``, link-space answer ``u (d,)``."""
+        self.X = x[None, :].copy() if self.num_data == 0 else np.vstack([self.X, x[None, :]])
+        self.U = np.vstack([self.U, u[None, :]])
+
+    def condition(self, pop_mean: Array, pop_var: Array) -> None:
+        """Refresh the posterior against the population's mean and epistemic variance
+        ``(n, d)`` at this person's answers (call after :meth:`add` or a population change)."""
+        n = self.num_data
+        if n == 0:
+            return
+        base = self.kernel(self.X, self.X)
+        resid = self.U - pop_mean
+        inv = np.empty((self.d, n, n))
+        alpha = np.empty((self.d, n))
+        for i in range(self.d):
+            gram = base + np.diag(self.kernel.noise_var + pop_var[:, i] + _JITTER)
+            inv[i] = np.linalg.inv(gram)
+            alpha[i] = inv[i] @ resid[:, i]
+        self._inv, self._alpha = inv, alpha
+
+    def predict(self, X: Array) -> tuple[Array, Array]:
+        """Mean and variance ``(n, d)`` of δ_p at ``X (n, D)``, link units."""
+        prior = self.kernel.diag(X)
+        if self.num_data == 0:
+            return np.zeros((X.shape[0], self.d)), np.tile(prior[:, None], (1, self.d))
+        k = self.kernel(X, self.X)  # (n, m)
+        mean = k @ self._alpha.T
+        reduce = np.einsum("nm,imk,nk->ni", k, self._inv, k)
+        return mean, np.maximum(prior[:, None] - reduce, 1e-12)
+
+
+def uncertainty(var: Array) -> Array:
+    """Link-space epistemic variance ``var`` on the one uncertainty scale: its sd over
+    the sd of a uniform preference, capped at √3 (see the module docstring)."""
+    out: Array = np.minimum(np.sqrt(np.maximum(var, 0.0)) / _link.UNIFORM_LINK_SD, MAX_SCALE)
+    return out
+
+
+def _sigmoid(u: Array) -> Array:
+    out: Array = 1.0 / (1.0 + np.exp(-np.clip(u, -50.0, 50.0)))
+    return out
+
+
+@dataclass(frozen=True)
+class PersonalPrediction:
+    """Predictions for one participant at ``n`` places, ``d`` behaviours.
+
+    Attributes:
+        mean: ``(n, d)`` predicted behaviour, output units (the posterior median).
+        var_f: ``(n, d)`` epistemic variance, output units squared (delta method).
+        uncertainty: ``(n, d)`` the one uncertainty scale (:func:`uncertainty`, 0 … √3).
+        var_y: ``(n, d)`` predictive variance of an answer, output units squared.
+    """
+
+    mean: Array
+    var_f: Array
+    uncertainty: Array
+    var_y: Array
+
+
+class HierarchicalPreference:
+    """Population model plus participant effects; see the module docstring.
+
+    Args:
+        bounds: ``(d, 2)`` low and high of each behaviour.
+        prior_mean: ``(d,)`` the prior behaviour, output units (inside the bounds).
+        population_prior: fixed hyperparameters of the population before it learns.
+        person_prior: fixed hyperparameters of every participant's deviation.
+        make_learned: builds the population model that learns its hyperparameters
+            (``None``: the fixed-hyperparameter GP throughout).
+        learn_after_rows: population answers from which ``make_learned`` takes over.
+    """
+
+    def __init__(
+        self,
+        *,
+        bounds: ArrayLike,
+        prior_mean: ArrayLike,
+        population_prior: KernelSpec = POPULATION_PRIOR,
+        person_prior: KernelSpec = PERSON_PRIOR,
+        make_learned: Callable[[], LinkModel] | None = None,
+        learn_after_rows: int = 40,
+    ) -> None:
+        self.bounds = _link.check_bounds(bounds)
+        mean = np.asarray(prior_mean, dtype=np.float64)
+        d = self.bounds.shape[0]
+        if mean.shape != (d,):
+            raise ValueError(f"prior_mean must have shape ({d},), got {mean.shape}")
+        if learn_after_rows < 2:
+            raise ValueError(f"learn_after_rows must be at least 2, got {learn_after_rows}")
+        self._prior_link = _link.to_link(mean[None, :], np.ones((1, d), bool), self.bounds)[0]
+        self.population_prior = population_prior
+        self.person_prior = person_prior
+        self._make_learned = make_learned
+        self.learn_after_rows = int(learn_after_rows)
+        self._lock = threading.RLock()
+        self._pop_X: list[Array] = []
+        self._pop_Y: list[Array] = []
+        self._fixed = FixedGP(population_prior, self._prior_link)
+        self._learned: LinkModel | None = None
+        self._persons: dict[str, PersonEffect] = {}
+
+    # -------------------------------------------------------------- state
+    @property
+    def num_population(self) -> int:
+        """Answers the population has learned."""
+        return len(self._pop_X)
+
+    @property
+    def learned(self) -> LinkModel | None:
+        """The population model that learns its hyperparameters, once it has taken over."""
+        return self._learned
+
+    def replace_learned(self, model: LinkModel) -> None:
+        """Swap in a refitted population model (trained on the same population answers)."""
+        with self._lock:
+            self._learned = model
+            self._recondition_all()
+
+    @property
+    def learns_hyperparameters(self) -> bool:
+        """Whether the population model now learns its hyperparameters."""
+        return self._learned is not None
+
+    def person_answers(self, person: str) -> int:
+        effect = self._persons.get(person)
+        return 0 if effect is None else effect.num_data
+
+    @property
+    def num_outputs(self) -> int:
+        return int(self.bounds.shape[0])
+
+    def _link(self, Y: Array, name: str) -> Array:
+        return _link.to_link(Y, np.ones(Y.shape, bool), self.bounds, name)
+
+    # ----------------------------------------------------------- learning
+    def add_population(self, X: ArrayLike, Y: ArrayLike) -> None:
+        """Teach the population ``X (k, D)`` descriptors and ``Y (k, d)`` answers (output
+        units). Below ``learn_after_rows`` the fixed-hyperparameter GP is conditioned on
+        all of them; from there on the learned model is fitted once and then updated."""
+        Xa = as_matrix(X, "X")
+        Ya = as_matrix(Y, "Y", cols=self.num_outputs)
+        if Xa.shape[0] != Ya.shape[0]:
+            raise ValueError(f"X has {Xa.shape[0]} rows but Y has {Ya.shape[0]}")
+        self._link(Ya, "Y")  # bounds checked before anything is kept
+        with self._lock:
+            self._pop_X.extend(Xa)
+            self._pop_Y.extend(Ya)
+            X_all, Y_all = np.stack(self._pop_X), np.stack(self._pop_Y)
+            if self._learned is not None:
+                self._learned.update(Xa, Ya)
+            elif self._make_learned is not None and len(X_all) >= self.learn_after_rows:
+                learned = self._make_learned()
+                learned.fit(X_all, Y_all)
+                self._learned = learned
+            else:
+                self._fixed.fit(X_all, self._link(Y_all, "Y"))
+            self._recondition_all()
+
+    def reset_population(self) -> None:
+        """Forget the population's answers (the participant effects are kept)."""
+        with self._lock:
+            self._pop_X, self._pop_Y = [], []
+            self._fixed = FixedGP(self.population_prior, self._prior_link)
+            self._learned = None
+            self._recondition_all()
+
+    def add_answer(self, person: str, x: ArrayLike, y: ArrayLike) -> None:
+        """Record participant ``person``'s answer ``y (d,)`` (output units) at ``x (D,)``."""
+        xa = as_matrix(np.atleast_2d(np.asarray(x, dtype=np.float64)), "x")[0]
+        ya = as_matrix(np.atleast_2d(np.asarray(y, dtype=np.float64)), "y", cols=self.num_outputs)
+        u = self._link(ya, "y")[0]
+        with self._lock:
+            effect = self._persons.setdefault(
+                person, PersonEffect(self.person_prior, self.num_outputs)
+            )
+            effect.add(xa, u)
+            self._recondition(effect)
+
+    def end_person(self, person: str) -> int:
+        """Move ``person``'s answers into the population; returns how many."""
+        with self._lock:
+            effect = self._persons.pop(person, None)
+            if effect is None or effect.num_data == 0:
+                return 0
+            Y = self.bounds[:, 0] + (self.bounds[:, 1] - self.bounds[:, 0]) * _sigmoid(effect.U)
+            self.add_population(effect.X, Y)
+            return effect.num_data
+
+    def drop_person(self, person: str) -> None:
+        """Forget ``person``'s effect without teaching the population (withdrawal)."""
+        with self._lock:
+            self._persons.pop(person, None)
+
+    def _population_link(self, X: Array) -> tuple[Array, Array, Array]:
+        learned = self._learned
+        if learned is not None:
+            return learned.predict_link(X)
+        return self._fixed.predict_link(X)
+
+    def _recondition(self, effect: PersonEffect) -> None:
+        mean, var_f, _ = self._population_link(effect.X)
+        effect.condition(mean, var_f)
+
+    def _recondition_all(self) -> None:
+        for effect in self._persons.values():
+            self._recondition(effect)
+
+    # --------------------------------------------------------- prediction
+    def predict(self, X: ArrayLike, person: str | None = None) -> PersonalPrediction:
+        """Predictions at ``X (n, D)`` for ``person`` (``None``: a new participant)."""
+        Xa = as_matrix(X, "X")
+        with self._lock:
+            mean, var_f, var_y = self._population_link(Xa)
+            effect = self._persons.get(person) if person is not None else None
+            if effect is None:
+                effect = PersonEffect(self.person_prior, self.num_outputs)
+            d_mean, d_var = effect.predict(Xa)
+        mu = mean + d_mean
+        epistemic = var_f + d_var
+        noise = np.maximum(var_y - var_f, 0.0)
+        if self._learned is not None:
+            # a learned population's noise pools everyone's deviations; a known
+            # person's answers scatter by their own answer noise only
+            noise = np.minimum(noise, self.person_prior.noise_var)
+        else:
+            noise = np.full_like(noise, self.person_prior.noise_var)
+        low, span = self.bounds[:, 0], self.bounds[:, 1] - self.bounds[:, 0]
+        p = _sigmoid(mu)
+        slope_sq = (span * p * (1.0 - p)) ** 2  # the delta method, for reporting only
+        return PersonalPrediction(
+            mean=low + span * p,
+            var_f=slope_sq * epistemic,
+            uncertainty=uncertainty(epistemic),
+            var_y=slope_sq * (epistemic + noise),
+        )

@@ -1,0 +1,71 @@
+"""Place descriptors: the model's inputs depend on the place, never on the swarm."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.behaviour import CONSERVATIVE, DEFAULT
+from sim.descriptors import (
+    DESCRIPTOR_MEANINGS,
+    DESCRIPTOR_NAMES,
+    DESCRIPTOR_UNITS,
+    compute_place_descriptors,
+    place_descriptors,
+)
+from sim.mission import Mission
+from sim.protocols import FixedPreference, NoGuidance
+from sim.records import DecisionRecord, MissionConfig
+from sim.site import SCENE_TYPES, generate_site
+
+
+def test_every_descriptor_has_a_unit_and_a_meaning() -> None:
+    assert 16 <= len(DESCRIPTOR_NAMES) <= 32 and len(set(DESCRIPTOR_NAMES)) == len(DESCRIPTOR_NAMES)
+    assert set(DESCRIPTOR_UNITS) == set(DESCRIPTOR_NAMES) == set(DESCRIPTOR_MEANINGS)
+
+
+def test_standardised_with_site_wide_statistics() -> None:
+    places = compute_place_descriptors(generate_site(3))
+    flat = places.standardised.reshape(-1, len(DESCRIPTOR_NAMES))
+    np.testing.assert_allclose(flat.mean(axis=0), 0.0, atol=1e-9)
+    varying = places.raw.reshape(-1, len(DESCRIPTOR_NAMES)).std(axis=0) > 0
+    np.testing.assert_allclose(flat.std(axis=0)[varying], 1.0, atol=1e-9)
+
+
+def test_same_layout_same_descriptors_and_cached() -> None:
+    a, b = generate_site(5), generate_site(5)
+    assert place_descriptors(a) is place_descriptors(b)
+    np.testing.assert_array_equal(compute_place_descriptors(a).raw, place_descriptors(b).raw)
+
+
+def test_scene_indicator_and_smooth_reading() -> None:
+    site = generate_site(1)
+    places = place_descriptors(site)
+    tile = site.scenes[0]
+    x0, y0, x1, y1 = tile.rect_m
+    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+    raw = places.raw_at(centre)
+    assert raw[DESCRIPTOR_NAMES.index(f"scene_{tile.scene}")] == pytest.approx(1.0)
+    # a step of 10 cm moves every descriptor by a small amount only (bilinear reading)
+    step = places.at(centre + 0.1) - places.at(centre)
+    assert np.abs(step).max() < 0.2
+    with pytest.raises(ValueError, match="xy_m"):
+        places.at((float("nan"), 0.0))
+
+
+def test_descriptors_do_not_change_with_the_flown_behaviour() -> None:
+    """Same place, two behaviours: equal descriptors (the swarm features differ)."""
+    records: dict[str, list[DecisionRecord]] = {"default": [], "conservative": []}
+    config = MissionConfig(seed=2, max_duration_s=3.0, scene_types=tuple(SCENE_TYPES[:2]))
+    for name, behaviour in (("default", DEFAULT), ("conservative", CONSERVATIVE)):
+        with Mission(
+            config, FixedPreference(behaviour), NoGuidance(), on_decision=records[name].append
+        ) as mission:
+            mission.run()
+    first_a, first_b = records["default"][0], records["conservative"][0]
+    np.testing.assert_array_equal(first_a.descriptors, first_b.descriptors)
+    last_a, last_b = records["default"][-1], records["conservative"][-1]
+    assert not np.allclose(last_a.features, last_b.features)
+    places = place_descriptors(generate_site(2, scene_types=tuple(SCENE_TYPES[:2])))
+    assert first_a.descriptors.shape == (len(DESCRIPTOR_NAMES),)
+    assert np.all(np.isfinite(places.standardised))
