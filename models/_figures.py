@@ -13,13 +13,32 @@ import numpy as np
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
-COLOURS = {"plba": "tab:green", "linear": "tab:blue", "nn": "tab:orange"}
-LABELS = {"plba": "PLBA (SVGP)", "linear": "linear (ridge)", "nn": "neural network"}
+COLOURS = {
+    "plba": "tab:green",
+    "linear": "tab:blue",
+    "nn": "tab:orange",
+    "scene_mean": "tab:red",
+    "population_prior": "tab:gray",
+    "linear_link": "tab:purple",
+    "plba_no_link": "tab:olive",
+}
+LABELS = {
+    "plba": "PLBA (SVGP)",
+    "linear": "linear (ridge)",
+    "nn": "neural network",
+    "scene_mean": "scene mean of the first k answers",
+    "population_prior": "population prior (other scenes' mean)",
+    "linear_link": "ridge with the logit link",
+    "plba_no_link": "PLBA without the link",
+}
+WORLD_TITLES = {"logit": "well-specified (logit) world", "misspecified": "misspecified world"}
 
 
-def loss_curves(path: Path, curves: Mapping[str, tuple[Array, Array, Array]]) -> None:
+def loss_curves(
+    path: Path, curves: Mapping[str, tuple[Array, Array, Array]], world: str = "logit"
+) -> None:
     """Fig. 5A: mean and 95 % interval of L2 loss against the number of updates."""
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    fig, ax = plt.subplots(figsize=(6.5, 4.6))
     for name, (mean, lo, hi) in curves.items():
         steps = np.arange(mean.size)
         ax.plot(steps, mean, marker="o", ms=3, color=COLOURS[name], label=LABELS[name])
@@ -27,8 +46,8 @@ def loss_curves(path: Path, curves: Mapping[str, tuple[Array, Array, Array]]) ->
     ax.set_yscale("log")
     ax.set_xlabel("updates in the unseen environment")
     ax.set_ylabel("test L2 loss (population-sd units)")
-    ax.set_title("Fig. 5A: adaptation to an unseen environment")
-    ax.legend()
+    ax.set_title(f"Fig. 5A: unseen environment, {WORLD_TITLES.get(world, world)}", fontsize=9)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -7,6 +7,13 @@ in the other scenes, then updated one answer at a time in the target scene;
 after each update its L2 loss is measured on held-out target places against
 the participant's noiseless preference, in standardised output units (each
 output divided by its population standard deviation, averaged over outputs).
+
+Hyperparameters are chosen without the target scene: :func:`validation_split`
+holds out source scenes as pseudo-targets (the model is fitted on the remaining
+sources and adapted in the held-out one, the same protocol), answered by
+validation participants who are not evaluated, and :func:`select` keeps the
+configuration with the lowest mean validation loss. Every method is scored on
+the same split (same scenes, people, rows and answers).
 """
 
 from __future__ import annotations
@@ -148,6 +155,58 @@ def adaptation_curve(
         model.update(pool.X[row : row + 1], participant.answer_at(pool.z[row : row + 1], rng))
         losses.append(l2_loss(model.predict(pool.X[test]).mean, truth, pop_sd))
     return np.asarray(losses)
+
+
+@dataclass(frozen=True)
+class ValidationRun:
+    """One pseudo-target run inside the source scenes.
+
+    Attributes:
+        participant: index of a validation participant in the population;
+        scene: the held-out source scene adapted to; sources: the scenes fitted on
+        (the other sources); seed: of the run's rows and answers.
+    """
+
+    participant: int
+    scene: str
+    sources: tuple[str, ...]
+    seed: int
+
+
+def validation_split(
+    sources: Sequence[str], participants: Sequence[int], runs: int, seed: int
+) -> list[ValidationRun]:
+    """``runs`` validation runs over distinct held-out ``sources`` (repeating if fewer).
+
+    Run ``j`` is answered by ``participants[j % len(participants)]``; the target
+    scene is not among ``sources``, so nothing here sees it.
+    """
+    if runs < 1 or not participants or len(sources) < 2:
+        raise ValueError("need runs >= 1, a validation participant and two source scenes")
+    rng = np.random.default_rng([seed, 17])
+    order = rng.permutation(len(sources))
+    out = []
+    for j in range(runs):
+        held = sources[int(order[j % len(sources)])]
+        rest = tuple(x for x in sources if x != held)
+        out.append(ValidationRun(participants[j % len(participants)], held, rest, seed + 7 * j))
+    return out
+
+
+def validation_score(curve: Array) -> float:
+    """A configuration's score on one validation run: its mean loss over 0 … U updates."""
+    return float(np.mean(curve))
+
+
+def select(scores: Sequence[Sequence[float]]) -> int:
+    """Index of the configuration with the lowest mean score (the first among ties).
+
+    ``scores[c][j]`` is configuration ``c``'s score on validation run ``j``; a
+    configuration with a non-finite score is never chosen unless all are.
+    """
+    means = np.array([np.mean(s) if len(s) else np.inf for s in scores], dtype=np.float64)
+    means = np.where(np.isfinite(means), means, np.inf)
+    return int(np.argmin(means))
 
 
 def mean_and_interval(curves: Array) -> tuple[Array, Array, Array]:

@@ -16,7 +16,10 @@ from models.experiments import (
     load_pool,
     population_sd,
     scene_similarity,
+    select,
     synthetic_pool,
+    validation_score,
+    validation_split,
 )
 from models.participants import Population
 
@@ -60,3 +63,25 @@ def test_adaptation_curve_of_ridge_improves_with_updates() -> None:
     assert curve.shape == (6,)
     assert curve[-1] < curve[0]
     assert l2_loss(np.ones((2, 5)), np.ones((2, 5)), sd) == 0.0
+
+
+def test_validation_split_stays_inside_the_sources() -> None:
+    sources = tuple(s for s in SCENES if s != "park")
+    runs = validation_split(sources, [10, 11], 3, seed=4)
+    assert [r.participant for r in runs] == [10, 11, 10]
+    assert len({r.scene for r in runs}) == 3
+    for r in runs:
+        assert "park" not in r.sources and r.scene != "park"
+        assert r.scene in sources and r.scene not in r.sources
+        assert set(r.sources) | {r.scene} == set(sources)
+    assert validation_split(sources, [10, 11], 3, seed=4) == runs
+    assert len({r.seed for r in runs}) == 3
+    with pytest.raises(ValueError):
+        validation_split(("lake",), [0], 1, seed=0)
+
+
+def test_select_takes_the_lowest_mean_validation_score() -> None:
+    assert select([[0.3, 0.1], [0.1, 0.2], [0.2, 0.2]]) == 1
+    assert select([[float("nan")], [0.5]]) == 1
+    assert select([[0.2], [0.2]]) == 0
+    assert validation_score(np.array([0.3, 0.1, 0.2])) == pytest.approx(0.2)
