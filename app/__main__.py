@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 
 import uvicorn
+from pydantic import ValidationError
 
 from app.core.config import Settings
 from app.core.security import load_admin_token
@@ -29,11 +31,16 @@ def main() -> None:
     parser.add_argument("--log-level", default="info")
     args = parser.parse_args()
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
-    settings = Settings()
+    try:
+        settings = Settings()
+        admin_token, generated = load_admin_token(settings.admin_token, settings.admin_token_path)
+    except (ValidationError, ValueError) as exc:
+        messages = [str(e["msg"]) for e in exc.errors()] if isinstance(exc, ValidationError) else []
+        print(f"PLBA Console cannot start: {'; '.join(messages) or exc}", file=sys.stderr)
+        sys.exit(2)
     database = Database(settings.db_path)
     database.migrate()
     study_id = ensure_demo_study(database)
-    admin_token, _ = load_admin_token(settings.admin_token, settings.admin_token_path)
     link = _participant_link(settings, database, study_id)
     study = get_study(database, study_id)
     database.close()
@@ -42,7 +49,12 @@ def main() -> None:
     print(f"Study link (consent first): {settings.base_url}/join/{study_id}")
     print(f"Participant link (straight into a session): {link}")
     print(f"Experimenter dashboard: {settings.base_url}/admin")
-    print(f"Admin token: {admin_token}")
+    if generated:
+        # Shown this once; later starts read it from the file and do not print it.
+        print(f"Admin token (generated now, stored in {settings.admin_token_path}): {admin_token}")
+    else:
+        source = "PLBA_ADMIN_TOKEN" if settings.admin_token else str(settings.admin_token_path)
+        print(f"Admin token: the one in {source}")
     uvicorn.run(
         create_app(settings),
         host=settings.host,

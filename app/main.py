@@ -16,6 +16,8 @@ from fastapi.staticfiles import StaticFiles
 from app import __version__
 from app.api.routes import admin, health, participant, sessions, studies, viewer
 from app.core.config import Settings
+from app.core.http import BodyLimit, SecurityHeaders
+from app.core.logs import install_redaction, redact
 from app.core.security import load_admin_token
 from app.deps import AppState
 from app.services.demo import ensure_demo_study
@@ -41,6 +43,8 @@ def create_app(settings: Settings | None = None, *, with_viewer: bool = True) ->
         # Sessions run in threads of one process; one intra-op thread each keeps
         # many concurrent models from oversubscribing the cores.
         torch.set_num_threads(settings.torch_threads)
+        # uvicorn has configured its loggers by now: keep tokens out of its access log.
+        install_redaction()
         database = Database(settings.db_path)
         database.migrate()
         admin_token, generated = load_admin_token(settings.admin_token, settings.admin_token_path)
@@ -86,7 +90,7 @@ def create_app(settings: Settings | None = None, *, with_viewer: bool = True) ->
     @app.exception_handler(Exception)
     async def server_error(request: Request, exc: Exception) -> JSONResponse:
         # Logged with its traceback here; the browser gets a readable sentence only.
-        logger.error("%s %s failed", request.method, request.url.path, exc_info=exc)
+        logger.error("%s %s failed", request.method, redact(request.url.path), exc_info=exc)
         return JSONResponse(
             status_code=500,
             content={"detail": "The console hit an internal error; what was saved is kept."},
@@ -96,4 +100,6 @@ def create_app(settings: Settings | None = None, *, with_viewer: bool = True) ->
         app.include_router(module.router)
     app.mount("/static", StaticFiles(directory=FRONTEND / "static"), name="static")
     app.mount("/vendor", StaticFiles(directory=FRONTEND / "vendor"), name="vendor")
+    app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
+    app.add_middleware(SecurityHeaders)
     return app

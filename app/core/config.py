@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+MIN_ADMIN_TOKEN_LENGTH = 32
+"""Shortest admin token accepted (a generated one has 43 characters)."""
 
 
 class Settings(BaseSettings):
@@ -21,6 +24,10 @@ class Settings(BaseSettings):
             to ``http://{host}:{port}``.
         seed_demo: create the demo study at start when it does not exist.
         viser_host: interface the per-session viser servers bind (never public).
+        max_body_bytes: largest request body accepted (``PLBA_MAX_BODY_BYTES``); a
+            larger one is refused with 413 before it is read.
+        watch_link_ttl_s: how long a read-only watch link works after it was issued.
+        label_resume_per_hour: label-only resume attempts a client may make per hour.
     """
 
     model_config = SettingsConfigDict(env_prefix="PLBA_", extra="ignore")
@@ -33,10 +40,39 @@ class Settings(BaseSettings):
     seed_demo: bool = True
     viser_host: str = "127.0.0.1"
     torch_threads: int = Field(default=1, ge=1)
+    max_body_bytes: int = Field(default=64 * 1024, ge=1024, le=64 * 1024 * 1024)
+    watch_link_ttl_s: float = Field(default=4 * 3600.0, gt=0.0)
+    label_resume_per_hour: int = Field(default=10, ge=1)
+
+    @field_validator("admin_token")
+    @classmethod
+    def _long_enough(cls, token: str | None) -> str | None:
+        if token is not None and len(token) < MIN_ADMIN_TOKEN_LENGTH:
+            raise ValueError(
+                f"PLBA_ADMIN_TOKEN must be at least {MIN_ADMIN_TOKEN_LENGTH} characters "
+                f"(it has {len(token)}); make one with "
+                "python -c 'import secrets; print(secrets.token_urlsafe(32))', "
+                "or unset it to have one generated"
+            )
+        return token
 
     @property
     def base_url(self) -> str:
         return (self.public_url or f"http://{self.host}:{self.port}").rstrip("/")
+
+    @property
+    def internal_url(self) -> str:
+        """Where this process answers on the machine itself (loopback when it listens on
+        every interface): pilot bots use it, never the public URL."""
+        host = {"0.0.0.0": "127.0.0.1", "": "127.0.0.1", "::": "[::1]"}.get(self.host, self.host)
+        if ":" in host and not host.startswith("["):
+            host = f"[{host}]"
+        return f"http://{host}:{self.port}"
+
+    @property
+    def secure_cookies(self) -> bool:
+        """Cookies are ``Secure`` when participants reach the console over https."""
+        return self.base_url.lower().startswith("https://")
 
     @property
     def admin_token_path(self) -> Path:

@@ -9,6 +9,8 @@ import os
 import secrets
 from pathlib import Path
 
+from app.core.config import MIN_ADMIN_TOKEN_LENGTH
+
 logger = logging.getLogger(__name__)
 
 
@@ -31,12 +33,24 @@ def load_admin_token(configured: str | None, path: Path) -> tuple[str, bool]:
 
     Returns:
         ``(token, generated)``: ``generated`` is True when it was made just now.
+
+    Raises:
+        ValueError: the configured or stored token is shorter than 32 characters.
     """
     if configured:
+        if len(configured) < MIN_ADMIN_TOKEN_LENGTH:
+            raise ValueError(
+                f"the admin token must be at least {MIN_ADMIN_TOKEN_LENGTH} characters"
+            )
         return configured, False
     if path.exists():
         stored = path.read_text(encoding="utf-8").strip()
         if stored:
+            if len(stored) < MIN_ADMIN_TOKEN_LENGTH:
+                raise ValueError(
+                    f"the admin token in {path} is shorter than {MIN_ADMIN_TOKEN_LENGTH} "
+                    "characters: delete the file to have a new one generated"
+                )
             return stored, False
     token = new_token()
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import time
 from collections.abc import Callable
 from functools import cache
 from pathlib import Path
@@ -82,6 +83,7 @@ async def relay(
     *,
     forward: Callable[[bytes], bool],
     who: str = "participant",
+    until: float | None = None,
 ) -> None:
     """Relay ``websocket`` (already authorised) to the viser server at ``host:port``.
 
@@ -90,6 +92,7 @@ async def relay(
             (:func:`participant_may_send`, :func:`watcher_may_send`); the others, and
             every text frame, are dropped and logged.
         who: names the client in the log of what was dropped.
+        until: Unix time at which the relay ends (a watch link's expiry); never when None.
     """
     offered = list(websocket.scope.get("subprotocols", []))
     try:
@@ -133,7 +136,10 @@ async def relay(
                     await websocket.send_text(data)
 
         tasks = [asyncio.create_task(to_upstream()), asyncio.create_task(to_client())]
-        done, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+        timeout = None if until is None else max(0.0, until - time.time())
+        done, pending = await asyncio.wait(
+            tasks, return_when=asyncio.FIRST_COMPLETED, timeout=timeout
+        )
         for task in pending:
             task.cancel()
         for task in done:
@@ -146,5 +152,5 @@ async def relay(
             logger.warning("dropped %d messages of a %s to the viewer in all", dropped, who)
     finally:
         await upstream_cm.__aexit__(None, None, None)
-        with contextlib.suppress(RuntimeError):
+        with contextlib.suppress(RuntimeError, WebSocketDisconnect):
             await websocket.close()

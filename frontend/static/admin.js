@@ -215,7 +215,8 @@ function sessionRow(s) {
     watch.type = "button";
     watch.className = "secondary";
     watch.textContent = "Watch";
-    watch.addEventListener("click", () => startWatching(row.dataset.label, row.dataset.watch));
+    watch.addEventListener("click",
+      () => startWatching(row.dataset.label, row.dataset.watch, row.dataset.session));
     const withdraw = document.createElement("button");
     withdraw.type = "button";
     withdraw.className = "danger";
@@ -237,16 +238,23 @@ function sessionRow(s) {
   return row;
 }
 
-function startWatching(label, url) {
+function startWatching(label, url, session) {
   $("watch").hidden = false;
   $("watch-title").textContent = `Watching ${label}`;
-  if ($("watch-view").getAttribute("src") !== url) $("watch-view").src = url;
+  // Watch links carry their issue time, so each refresh brings a new one: reload the
+  // view only for another session.
+  const view = $("watch-view");
+  if (view.dataset.session !== session || !view.getAttribute("src")) {
+    view.dataset.session = session;
+    view.src = url;
+  }
   $("watch").scrollIntoView();
 }
 
 function stopWatching() {
   $("watch").hidden = true;
   $("watch-view").removeAttribute("src");
+  delete $("watch-view").dataset.session;
 }
 $("stop-watch").addEventListener("click", stopWatching);
 
@@ -263,7 +271,7 @@ async function withdrawParticipant(row) {
   const rows = Object.values(done.deleted).reduce((a, b) => a + b, 0);
   $("app-error").textContent = "";
   $("export-status").textContent = `${label} withdrawn: ${rows} rows deleted.`;
-  if ($("watch-view").getAttribute("src") === row.dataset.watch) stopWatching();
+  if ($("watch-view").dataset.session === row.dataset.session) stopWatching();
   row.remove();
 }
 

@@ -103,7 +103,7 @@ def test_watch_keys_and_read_only_filter(client: TestClient) -> None:
     assert key.startswith("s_1.") and key != watch_key("other", "s_1")
     page = client.get(f"/w/{key}/view/")
     assert page.status_code == 404 and "not available" in page.text
-    assert client.get("/w/s_1.forged/view/").status_code == 404
+    assert client.get("/w/s_1.forged/view/").status_code == 401
     encode = msgspec.msgpack.encode
     assert watcher_may_send(encode({"type": "ViewerCameraMessage"}))
     assert not watcher_may_send(encode({"type": "GuiUpdateMessage"}))

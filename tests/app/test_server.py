@@ -16,7 +16,7 @@ import httpx
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-ADMIN = "admin-token-for-the-server-test"
+ADMIN = "admin-token-for-the-server-test-0123456789"
 
 
 def _free_port() -> int:

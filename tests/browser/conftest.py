@@ -11,6 +11,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -33,7 +34,7 @@ CHROMIUM_ARGS = [
     "--use-gl=swiftshader",
     "--enable-unsafe-swiftshader",
 ]
-ADMIN = "admin-token-for-browser-tests"
+ADMIN = "admin-token-for-browser-tests-0123456789"
 
 
 @dataclass(frozen=True)
@@ -100,3 +101,27 @@ def browser() -> Iterator[object]:
 def artifacts() -> Path:
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     return ARTIFACTS
+
+
+_CSP_RECORDER = """
+document.addEventListener("securitypolicyviolation", (e) => {
+  (window.__cspViolations = window.__cspViolations || []).push(
+    `${e.violatedDirective} blocked ${e.blockedURI || "inline"} in ${location.pathname}`);
+});
+"""
+
+
+def record_csp_violations(page: Any) -> None:
+    """Make every frame of ``page`` remember what the Content-Security-Policy blocked."""
+    page.add_init_script(_CSP_RECORDER)
+
+
+def csp_violations(page: Any) -> list[str]:
+    """What the Content-Security-Policy blocked so far, in any frame of ``page``."""
+    found: list[str] = []
+    for frame in page.frames:
+        try:
+            found += frame.evaluate("window.__cspViolations || []")
+        except Exception:  # a frame navigating away
+            continue
+    return found

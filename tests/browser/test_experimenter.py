@@ -14,7 +14,7 @@ import httpx
 import pytest
 
 from app.bot import BotConfig, run_bot
-from tests.browser.conftest import LiveConsole
+from tests.browser.conftest import LiveConsole, csp_violations, record_csp_violations
 
 pytestmark = pytest.mark.browser
 
@@ -61,6 +61,7 @@ def test_experimenter_journey(console: LiveConsole, browser: Any, artifacts: Pat
     admin = {"Authorization": f"Bearer {console.admin_token}"}
     context = browser.new_context(viewport={"width": 1280, "height": 900}, accept_downloads=True)
     page = context.new_page()
+    record_csp_violations(page)
     page.on("dialog", lambda dialog: dialog.accept())
     try:
         page.goto(f"{console.base_url}/admin")
@@ -103,6 +104,7 @@ def test_experimenter_journey(console: LiveConsole, browser: Any, artifacts: Pat
             "a watcher cannot answer"
         )
         page.screenshot(path=str(artifacts / "experimenter-03-watching.png"))
+        assert csp_violations(page) == [], "the Content-Security-Policy fits the pages"
 
         # Pilot: one scripted participant answers four prompts as a pilot session,
         # which trains nothing; then a real scripted participant's answers do.

@@ -16,7 +16,7 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.browser.conftest import LiveConsole
+from tests.browser.conftest import LiveConsole, csp_violations, record_csp_violations
 
 pytestmark = pytest.mark.browser
 logger = logging.getLogger(__name__)
@@ -69,6 +69,7 @@ def test_participant_journey(console: LiveConsole, browser: Any, artifacts: Path
     study_id = _study(console)
     link = f"{console.base_url}/join/{study_id}?PROLIFIC_PID=pid42&STUDY_ID=s1&SESSION_ID=x9"
     page = browser.new_page(viewport={"width": 1100, "height": 760})
+    record_csp_violations(page)
     started = time.monotonic()
     try:
         page.goto(link)
@@ -151,6 +152,7 @@ def test_participant_journey(console: LiveConsole, browser: Any, artifacts: Path
         kinds = {e["kind"] for e in _export_rows(console, study_id, "events")}
         assert {"consent_given", "practice_done", "query_answered", "session_finished"} <= kinds
 
+        assert csp_violations(page) == [], "the Content-Security-Policy fits the pages"
         # Reopening the study link resumes the same (now finished) session.
         page.goto(link)
         page.locator("#code").wait_for(state="visible", timeout=WAIT_MS)

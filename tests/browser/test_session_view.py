@@ -8,7 +8,7 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.browser.conftest import LiveConsole
+from tests.browser.conftest import LiveConsole, csp_violations, record_csp_violations
 
 pytestmark = pytest.mark.browser
 
@@ -34,6 +34,7 @@ def test_participant_link_shows_the_moving_swarm(
 ) -> None:
     created = _session(console)
     page = browser.new_page(viewport={"width": 1280, "height": 800})
+    record_csp_violations(page)
     try:
         page.goto(created["participant_url"])
         frame = page.frame_locator("#view")
@@ -50,5 +51,6 @@ def test_participant_link_shows_the_moving_swarm(
         page.screenshot(path=str(artifacts / "session-view.png"))
         status = page.locator("#state").inner_text()
         assert status in ("running", "mission complete")
+        assert csp_violations(page) == [], "the Content-Security-Policy fits the pages"
     finally:
         page.close()

@@ -2,15 +2,21 @@
 
 ``/admin`` is the page; it logs in with the admin token and calls the
 ``/api/admin/…`` routes below with it. Any session's 3D view can be watched
-read-only at ``/w/<key>/view/``, where the key is the session id signed with the
-admin token (the iframe cannot send a header, and the key opens only that view).
+read-only at ``/w/<key>/view/``, where the key is the session id and the time it
+was issued, signed with the admin token (the iframe cannot send a header, and the key
+opens only that view). A key works for ``PLBA_WATCH_LINK_TTL_S`` after it was issued,
+until the experimenter revokes the session's watch links; any other key is a 401.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import hmac
+import json
 import logging
+import re
+import time
 
 from fastapi import APIRouter, HTTPException, Request, WebSocket, status
 from fastapi.responses import HTMLResponse
@@ -39,22 +45,51 @@ logger = logging.getLogger(__name__)
 router = APIRouter(tags=["admin"])
 
 
-def watch_key(admin_token: str, session_id: str) -> str:
-    """The key of a session's read-only view: its id and an HMAC of it."""
-    mac = hmac.new(admin_token.encode(), f"watch:{session_id}".encode(), hashlib.sha256)
-    return f"{session_id}.{mac.hexdigest()[:32]}"
+_WATCH_KEY = re.compile(r"([A-Za-z0-9_-]{1,64})\.([0-9]{1,12})\.([0-9a-f]{32})")
+WATCH_REVOKED = "watch_links_revoked"
+"""The event that ends every watch link of a session issued until then."""
 
 
-def _watched_session(state: AppState, key: str) -> str | None:
-    session_id = key.partition(".")[0]
-    expected = watch_key(state.admin_token, session_id)
-    return session_id if hmac.compare_digest(expected, key) else None
+def watch_key(admin_token: str, session_id: str, issued: int | None = None) -> str:
+    """The key of a session's read-only view: its id, when it was issued (Unix seconds,
+    now when None) and an HMAC of both."""
+    issued = int(time.time()) if issued is None else issued
+    message = f"watch:{session_id}:{issued}".encode()
+    mac = hmac.new(admin_token.encode(), message, hashlib.sha256).hexdigest()[:32]
+    return f"{session_id}.{issued}.{mac}"
+
+
+def _revoked_at(state: AppState, session_id: str) -> int:
+    rows = state.database.query(
+        "SELECT payload FROM events WHERE session_id = ? AND kind = ? ORDER BY id DESC LIMIT 1",
+        (session_id, WATCH_REVOKED),
+    )
+    return int(json.loads(rows[0]["payload"])["revoked_at"]) if rows else -1
+
+
+def _watched_session(state: AppState, key: str) -> tuple[str, float] | None:
+    """The session a watch key opens and when the key expires (Unix time), or None
+    for a malformed, forged, expired or revoked key."""
+    match = _WATCH_KEY.fullmatch(key)
+    if match is None:
+        return None
+    session_id, issued = match.group(1), int(match.group(2))
+    expected = watch_key(state.admin_token, session_id, issued)
+    if not hmac.compare_digest(expected.encode(), key.encode()):
+        return None
+    now = time.time()
+    expires = issued + state.settings.watch_link_ttl_s
+    if not issued - 60 <= now < expires or issued <= _revoked_at(state, session_id):
+        return None
+    return session_id, expires
 
 
 def _pilots(request: Request, state: AppState) -> PilotRunner:
     runner: PilotRunner | None = getattr(request.app.state, "pilots", None)
     if runner is None:
-        runner = PilotRunner(state.settings.base_url, state.admin_token)
+        # Bots send the admin token: to this process on the machine itself, never
+        # through the public URL (a proxy, a tunnel, another host).
+        runner = PilotRunner(state.settings.internal_url, state.admin_token)
         request.app.state.pilots = runner
     return runner
 
@@ -197,14 +232,42 @@ def list_pilots(study_id: str, request: Request, state: StateDep, _: AdminDep) -
     return [_pilot_out(r) for r in _pilots(request, state).runs(study_id)]
 
 
+@router.post("/api/admin/sessions/{session_id}/watch/revoke")
+async def revoke_watch_links(
+    session_id: str, request: Request, state: StateDep, _: AdminDep
+) -> dict[str, object]:
+    """End every watch link of the session issued so far; open watch views close now."""
+    try:
+        records.get_session(state.database, session_id)
+    except NotFound as exc:
+        raise HTTPException(status_code=404, detail=str(exc)) from exc
+    revoked_at = int(time.time())
+    records.add_session_event(state.database, session_id, WATCH_REVOKED, {"revoked_at": revoked_at})
+    watchers: dict[str, set[WebSocket]] = getattr(request.app.state, "watchers", {})
+    closed = 0
+    for websocket in list(watchers.get(session_id, ())):
+        closed += 1
+        with contextlib.suppress(RuntimeError):
+            await websocket.close(code=4401)
+    return {"session_id": session_id, "revoked_at": revoked_at, "closed": closed}
+
+
+_WATCH_UNAUTHORISED = (
+    "This view link is not valid",
+    "The link is wrong, has expired or was revoked: open the session again from the dashboard.",
+)
+
+
 @router.get("/w/{key}/view/", response_class=HTMLResponse, include_in_schema=False)
 def watch_page(key: str, state: StateDep) -> HTMLResponse:
     """A session's 3D view for the experimenter, read-only."""
-    session_id = _watched_session(state, key)
-    if session_id is None or state.manager.viewer_port(session_id) is None:
+    watched = _watched_session(state, key)
+    if watched is None:
+        return problem_page(*_WATCH_UNAUTHORISED, status_code=401)
+    if state.manager.viewer_port(watched[0]) is None:
         return problem_page(
             "This view is not available",
-            "The link is wrong, or the session is not running right now.",
+            "The session is not running right now.",
             status_code=404,
         )
     return HTMLResponse(view_html())
@@ -213,11 +276,27 @@ def watch_page(key: str, state: StateDep) -> HTMLResponse:
 @router.websocket("/w/{key}/view")
 async def watch_socket(websocket: WebSocket, key: str) -> None:
     state: AppState = websocket.app.state.plba
-    session_id = _watched_session(state, key)
-    port = None if session_id is None else state.manager.viewer_port(session_id)
+    watched = _watched_session(state, key)
+    if watched is None:
+        await websocket.close(code=4401)
+        return
+    session_id, expires = watched
+    port = state.manager.viewer_port(session_id)
     if port is None:
         await websocket.close(code=4404)
         return
-    await relay(
-        websocket, port, host=state.settings.viser_host, forward=watcher_may_send, who="watcher"
-    )
+    if not hasattr(websocket.app.state, "watchers"):
+        websocket.app.state.watchers = {}
+    watchers: dict[str, set[WebSocket]] = websocket.app.state.watchers
+    watchers.setdefault(session_id, set()).add(websocket)
+    try:
+        await relay(
+            websocket,
+            port,
+            host=state.settings.viser_host,
+            forward=watcher_may_send,
+            who="watcher",
+            until=expires,
+        )
+    finally:
+        watchers.get(session_id, set()).discard(websocket)

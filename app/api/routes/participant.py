@@ -92,7 +92,12 @@ def _joined(
     state: StateDep, response: Response, study_id: str, session_id: str, token: str
 ) -> JoinOut:
     response.set_cookie(
-        _cookie_name(study_id), token, httponly=True, samesite="lax", max_age=7 * 24 * 3600
+        _cookie_name(study_id),
+        token,
+        httponly=True,
+        samesite="lax",
+        max_age=7 * 24 * 3600,
+        secure=state.settings.secure_cookies,
     )
     return JoinOut(
         status="resumed",

@@ -29,7 +29,7 @@ def database(tmp_path: Path) -> Iterator[Database]:
 
 @pytest.fixture
 def manager(tmp_path: Path, database: Database) -> SessionManager:
-    settings = Settings(db_path=tmp_path / "plba.sqlite", admin_token="t", seed_demo=False)
+    settings = Settings(db_path=tmp_path / "plba.sqlite", admin_token="t" * 32, seed_demo=False)
     return SessionManager(database, settings, with_viewer=False)
 
 
