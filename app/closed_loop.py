@@ -172,7 +172,7 @@ class _Guidance:
     def ask(self, query: GuidanceQuery) -> Behaviour | None:
         self._policy.record_ask(query.sim_time_s)
         answer = self._participant.answer(query.scene, _named(query.descriptors), self._rng)
-        self._learner.learn(self._session_id, query.descriptors, answer)
+        self._learner.learn(self._session_id, query.descriptors, answer, scene=query.scene)
         return answer
 
 

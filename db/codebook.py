@@ -76,10 +76,27 @@ TABLES: Final[dict[str, dict[str, Column]]] = {
     },
     "decisions": {
         "idx": _c("decision point number within the session", "-", ">=0"),
-        "features": _c("environment features x (JSON list, sim feature order)"),
+        "features": _c(
+            "swarm-state features, for analysis only (JSON list, sim.features order)"
+        ),
+        "descriptors": _c(
+            "place descriptors x, the model's inputs (JSON list, sim.descriptors order, "
+            "standardised with site-wide statistics)"
+        ),
+        "target_held": _c(
+            "whether the behaviour asked of the swarm was an answer (or the fallback) held "
+            "for the rest of its scene segment rather than the prediction",
+            "bool",
+            "0|1",
+        ),
         **_behaviour("pred", "predicted preference H"),
         **_behaviour("var", "epistemic variance of the prediction", squared=True),
-        "var_norm_max": _c("largest normalised epistemic variance over behaviours", "-", ">=0"),
+        "var_norm_max": _c(
+            "largest squared uncertainty over behaviours (link-space epistemic variance over "
+            "that of a uniform preference)",
+            "-",
+            "0-3",
+        ),
         "asked": _c("whether a query was raised", "bool", "0|1"),
         **_behaviour("adj", "behaviour flown after safe adjustment H''"),
         "formation": _c("formation prototype flown", "-", "column|diamond|wedge|ring|line"),
@@ -89,7 +106,8 @@ TABLES: Final[dict[str, dict[str, Column]]] = {
     "queries": {
         "decision_idx": _c("decision point that raised the query", "-", ">=0"),
         "state": _c("query state", "-", "pending|answered|expired"),
-        "features": _c("environment features at the query (JSON list)"),
+        "features": _c("swarm-state features at the query (JSON list)"),
+        "descriptors": _c("place descriptors at the query, the model's inputs (JSON list)"),
         **_behaviour("cur", "behaviour flown when asked"),
         **_behaviour("pred", "predicted preference when asked"),
         **_behaviour("var", "epistemic variance when asked", squared=True),

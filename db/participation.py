@@ -51,21 +51,16 @@ def replace_token_hash(database: Database, session_id: str, token_hash: str) -> 
         )
 
 
-def resume_by_label(
-    database: Database, study_id: str, label: str, token_hash: str
-) -> dict[str, Any] | None:
-    """The session :func:`find_session_by_label` finds, its link renewed to ``token_hash``.
+class LabelTaken(RuntimeError):
+    """The label already has a session of the study: a label alone does not open it.
 
-    The lookup and the renewal are one write transaction. Returns the session's row
-    (with its new ``token_hash``), or None when the label has no session (nothing is
-    written).
+    Attributes:
+        session_id: that session (for the audit event; never shown to the caller).
     """
-    with database.transaction(immediate=True):
-        row = find_session_by_label(database, study_id, label)
-        if row is None:
-            return None
-        replace_token_hash(database, str(row["id"]), token_hash)
-    return {**row, "token_hash": token_hash}
+
+    def __init__(self, session_id: str) -> None:
+        super().__init__("this label already has a session of the study")
+        self.session_id = session_id
 
 
 def join_with_consent(
@@ -79,29 +74,31 @@ def join_with_consent(
     seed: int,
     token_hash: str,
 ) -> tuple[dict[str, Any], bool]:
-    """A consenting visitor's session: their label's session resumed, or a new one.
+    """A consenting visitor's new session, unless their label already has one.
 
-    With a ``label`` that has a session (:func:`find_session_by_label`; never a
-    pilot's), that session is resumed with its link renewed to ``token_hash``.
-    Otherwise a session ``session_id`` is created with the next condition in turn
+    A session ``session_id`` is created with the next condition in turn
     (:func:`~db.records.create_session_in_turn`) and its participant's consent
     recorded. The lookup, the creation and the consent are one write transaction
-    (``BEGIN IMMEDIATE``): all of it is written or none, and a second join of the
-    same label at the same moment resumes the first one's session.
+    (``BEGIN IMMEDIATE``): all of it is written or none, and of joins of one label at
+    the same moment exactly one creates the session. A label is no password: a
+    ``label`` that already has a session (:func:`find_session_by_label`; never a
+    pilot's) gets it neither handed over nor its link renewed (only the study cookie
+    or the link itself opens it).
 
     Returns:
-        The session's row, and True when it was created now (False: resumed).
+        The session's row, and True (it was created now).
 
     Raises:
+        LabelTaken: the label already has a session (nothing is written).
         NotFound: no such study (nothing is written).
     """
     with database.transaction(immediate=True):
         # Everything below runs inside this transaction; the helpers' own
         # transactions are savepoints of it.
         if label is not None:
-            resumed = resume_by_label(database, study_id, label, token_hash)
-            if resumed is not None:
-                return resumed, False
+            existing = find_session_by_label(database, study_id, label)
+            if existing is not None:
+                raise LabelTaken(str(existing["id"]))
         create_session_in_turn(
             database,
             session_id=session_id,

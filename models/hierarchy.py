@@ -182,19 +182,26 @@ class FixedGP:
 
 
 class PersonEffect:
-    """One participant's deviation δ_p from the population, an exact GP on residuals.
+    """One participant's posterior: the population's posterior plus their deviation
+    δ_p, conditioned jointly on their own answers (exact, per output).
 
-    The residual of an answer is its link-space value minus the population's mean
-    there; the population's epistemic variance at the answer adds to its noise.
+    The population's posterior enters as the prior of ``f``: its mean ``m`` and a
+    covariance ``C(a, b) ≈ r(a, b) √(v(a) v(b))`` built from its epistemic variance
+    ``v`` and the correlation ``r`` of the population's prior kernel (the learned
+    population model exposes variances, not cross-covariances). So where the pool
+    knows nothing a person's answers move their own prediction almost all the way;
+    where it knows a lot they move mostly ``δ_p``.
     """
 
-    def __init__(self, kernel: KernelSpec, num_outputs: int) -> None:
+    def __init__(self, kernel: KernelSpec, correlation: KernelSpec, num_outputs: int) -> None:
         self.kernel = kernel
+        self.correlation = correlation
         self.d = num_outputs
         self.X: Array = np.zeros((0, 0))
         self.U: Array = np.zeros((0, num_outputs))
         self._alpha: Array = np.zeros((num_outputs, 0))
         self._inv: Array = np.zeros((num_outputs, 0, 0))
+        self._sd: Array = np.zeros((0, num_outputs))
 
     @property
     def num_data(self) -> int:
@@ -205,6 +212,11 @@ class PersonEffect:
         self.X = x[None, :].copy() if self.num_data == 0 else np.vstack([self.X, x[None, :]])
         self.U = np.vstack([self.U, u[None, :]])
 
+    def _corr(self, A: Array, B: Array) -> Array:
+        k = self.correlation(A, B)
+        out: Array = k / np.sqrt(np.outer(self.correlation.diag(A), self.correlation.diag(B)))
+        return out
+
     def condition(self, pop_mean: Array, pop_var: Array) -> None:
         """Refresh the posterior against the population's mean and epistemic variance
         ``(n, d)`` at this person's answers (call after :meth:`add` or a population change)."""
@@ -212,24 +224,33 @@ class PersonEffect:
         if n == 0:
             return
         base = self.kernel(self.X, self.X)
+        corr = self._corr(self.X, self.X)
+        sd = np.sqrt(np.maximum(pop_var, 0.0))
         resid = self.U - pop_mean
         inv = np.empty((self.d, n, n))
         alpha = np.empty((self.d, n))
+        eye = np.eye(n) * (self.kernel.noise_var + _JITTER)
         for i in range(self.d):
-            gram = base + np.diag(self.kernel.noise_var + pop_var[:, i] + _JITTER)
+            gram = base + corr * np.outer(sd[:, i], sd[:, i]) + eye
             inv[i] = np.linalg.inv(gram)
             alpha[i] = inv[i] @ resid[:, i]
-        self._inv, self._alpha = inv, alpha
+        self._inv, self._alpha, self._sd = inv, alpha, sd
 
-    def predict(self, X: Array) -> tuple[Array, Array]:
-        """Mean and variance ``(n, d)`` of δ_p at ``X (n, D)``, link units."""
-        prior = self.kernel.diag(X)
+    def predict(self, X: Array, pop_var: Array) -> tuple[Array, Array]:
+        """Shift of the mean from the population's, and the total epistemic variance
+        (population plus δ_p), ``(n, d)`` in link units at ``X (n, D)`` where the
+        population's epistemic variance is ``pop_var (n, d)``."""
+        prior = self.kernel.diag(X)[:, None] + pop_var
         if self.num_data == 0:
-            return np.zeros((X.shape[0], self.d)), np.tile(prior[:, None], (1, self.d))
+            return np.zeros((X.shape[0], self.d)), prior
         k = self.kernel(X, self.X)  # (n, m)
-        mean = k @ self._alpha.T
-        reduce = np.einsum("nm,imk,nk->ni", k, self._inv, k)
-        return mean, np.maximum(prior[:, None] - reduce, 1e-12)
+        corr = self._corr(X, self.X)
+        sd = np.sqrt(np.maximum(pop_var, 0.0))  # (n, d)
+        # cross-covariance per output: (d, n, m)
+        cross = k[None] + corr[None] * sd.T[:, :, None] * self._sd.T[:, None, :]
+        mean = np.einsum("inm,im->ni", cross, self._alpha)
+        reduce = np.einsum("inm,imk,ink->ni", cross, self._inv, cross)
+        return mean, np.maximum(prior - reduce, 1e-12)
 
 
 def uncertainty(var: Array) -> Array:
@@ -272,6 +293,8 @@ class HierarchicalPreference:
         make_learned: builds the population model that learns its hyperparameters
             (``None``: the fixed-hyperparameter GP throughout).
         learn_after_rows: population answers from which ``make_learned`` takes over.
+        input_weights: ``(D,)`` fixed relevance of each input, multiplied into it before
+            any kernel sees it (the fixed kernels' ARD; ``None``: all 1).
     """
 
     def __init__(
@@ -283,8 +306,16 @@ class HierarchicalPreference:
         person_prior: KernelSpec = PERSON_PRIOR,
         make_learned: Callable[[], LinkModel] | None = None,
         learn_after_rows: int = 40,
+        input_weights: ArrayLike | None = None,
     ) -> None:
         self.bounds = _link.check_bounds(bounds)
+        self._weights = (
+            None
+            if input_weights is None
+            else as_matrix(
+                np.atleast_2d(np.asarray(input_weights, dtype=np.float64)), "input_weights"
+            )[0]
+        )
         mean = np.asarray(prior_mean, dtype=np.float64)
         d = self.bounds.shape[0]
         if mean.shape != (d,):
@@ -333,6 +364,15 @@ class HierarchicalPreference:
     def num_outputs(self) -> int:
         return int(self.bounds.shape[0])
 
+    def _inputs(self, X: Array) -> Array:
+        w = self._weights
+        if w is None:
+            return X
+        if X.shape[1] != w.shape[0]:
+            raise ValueError(f"X has {X.shape[1]} columns but input_weights {w.shape[0]}")
+        out: Array = X * w
+        return out
+
     def _link(self, Y: Array, name: str) -> Array:
         return _link.to_link(Y, np.ones(Y.shape, bool), self.bounds, name)
 
@@ -341,11 +381,15 @@ class HierarchicalPreference:
         """Teach the population ``X (k, D)`` descriptors and ``Y (k, d)`` answers (output
         units). Below ``learn_after_rows`` the fixed-hyperparameter GP is conditioned on
         all of them; from there on the learned model is fitted once and then updated."""
-        Xa = as_matrix(X, "X")
+        Xa = self._inputs(as_matrix(X, "X"))
         Ya = as_matrix(Y, "Y", cols=self.num_outputs)
         if Xa.shape[0] != Ya.shape[0]:
             raise ValueError(f"X has {Xa.shape[0]} rows but Y has {Ya.shape[0]}")
         self._link(Ya, "Y")  # bounds checked before anything is kept
+        self._teach(Xa, Ya)
+
+    def _teach(self, Xa: Array, Ya: Array) -> None:
+        """Add weighted inputs ``Xa`` and answers ``Ya`` to the population."""
         with self._lock:
             self._pop_X.extend(Xa)
             self._pop_Y.extend(Ya)
@@ -370,13 +414,11 @@ class HierarchicalPreference:
 
     def add_answer(self, person: str, x: ArrayLike, y: ArrayLike) -> None:
         """Record participant ``person``'s answer ``y (d,)`` (output units) at ``x (D,)``."""
-        xa = as_matrix(np.atleast_2d(np.asarray(x, dtype=np.float64)), "x")[0]
+        xa = self._inputs(as_matrix(np.atleast_2d(np.asarray(x, dtype=np.float64)), "x"))[0]
         ya = as_matrix(np.atleast_2d(np.asarray(y, dtype=np.float64)), "y", cols=self.num_outputs)
         u = self._link(ya, "y")[0]
         with self._lock:
-            effect = self._persons.setdefault(
-                person, PersonEffect(self.person_prior, self.num_outputs)
-            )
+            effect = self._persons.setdefault(person, self._new_effect())
             effect.add(xa, u)
             self._recondition(effect)
 
@@ -387,7 +429,7 @@ class HierarchicalPreference:
             if effect is None or effect.num_data == 0:
                 return 0
             Y = self.bounds[:, 0] + (self.bounds[:, 1] - self.bounds[:, 0]) * _sigmoid(effect.U)
-            self.add_population(effect.X, Y)
+            self._teach(effect.X, Y)
             return effect.num_data
 
     def drop_person(self, person: str) -> None:
@@ -401,6 +443,9 @@ class HierarchicalPreference:
             return learned.predict_link(X)
         return self._fixed.predict_link(X)
 
+    def _new_effect(self) -> PersonEffect:
+        return PersonEffect(self.person_prior, self.population_prior, self.num_outputs)
+
     def _recondition(self, effect: PersonEffect) -> None:
         mean, var_f, _ = self._population_link(effect.X)
         effect.condition(mean, var_f)
@@ -412,15 +457,14 @@ class HierarchicalPreference:
     # --------------------------------------------------------- prediction
     def predict(self, X: ArrayLike, person: str | None = None) -> PersonalPrediction:
         """Predictions at ``X (n, D)`` for ``person`` (``None``: a new participant)."""
-        Xa = as_matrix(X, "X")
+        Xa = self._inputs(as_matrix(X, "X"))
         with self._lock:
             mean, var_f, var_y = self._population_link(Xa)
             effect = self._persons.get(person) if person is not None else None
             if effect is None:
-                effect = PersonEffect(self.person_prior, self.num_outputs)
-            d_mean, d_var = effect.predict(Xa)
+                effect = self._new_effect()
+            d_mean, epistemic = effect.predict(Xa, var_f)
         mu = mean + d_mean
-        epistemic = var_f + d_var
         noise = np.maximum(var_y - var_f, 0.0)
         if self._learned is not None:
             # a learned population's noise pools everyone's deviations; a known

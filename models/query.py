@@ -3,7 +3,8 @@
 Ask a person for guidance when the epistemic uncertainty of any behaviour
 exceeds a threshold, on one scale for every model: the epistemic sd in the
 behaviour's logit link space over that of a preference uniform over its range
-(:func:`models.hierarchy.uncertainty`; about 1 for the prior, 0 for certainty). Aleatoric noise never raises a query. Questions respect a minimum
+(:func:`models.hierarchy.uncertainty`; about 1 for the prior, 0 for
+certainty). Aleatoric noise never raises a query. Questions respect a minimum
 interval and a per-session budget, and are raised only on entering a scene
 segment (within ``entry_window_s`` of it), because an answer is flown for the
 rest of its segment.

@@ -233,7 +233,7 @@ class Mission:
                 obstacles=self._local,
                 region_area_m2=area,
             )
-            estimate = self._preference.predict(descriptors)
+            estimate = self._preference.predict(descriptors, scene=scene)
             check_estimate(estimate)
             query = GuidanceQuery(
                 decision_index=self._decisions,

@@ -71,8 +71,9 @@ class GuidanceQuery:
 class PreferenceSource(Protocol):
     """The learner, seen from the mission."""
 
-    def predict(self, descriptors: NDArray[np.float64]) -> PreferenceEstimate:
-        """Predict H at place descriptors ``(D,)`` (standardised, site-wide statistics)."""
+    def predict(self, descriptors: NDArray[np.float64], *, scene: str) -> PreferenceEstimate:
+        """Predict H at place descriptors ``(D,)`` (standardised, site-wide statistics)
+        in the scene segment of type ``scene``."""
         ...
 
 
@@ -102,7 +103,7 @@ class FixedPreference:
             mean=behaviour, var_f=np.zeros(5), uncertainty=np.zeros(5)
         )
 
-    def predict(self, descriptors: NDArray[np.float64]) -> PreferenceEstimate:
+    def predict(self, descriptors: NDArray[np.float64], *, scene: str) -> PreferenceEstimate:
         return self._estimate
 
 

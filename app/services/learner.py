@@ -73,6 +73,12 @@ _SCALE = RANGE_HIGH - RANGE_LOW
 _BOUNDS = np.c_[RANGE_LOW, RANGE_HIGH]
 
 
+_SCENE_COLUMNS = slice(
+    DESCRIPTOR_NAMES.index(f"scene_{SCENE_TYPES[0]}"),
+    DESCRIPTOR_NAMES.index(f"scene_{SCENE_TYPES[0]}") + len(SCENE_TYPES),
+)
+
+
 def scaled_error(predicted: NDArray[np.float64], observed: NDArray[np.float64]) -> float:
     """Mean squared error over behaviours, each divided by its range (0 … 1)."""
     return float(np.mean(((predicted - observed) / _SCALE) ** 2))
@@ -88,11 +94,25 @@ def learned_population(kind: Literal["plba", "linear"], seed: int = 0) -> LinkMo
     return LinearPreference(seed=seed, output_bounds=_BOUNDS)
 
 
+PLACE_WEIGHT = 0.5
+"""Relevance of the place descriptors against the scene indicators (weight 1) in the
+fixed kernels: a lengthscale twice as long along them, so predictions vary little
+inside a scene segment and mostly between scene types."""
+
+
+def input_weights() -> NDArray[np.float64]:
+    """``(D,)`` the fixed kernels' input weights (:data:`PLACE_WEIGHT`; scenes 1)."""
+    weights = np.full(len(DESCRIPTOR_NAMES), PLACE_WEIGHT)
+    weights[_SCENE_COLUMNS] = 1.0
+    return weights
+
+
 def hierarchical_model(
     kind: Literal["plba", "linear"], seed: int = 0, *, learn_after_rows: int = LEARN_AFTER_ROWS
 ) -> HierarchicalPreference:
     """The console's model of a ``plba`` or ``linear`` condition (one preset)."""
     return HierarchicalPreference(
+        input_weights=input_weights(),
         bounds=_BOUNDS,
         prior_mean=DEFAULT.to_array(),
         population_prior=POPULATION_PRIOR if kind == "plba" else POPULATION_PRIOR_LINEAR,
@@ -229,13 +249,16 @@ class StudyLearner:
         """The :class:`sim.protocols.PreferenceSource` a session's mission uses."""
         return SessionPreference(self, session_id)
 
-    def predict(self, session_id: str, descriptors: NDArray[np.float64]) -> PreferenceEstimate:
-        """The prediction for ``session_id``'s participant at ``descriptors (D,)``."""
+    def predict(
+        self, session_id: str, descriptors: NDArray[np.float64], *, scene: str | None = None
+    ) -> PreferenceEstimate:
+        """The prediction for ``session_id``'s participant at ``descriptors (D,)`` in a
+        scene segment of type ``scene`` (``None``: the scene the descriptors indicate)."""
         x = np.asarray(descriptors, dtype=np.float64)
         with self._lock:
             model, schedule = self._model, self._schedule
             answers = self._answers.get(session_id, [])
-            scene_answer = _latest_for_scene(answers, _scene_of(x))
+            scene_answer = _latest_for_scene(answers, scene or _scene_of(x))
         if model is not None:
             pred = model.predict(x[None, :], session_id)
             mean = np.clip(pred.mean[0], RANGE_LOW, RANGE_HIGH)
@@ -250,16 +273,23 @@ class StudyLearner:
 
     # -------------------------------------------------------------- learning
     def learn(
-        self, session_id: str, descriptors: NDArray[np.float64], preferred: Behaviour
+        self,
+        session_id: str,
+        descriptors: NDArray[np.float64],
+        preferred: Behaviour,
+        *,
+        scene: str | None = None,
     ) -> float | None:
-        """Learn one answered query of ``session_id`` at ``descriptors (D,)``; returns
-        the error of the prediction it corrected (:func:`scaled_error`)."""
+        """Learn one answered query of ``session_id`` at ``descriptors (D,)`` in a segment
+        of type ``scene`` (``None``: the scene the descriptors indicate); returns the
+        error of the prediction it corrected (:func:`scaled_error`)."""
         x = np.asarray(descriptors, dtype=np.float64)
         y = preferred.clipped().to_array()
-        before = self.predict(session_id, x).mean.to_array()
+        scene = scene or _scene_of(x)
+        before = self.predict(session_id, x, scene=scene).mean.to_array()
         error = scaled_error(before, y)
         with self._lock:
-            answer = _Answer(session_id, x, y, _scene_of(x), error)
+            answer = _Answer(session_id, x, y, scene, error)
             self._answers.setdefault(session_id, []).append(answer)
             for model in self._models():
                 model.add_answer(session_id, x, y)
@@ -421,14 +451,8 @@ class SessionPreference:
         self.learner = learner
         self.session_id = session_id
 
-    def predict(self, descriptors: NDArray[np.float64]) -> PreferenceEstimate:
-        return self.learner.predict(self.session_id, descriptors)
-
-
-_SCENE_COLUMNS = slice(
-    DESCRIPTOR_NAMES.index(f"scene_{SCENE_TYPES[0]}"),
-    DESCRIPTOR_NAMES.index(f"scene_{SCENE_TYPES[0]}") + len(SCENE_TYPES),
-)
+    def predict(self, descriptors: NDArray[np.float64], *, scene: str) -> PreferenceEstimate:
+        return self.learner.predict(self.session_id, descriptors, scene=scene)
 
 
 def _scene_of(descriptors: NDArray[np.float64]) -> str:

@@ -364,7 +364,9 @@ class SessionRunner:
             )
         try:
             if self._config.learn:
-                self._learner.learn(self.session_id, query.descriptors, preferred)
+                self._learner.learn(
+                    self.session_id, query.descriptors, preferred, scene=query.scene
+                )
         except (ValueError, RuntimeError):
             # The answer is stored and flown; a model that cannot learn it must not
             # end the participant's session.

@@ -72,23 +72,28 @@ def test_a_failing_consent_write_answers_500_and_leaves_nothing(
     assert rows == [{"condition": "plba"}], "the failed join took no condition turn"
 
 
-def test_simultaneous_joins_of_one_visitor_share_one_session(client: TestClient) -> None:
+def test_simultaneous_joins_of_one_label_make_one_session_and_hand_it_to_no_one(
+    client: TestClient,
+) -> None:
     study_id = create_study(client, conditions=CONDITIONS)
     database = _database(client)
     count = 12
     who = {"PROLIFIC_PID": "p1", "STUDY_ID": "s", "SESSION_ID": "x"}
     responses = _joins_at_once(client, study_id, [who] * count)
-    assert [r.status_code for r in responses] == [200] * count, [r.text for r in responses]
-    bodies = [r.json() for r in responses]
-    assert len({b["session_id"] for b in bodies}) == 1
-    assert Counter(b["status"] for b in bodies) == {"joined": 1, "resumed": count - 1}
+    # One join creates the session; the others resume it only where they carried the
+    # first one's cookie, and are refused (409, or 429 once this client has used its
+    # label attempts) where they had only the label: a label hands nothing over.
+    joined = [r.json() for r in responses if r.status_code == 200]
+    assert Counter(b["status"] for b in joined)["joined"] == 1
+    assert {r.status_code for r in responses} <= {200, 409, 429}
+    assert len({b["session_id"] for b in joined}) == 1 and len({b["token"] for b in joined}) == 1
     sessions = database.query("SELECT id, token_hash FROM sessions")
-    assert [s["id"] for s in sessions] == [bodies[0]["session_id"]]
+    assert [s["id"] for s in sessions] == [joined[0]["session_id"]]
     participants = database.query("SELECT label, consent_at FROM participants")
     assert len(participants) == 1 and participants[0]["label"] == "p1/s/x"
     assert participants[0]["consent_at"] is not None
-    # Each resume renewed the link; the one written last is the session's link now.
-    assert sessions[0]["token_hash"] in {hash_token(b["token"]) for b in bodies}
+    # The link was never renewed: the creator's is the session's link.
+    assert sessions[0]["token_hash"] == hash_token(joined[0]["token"])
 
 
 def test_simultaneous_joins_of_different_visitors_are_balanced(client: TestClient) -> None:

@@ -27,17 +27,6 @@ def test_consent_creates_a_session_and_the_link_resumes_it(client: TestClient) -
     assert participants[0]["label"] == "p1/s/x" and participants[0]["consent_at"]
 
 
-def test_label_resumes_from_another_browser_with_a_new_link(client: TestClient) -> None:
-    study_id = create_study(client)
-    first = _consent(client, study_id, PROLIFIC_PID="p2")
-    client.cookies.clear()
-    second = client.post(f"/api/join/{study_id}/resume", json={"PROLIFIC_PID": "p2"}).json()
-    assert second["session_id"] == first["session_id"]
-    assert second["token"] != first["token"]
-    assert client.get(first["session_url"]).status_code == 401, "the old link stops working"
-    assert client.get(second["session_url"]).status_code == 200
-
-
 def test_declining_stores_only_the_decline(client: TestClient) -> None:
     study_id = create_study(client)
     response = client.post(f"/api/join/{study_id}/consent", json={"agree": False})

@@ -27,6 +27,7 @@ def open_query(
         decision_idx=0,
         sim_time_s=1.0,
         scene=scene,
+        descriptors=[0.3, -0.1],
         features=[0.1, 0.2],
         current=BEHAVIOUR,
         predicted=BEHAVIOUR,

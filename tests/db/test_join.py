@@ -64,9 +64,18 @@ def test_a_failing_consent_write_leaves_no_session(
 def test_joins_of_one_label_at_once_make_one_session(tmp_path: Path) -> None:
     db = _database(tmp_path / "plba.sqlite")
     count = 16
-    results = all_at_once(lambda i: _join(db, str(i), "P-1"), count)
-    assert [created for _, created in results].count(True) == 1
-    (session_id,) = {row["id"] for row, _ in results}
+
+    def join(i: int) -> tuple[dict[str, Any], bool] | str:
+        try:
+            return _join(db, str(i), "P-1")
+        except participation.LabelTaken as exc:
+            return exc.session_id
+
+    results = all_at_once(join, count)
+    created = [r for r in results if not isinstance(r, str)]
+    assert len(created) == 1 and created[0][1]
+    session_id = created[0][0]["id"]
+    assert [r for r in results if isinstance(r, str)] == [session_id] * (count - 1)
     sessions = db.query("SELECT id, participant_id, token_hash FROM sessions")
     assert [s["id"] for s in sessions] == [session_id]
     participants = db.query("SELECT id, label, consent_at FROM participants")
@@ -74,9 +83,9 @@ def test_joins_of_one_label_at_once_make_one_session(tmp_path: Path) -> None:
     assert participants[0]["consent_at"] is not None
     kinds = Counter(r["kind"] for r in db.query("SELECT kind FROM events"))
     assert kinds["session_created"] == 1 and kinds["consent_given"] == 1
-    assert kinds["session_link_renewed"] == count - 1
-    # The link the last join wrote is the one that works.
-    assert sessions[0]["token_hash"] in {row["token_hash"] for row, _ in results}
+    assert kinds["session_link_renewed"] == 0
+    # A label hands nothing over: the creator's link is the session's link.
+    assert sessions[0]["token_hash"] == created[0][0]["token_hash"]
     db.close()
 
 
@@ -110,8 +119,9 @@ def test_a_pilot_session_is_never_resumed_by_label(tmp_path: Path) -> None:
     assert created and row["id"] == "s-1" and row["pilot"] == 0
     assert row["condition"] == CONDITIONS[0], "the pilot took no real participant's turn"
     assert records.get_session(db, "bot")["token_hash"] == "hash-bot"
-    resumed = participation.resume_by_label(db, "st1", "bot-0", "hash-2")
-    assert resumed is not None and resumed["id"] == "s-1"
+    with pytest.raises(participation.LabelTaken) as taken:
+        _join(db, "2", "bot-0")
+    assert taken.value.session_id == "s-1", "the real participant's session, not the pilot's"
     db.close()
 
 

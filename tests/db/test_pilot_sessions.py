@@ -17,7 +17,7 @@ from db import Database, dashboard, participation, records
 from db import database as database_module
 from db import learning as store
 from db.export import export_study
-from tests.db.conftest import answered
+from tests.db.conftest import answer, answered
 
 
 def _session(db: Database, session_id: str, *, pilot: bool, label: str | None = None) -> None:
@@ -49,8 +49,9 @@ def database() -> Database:
 def test_version_1_database_upgrades_in_place(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A database made before pilot sessions existed keeps its rows, gains the flag
-    (every old session is a real one) and still trains on its old answers."""
+    """A database made before pilot sessions existed keeps its rows and gains the flag
+    (every old session is a real one). Its answers were given at swarm-state features,
+    not place descriptors, so they stay in the data but train no model."""
     path = tmp_path / "old.sqlite"
     bundled = database_module._migrations()
     with monkeypatch.context() as patch:
@@ -68,7 +69,33 @@ def test_version_1_database_upgrades_in_place(
                 "token_hash, state, created_at) VALUES ('s1', 'st1', 'p1', 'plba', 3, 'h1', "
                 "'finished', '2026-01-01T00:00:00+00:00')"
             )
-        answered(old, "q1", "s1")
+        with old.transaction() as tx:
+            tx.table("queries").insert(
+                {
+                    "id": "q1",
+                    "session_id": "s1",
+                    "decision_idx": 0,
+                    "state": "pending",
+                    "scene": "park",
+                    "features": "[0.1, 0.2]",
+                    **{
+                        f"{p}_{n}": v
+                        for p in ("cur", "pred")
+                        for n, v in zip(
+                            ("inner", "height", "speed", "safety", "formation"),
+                            (8.0, 20.0, 4.0, 5.0, 0.5),
+                            strict=True,
+                        )
+                    },
+                    **{
+                        f"var_{n}": 1.0 for n in ("inner", "height", "speed", "safety", "formation")
+                    },
+                    "asked_at": "2026-01-01T00:00:00+00:00",
+                    "deadline_at": "2099-01-01T00:00:00+00:00",
+                    "sim_time_s": 1.0,
+                }
+            )
+        answer(old, "q1", session_id="s1")
         assert "pilot" not in {c["name"] for c in old.query("PRAGMA table_info(sessions)")}
         old.close()
 
@@ -77,7 +104,8 @@ def test_version_1_database_upgrades_in_place(
     applied = upgraded.query("SELECT version, name FROM schema_migrations ORDER BY version")
     assert [r["version"] for r in applied] == [m[0] for m in bundled]
     assert records.get_session(upgraded, "s1")["pilot"] == 0
-    assert [r["query_id"] for r in store.study_training_rows(upgraded, "st1")] == ["q1"]
+    assert store.study_training_rows(upgraded, "st1") == []
+    assert [r["query_id"] for r in upgraded.query("SELECT query_id FROM feedback")] == ["q1"]
     assert records.count_sessions(upgraded, "st1", pilot=False) == 1
     # The flag is a strict boolean and a new real session defaults to it.
     with pytest.raises(sqlite3.IntegrityError, match="CHECK"), upgraded.transaction() as tx:

@@ -120,7 +120,7 @@ def test_bad_config_is_rejected() -> None:
 
 
 class NanVariance:
-    def predict(self, features: np.ndarray) -> PreferenceEstimate:
+    def predict(self, features: np.ndarray, *, scene: str) -> PreferenceEstimate:
         return PreferenceEstimate(mean=DEFAULT, var_f=np.full(5, np.nan), uncertainty=np.zeros(5))
 
 

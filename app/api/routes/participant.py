@@ -1,9 +1,12 @@
 """The participant's way in and out: study link, consent, practice, page events, debrief.
 
 ``/join/<study>`` is the study link. Reopening it resumes the same session: the
-browser keeps the session's token in a cookie scoped to the study, and a
-Prolific-style label (``PROLIFIC_PID`` …) finds the session from any browser
-(its link is then renewed, since only a hash of a token is stored).
+browser keeps the session's token in a cookie scoped to the study (and the session's
+own link ``/s/<token>`` keeps working). A Prolific-style label (``PROLIFIC_PID`` …) is
+no password: it never opens a session. A label-only resume is answered exactly like
+one for a label nobody has (no enumeration), audited and rate-limited per client; a
+consent whose label already has a session is refused (409) and the owner's link is
+never touched.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from fastapi import APIRouter, HTTPException, Request, Response, status
 from fastapi.responses import HTMLResponse
 
 from app.api.ui_schemas import ConsentIn, Debrief, JoinIn, JoinOut, PageEventIn, StudyIntro
-from app.core.security import hash_token, new_token
+from app.core.ratelimit import RateLimiter
 from app.deps import SessionDep, StateDep
 from app.frontend import page, problem_page
 from app.services.manager import study_config
@@ -26,6 +29,12 @@ logger = logging.getLogger(__name__)
 router = APIRouter(tags=["participant"])
 
 PRACTICE_EVENT = "practice_done"
+_NO_SESSION = "no session of this study in this browser yet"
+LABEL_TAKEN = (
+    "This participant ID has already started this study in another browser or on another "
+    "device. Please continue there (open the study link or your session link in that "
+    "browser); if you cannot, contact the researcher."
+)
 
 
 def _cookie_name(study_id: str) -> str:
@@ -73,19 +82,44 @@ def _from_cookie(state: StateDep, study_id: str, cookie_token: str | None) -> st
     return None
 
 
-def _resume(
-    state: StateDep, study_id: str, body: JoinIn, cookie_token: str | None
-) -> tuple[str, str] | None:
-    """The session this visitor already has, and a working token for it."""
-    session_id = _from_cookie(state, study_id, cookie_token)
-    if session_id is not None:
-        return session_id, str(cookie_token)
-    label = body.label
-    if label is None:
-        return None
-    token = new_token()
-    row = participation.resume_by_label(state.database, study_id, label, hash_token(token))
-    return None if row is None else (str(row["id"]), token)
+def _label_limiter(request: Request, state: StateDep) -> RateLimiter:
+    limiter: RateLimiter | None = getattr(request.app.state, "label_limiter", None)
+    if limiter is None:
+        limiter = RateLimiter(state.settings.label_resume_per_hour, 3600.0)
+        request.app.state.label_limiter = limiter
+    return limiter
+
+
+def _client(request: Request) -> str:
+    return request.client.host if request.client is not None else "unknown"
+
+
+def _check_label_rate(request: Request, state: StateDep) -> None:
+    """429 when this client has used up its label-only attempts (the same answer for
+    any label)."""
+    wait = _label_limiter(request, state).retry_after(_client(request))
+    if wait is not None:
+        raise HTTPException(
+            status_code=status.HTTP_429_TOO_MANY_REQUESTS,
+            detail="too many attempts to resume by participant ID from this address; "
+            f"try again in {int(wait) // 60 + 1} minutes",
+            headers={"Retry-After": str(int(wait) + 1)},
+        )
+
+
+def _refuse_label_only(request: Request, state: StateDep, study_id: str, label: str) -> None:
+    """A label-only resume: audited, counted, never answered differently for a label
+    that has a session; no token is made and the owner's link is untouched."""
+    _check_label_rate(request, state)
+    _label_limiter(request, state).hit(_client(request))
+    row = participation.find_session_by_label(state.database, study_id, label)
+    if row is None:
+        records.add_study_event(state.database, study_id, "label_resume_refused", {"known": False})
+    else:
+        records.add_session_event(
+            state.database, str(row["id"]), "label_resume_refused", {"state": row["state"]}
+        )
+    raise HTTPException(status_code=404, detail=_NO_SESSION)
 
 
 def _joined(
@@ -112,24 +146,33 @@ def _joined(
 def resume(
     study_id: str, body: JoinIn, request: Request, response: Response, state: StateDep
 ) -> JoinOut:
-    """Resume this visitor's session of the study, or 404 when they have none yet."""
+    """Resume the session this browser's study cookie opens, or 404.
+
+    A label alone (``PROLIFIC_PID`` …, no cookie) resumes nothing: it gets the same 404
+    whether or not the label has a session, is recorded as an event and is limited
+    per client (429 with ``Retry-After``).
+    """
     _study(state, study_id)
-    found = _resume(state, study_id, body, request.cookies.get(_cookie_name(study_id)))
-    if found is None:
-        raise HTTPException(status_code=404, detail="no session yet")
-    return _joined(state, response, study_id, *found)
+    cookie_token = request.cookies.get(_cookie_name(study_id))
+    session_id = _from_cookie(state, study_id, cookie_token)
+    if session_id is not None:
+        return _joined(state, response, study_id, session_id, str(cookie_token))
+    if body.label is not None:
+        _refuse_label_only(request, state, study_id, body.label)
+    raise HTTPException(status_code=404, detail=_NO_SESSION)
 
 
 @router.post("/api/join/{study_id}/consent")
 def consent(
     study_id: str, body: ConsentIn, request: Request, response: Response, state: StateDep
 ) -> JoinOut:
-    """Agree (a session is created, or the existing one resumed) or decline.
+    """Agree (a session is created, or this browser's resumed) or decline.
 
     Declining stores only the decline: a participant row with its time. Agreeing
     looks the label up, creates the session and records the consent in one write
-    transaction, so a double submit resumes the first session instead of making a
-    second, and a failure leaves neither a session nor a consent behind.
+    transaction, so a failure leaves neither a session nor a consent behind. A label
+    that already has a session is refused (409, audited, counted against the
+    client's label attempts): only that browser's cookie or its link opens it.
     """
     _study(state, study_id)
     if not body.agree:
@@ -140,7 +183,14 @@ def consent(
     resumed = _from_cookie(state, study_id, cookie_token)
     if resumed is not None:
         return _joined(state, response, study_id, resumed, str(cookie_token))
-    session_id, token, created = state.manager.join_with_consent(study_id, body.label)
+    if body.label is not None:
+        _check_label_rate(request, state)
+    try:
+        session_id, token, created = state.manager.join_with_consent(study_id, body.label)
+    except participation.LabelTaken as exc:
+        _label_limiter(request, state).hit(_client(request))
+        records.add_session_event(state.database, exc.session_id, "label_join_refused", {})
+        raise HTTPException(status_code=status.HTTP_409_CONFLICT, detail=LABEL_TAKEN) from exc
     joined = _joined(state, response, study_id, session_id, token)
     return joined.model_copy(update={"status": "joined"}) if created else joined
 

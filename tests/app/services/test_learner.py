@@ -1,4 +1,5 @@
-"""The study learner: online learning, stored versions, and the validated background refit."""
+"""The study learner: a sane prior, per-participant effects, last_answer, stored
+versions and the validated background refit."""
 
 from __future__ import annotations
 
@@ -8,10 +9,15 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from app.services.learner import StudyLearner, model_factory
+import app.services.learner as learner_module
+from app.services.learner import StudyLearner
 from db import Database, records
-from models import LinearPreference, Prediction
-from sim.behaviour import RANGE_HIGH, RANGE_LOW, Behaviour
+from models import LinearPreference
+from sim.behaviour import DEFAULT, RANGE_HIGH, RANGE_LOW, Behaviour
+from sim.descriptors import DESCRIPTOR_NAMES
+from sim.site import SCENE_TYPES
+
+D = len(DESCRIPTOR_NAMES)
 
 
 @pytest.fixture
@@ -22,39 +28,130 @@ def database() -> Database:
     return db
 
 
+def _place(scene: str, rng: np.random.Generator) -> NDArray[np.float64]:
+    """Standardised descriptors of a place in ``scene`` (its indicator set)."""
+    x = 0.3 * rng.standard_normal(D)
+    first = DESCRIPTOR_NAMES.index(f"scene_{SCENE_TYPES[0]}")
+    x[first : first + len(SCENE_TYPES)] = -0.38
+    x[DESCRIPTOR_NAMES.index(f"scene_{scene}")] = 2.65
+    return x
+
+
 def _answers(n: int, seed: int = 0) -> list[tuple[NDArray[np.float64], Behaviour]]:
-    """A smooth preference of six features: height rises with the first one."""
+    """A smooth preference: every behaviour rises with the first descriptor."""
     rng = np.random.default_rng(seed)
     out = []
-    for _ in range(n):
-        x = rng.uniform(-1, 1, size=6)
+    for i in range(n):
+        x = _place(SCENE_TYPES[i % len(SCENE_TYPES)], rng)
         y = (RANGE_LOW + RANGE_HIGH) / 2 + (RANGE_HIGH - RANGE_LOW) * 0.3 * np.tanh(x[:5])
         out.append((x, Behaviour.from_array(y)))
     return out
 
 
-def test_prior_before_any_answer_asks_everywhere(database: Database) -> None:
-    learner = StudyLearner(database, "st1", "plba", model_factory("linear"))
-    estimate = learner.predict(np.zeros(6))
-    assert np.allclose(estimate.var_norm, 1.0)
+@pytest.mark.parametrize("condition", ["plba", "linear", "fixed", "last_answer"])
+def test_zero_data_prediction_is_default(database: Database, condition: str) -> None:
+    learner = StudyLearner(database, "st1", condition)
+    estimate = learner.predict("s1", _place("park", np.random.default_rng(0)))
+    np.testing.assert_allclose(estimate.mean.to_array(), DEFAULT.to_array(), rtol=1e-6)
+    assert np.all(estimate.uncertainty > 0.6)
 
 
-def test_answers_train_and_are_stored_as_versions(database: Database) -> None:
-    learner = StudyLearner(database, "st1", "linear", model_factory("linear"), refit_every=0)
-    errors = [learner.learn(x, b) for x, b in _answers(6)]
-    assert errors[0] is None and all(e is not None for e in errors[2:])
-    versions = database.query("SELECT kind, num_data, metrics FROM model_versions ORDER BY id")
-    assert [v["kind"] for v in versions] == ["fit"] + ["update"] * 4
+def test_unknown_condition_names_the_argument(database: Database) -> None:
+    with pytest.raises(ValueError, match="condition"):
+        StudyLearner(database, "st1", "bandit")
+
+
+def test_two_close_answers_fix_no_scale(database: Database) -> None:
+    """The cold-start bug: two answers at nearly the same place used to set the feature
+    scale for good, so a later place read |x| ~ 775. Inputs are standardised by the
+    site, so a far place gets a sane, prior-like prediction."""
+    learner = StudyLearner(database, "st1", "plba", background=False)
+    x = _place("park", np.random.default_rng(1))
+    for k in range(2):
+        learner.learn(f"s{k}", x + 0.005 * k, Behaviour(20.0, 60.0, 10.0, 12.0, 0.9))
+        learner.end_session(f"s{k}")
+    far = _place("forest", np.random.default_rng(2)) * 3.0
+    estimate = learner.predict("new", far)
+    assert np.all(np.isfinite(estimate.mean.to_array()))
+    assert abs(estimate.mean.height_m - DEFAULT.height_m) < 15.0
+
+
+def test_a_participant_effect_moves_one_person_and_not_another(database: Database) -> None:
+    learner = StudyLearner(database, "st1", "plba", background=False)
+    rng = np.random.default_rng(3)
+    likes_high = Behaviour(20.0, 60.0, 10.0, 12.0, 0.9)
+    for _ in range(3):
+        learner.learn("alice", _place("park", rng), likes_high)
+    here = _place("park", rng)
+    alice, bob = learner.predict("alice", here), learner.predict("bob", here)
+    assert np.allclose(bob.mean.to_array(), DEFAULT.to_array())
+    assert alice.mean.height_m > DEFAULT.height_m + 15.0
+    assert np.all(alice.uncertainty < bob.uncertainty)
+    assert learner.end_session("alice") == 3
+    # Bob now starts from the population, which learned Alice's answers
+    assert learner.predict("bob", here).mean.height_m > DEFAULT.height_m
+
+
+def test_last_answer_flies_the_latest_answer_of_the_scene(database: Database) -> None:
+    learner = StudyLearner(database, "st1", "last_answer")
+    rng = np.random.default_rng(4)
+    first, second = Behaviour(3.0, 10.0, 1.0, 2.0, 0.0), Behaviour(9.0, 40.0, 6.0, 7.0, 1.0)
+    learner.learn("s1", _place("park", rng), first)
+    learner.learn("s1", _place("park", rng), second)
+    assert learner.predict("s1", _place("park", rng)).mean == second
+    assert learner.predict("s1", _place("lake", rng)).mean == DEFAULT
+    assert learner.predict("s2", _place("park", rng)).mean == DEFAULT
+    assert np.all(learner.predict("s1", _place("park", rng)).uncertainty == 0.0)
+
+
+def test_fixed_ignores_answers(database: Database) -> None:
+    learner = StudyLearner(database, "st1", "fixed")
+    x = _place("park", np.random.default_rng(5))
+    learner.learn("s1", x, Behaviour(3.0, 10.0, 1.0, 2.0, 0.0))
+    assert learner.predict("s1", x).mean == DEFAULT
+
+
+def test_yoked_conditions_ask_on_a_plba_schedule(database: Database) -> None:
+    """A yoked fixed condition reads the uncertainty of a plba model of its answers."""
+    yoked = StudyLearner(database, "st1", "fixed", yoked=True, background=False)
+    plba = StudyLearner(database, "st1", "plba", background=False)
+    rng = np.random.default_rng(6)
+    for _ in range(3):
+        x, b = _place("park", rng), Behaviour(20.0, 60.0, 10.0, 12.0, 0.9)
+        yoked.learn("s1", x, b)
+        plba.learn("s1", x, b)
+    here = _place("park", rng)
+    np.testing.assert_allclose(
+        yoked.predict("s1", here).uncertainty, plba.predict("s1", here).uncertainty
+    )
+    assert yoked.predict("s1", here).mean == DEFAULT
+
+
+def test_answers_are_versions_without_parameters_until_fitted(database: Database) -> None:
+    learner = StudyLearner(
+        database, "st1", "linear", refit_every=0, background=False, learn_after_rows=6
+    )
+    for i, (x, b) in enumerate(_answers(8)):
+        learner.learn(f"s{i // 2}", x, b)
+        if i % 2:
+            learner.end_session(f"s{i // 2}")
+    versions = database.query(
+        "SELECT kind, params IS NOT NULL AS has_params, metrics FROM model_versions ORDER BY id"
+    )
+    kinds = [(v["kind"], v["has_params"]) for v in versions]
+    assert kinds.count(("update", 0)) == 8
+    assert ("fit", 1) in kinds
     assert json.loads(versions[-1]["metrics"])["condition"] == "linear"
-    x, b = _answers(1, seed=9)[0]
-    assert learner.predict(x).mean.height_m == pytest.approx(b.height_m, abs=15.0)
 
 
-def test_background_refit_is_recorded_either_way(database: Database) -> None:
-    learner = StudyLearner(database, "st1", "linear", model_factory("linear"), refit_every=5)
-    for x, b in _answers(12):
-        learner.learn(x, b)
-        learner.wait_for_refit(60)
+def test_background_refit_is_validated(database: Database) -> None:
+    learner = StudyLearner(
+        database, "st1", "linear", refit_every=4, background=True, learn_after_rows=6
+    )
+    for i, (x, b) in enumerate(_answers(20)):
+        learner.learn(f"s{i}", x, b)
+        learner.end_session(f"s{i}")
+        learner.wait(60)
     refits = database.query("SELECT * FROM model_versions WHERE kind = 'refit'")
     rejected = database.query("SELECT * FROM events WHERE kind = 'model_refit_rejected'")
     assert refits or rejected
@@ -64,38 +161,47 @@ def test_background_refit_is_recorded_either_way(database: Database) -> None:
 
 
 class _Broken(LinearPreference):
-    """A model whose predictions after fitting are NaN: a refit of it must be refused."""
+    """A refit whose predictions are NaN: it must be refused."""
 
-    def predict(self, X: NDArray[np.float64]) -> Prediction:
-        p = super().predict(X)
-        return Prediction(mean=p.mean * np.nan, var_f=p.var_f, var_y=p.var_y)
+    def predict_link(self, X: object) -> tuple[NDArray[np.float64], ...]:  # type: ignore[override]
+        mean, var_f, var_y = super().predict_link(X)  # type: ignore[arg-type]
+        return mean * np.nan, var_f, var_y
 
 
-def test_refit_that_predicts_nan_never_replaces_the_model(database: Database) -> None:
+def test_refit_that_predicts_nan_never_replaces_the_model(
+    database: Database, monkeypatch: pytest.MonkeyPatch
+) -> None:
     made: list[LinearPreference] = []
 
-    def factory() -> LinearPreference:
-        # Sound until one model has been fitted (the online one); broken refits after.
-        fitted = any(m.num_data > 0 for m in made)
-        made.append(_Broken() if fitted else LinearPreference())
+    def learned(kind: str, seed: int = 0) -> LinearPreference:
+        made.append(
+            _Broken(output_bounds=np.c_[RANGE_LOW, RANGE_HIGH])
+            if made
+            else LinearPreference(output_bounds=np.c_[RANGE_LOW, RANGE_HIGH])
+        )
         return made[-1]
 
-    learner = StudyLearner(database, "st1", "plba", factory, refit_every=4)
-    for x, b in _answers(10):
-        learner.learn(x, b)
-        learner.wait_for_refit(60)
+    monkeypatch.setattr(learner_module, "learned_population", learned)
+    learner = StudyLearner(
+        database, "st1", "linear", refit_every=3, background=False, learn_after_rows=4
+    )
+    for i, (x, b) in enumerate(_answers(12)):
+        learner.learn(f"s{i}", x, b)
+        learner.end_session(f"s{i}")
     assert any(isinstance(m, _Broken) for m in made), "a refit was attempted"
     assert database.query("SELECT * FROM model_versions WHERE kind = 'refit'") == []
     assert database.query("SELECT * FROM events WHERE kind = 'model_refit_rejected'")
-    assert np.all(np.isfinite(learner.predict(np.zeros(6)).mean.to_array()))
+    x = _answers(1, seed=9)[0][0]
+    assert np.all(np.isfinite(learner.predict("new", x).mean.to_array()))
 
 
 def test_reload_after_withdrawal_forgets_the_old_model(database: Database) -> None:
-    """With too few answers left to fit, the learner falls back to the prior, not to a
-    model still holding a withdrawn participant's answers."""
-    learner = StudyLearner(database, "st1", "plba", model_factory("linear"), refit_every=0)
-    for x, b in _answers(4):
-        learner.learn(x, b)
-    assert not np.allclose(learner.predict(np.zeros(6)).var_norm, 1.0)
+    """With no stored answers left, the learner is back at the prior."""
+    learner = StudyLearner(database, "st1", "plba", refit_every=0, background=False)
+    for i, (x, b) in enumerate(_answers(4)):
+        learner.learn(f"s{i}", x, b)
+        learner.end_session(f"s{i}")
+    x = _answers(1, seed=9)[0][0]
+    assert not np.allclose(learner.predict("new", x).mean.to_array(), DEFAULT.to_array())
     learner.load()  # the database holds no feedback for this study: as after a withdrawal
-    assert np.allclose(learner.predict(np.zeros(6)).var_norm, 1.0)
+    np.testing.assert_allclose(learner.predict("new", x).mean.to_array(), DEFAULT.to_array())
