@@ -403,7 +403,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer people, shorter missions")
     parser.add_argument("--participants", type=int, default=None)
     parser.add_argument("--duration-s", type=float, default=None)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=2,
+        help="site and participants (2: a route over four scene types, cluttered to open)",
+    )
     parser.add_argument("--world", choices=("logit", "misspecified", "both"), default="both")
     parser.add_argument("--not-yoked", action="store_true", help="each condition's own schedule")
     parser.add_argument("--threshold", type=float, default=None)
@@ -412,8 +417,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--write", action="store_true", help="store the calibrated threshold")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(message)s")
-    size = args.participants or (4 if args.quick else 10)
-    duration = args.duration_s or (240.0 if args.quick else 600.0)
+    size = args.participants if args.participants is not None else (4 if args.quick else 10)
+    duration = args.duration_s if args.duration_s is not None else (240.0 if args.quick else 600.0)
     if size < 1 or duration <= 0:
         parser.error("--participants and --duration-s must be positive")
     if args.calibrate:

@@ -82,10 +82,11 @@ class StudyConfig(_Request):
     query_threshold: float = Field(
         default_factory=calibrated_threshold,
         gt=0.0,
-        le=2.0,
+        le=10.0,
         description="uncertainty (predictive spread over the spread of a uniform "
-        "preference; 1 = knowing nothing) above which the swarm asks; the default is "
-        "calibrated by `python -m app.closed_loop --calibrate`",
+        "preference; about 1 = knowing nothing, at most 1.73, so a larger value never asks) "
+        "above which the swarm asks; the default is calibrated by "
+        "`python -m app.closed_loop --calibrate`",
     )
     query_budget: int = Field(default=12, ge=0, le=1000)
     query_interval_s: float = Field(default=10.0, ge=0.0, le=3600.0)

@@ -75,6 +75,7 @@ DESCRIPTOR_NAMES: Final[tuple[str, ...]] = tuple(d[0] for d in DESCRIPTORS)
 DESCRIPTOR_UNITS: Final[dict[str, str]] = {d[0]: d[1] for d in DESCRIPTORS}
 DESCRIPTOR_MEANINGS: Final[dict[str, str]] = {d[0]: d[2] for d in DESCRIPTORS}
 _SD_FLOOR: Final = 1e-9
+_SCENE_SLICE: Final = slice(len(_BASE), len(_BASE) + len(SCENE_TYPES))
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,10 +100,21 @@ class PlaceDescriptors:
         out: NDArray[np.float64] = (self.raw - self.mean) / self.sd
         return out
 
-    def at(self, xy_m: NDArray[np.float64] | tuple[float, float]) -> NDArray[np.float64]:
+    def at(
+        self, xy_m: NDArray[np.float64] | tuple[float, float], *, scene: str | None = None
+    ) -> NDArray[np.float64]:
         """``(D,)`` standardised descriptors at world point ``xy_m`` (bilinear; clamped
-        to the site)."""
-        return (self.raw_at(xy_m) - self.mean) / self.sd
+        to the site). With ``scene``, the scene indicators say that scene (the mission
+        passes its segment's scene, so a reading a few metres past a tile edge, before
+        the segment changes, does not already predict for the next scene)."""
+        raw = self.raw_at(xy_m)
+        if scene is not None:
+            if scene not in SCENE_TYPES:
+                raise ValueError(f"scene must be one of {', '.join(SCENE_TYPES)}, got {scene!r}")
+            raw[_SCENE_SLICE] = 0.0
+            raw[_SCENE_SLICE.start + SCENE_TYPES.index(scene)] = 1.0
+        out: NDArray[np.float64] = (raw - self.mean) / self.sd
+        return out
 
     def raw_at(self, xy_m: NDArray[np.float64] | tuple[float, float]) -> NDArray[np.float64]:
         """``(D,)`` descriptors in their units at world point ``xy_m``."""

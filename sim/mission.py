@@ -222,7 +222,7 @@ class Mission:
                 self._segment_scene, self._held = scene, None
                 self._segment_index += 1
                 self._segment_start_s = self._time_s
-            descriptors = self._places.at(centroid)
+            descriptors = self._places.at(centroid, scene=scene)
             area = self._region.area_m2() if self._region is not None else 0.0
             x = compute_features(
                 self._world,

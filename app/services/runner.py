@@ -108,11 +108,14 @@ def record_answer(
 def policy_allows(policy: QueryPolicy, query: GuidanceQuery, first_query_after_s: float) -> bool:
     """Whether a session asks at ``query``: not before ``first_query_after_s`` simulated
     seconds (a person should see the swarm move first), then as ``policy`` says on the
-    estimate's uncertainty and the segment entry."""
+    estimate's uncertainty and the segment entry (the first segment's entry counts from
+    ``first_query_after_s``)."""
     if query.sim_time_s < first_query_after_s:
         return False
     return policy.should_ask(
-        query.estimate.uncertainty, query.sim_time_s, segment_start_s=query.segment_start_s
+        query.estimate.uncertainty,
+        query.sim_time_s,
+        segment_start_s=max(query.segment_start_s, first_query_after_s),
     )
 
 

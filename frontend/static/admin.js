@@ -9,6 +9,7 @@ const NUMBERS = ["site_seed", "num_drones", "query_threshold", "query_budget",
   "query_interval_s", "query_timeout_s", "first_query_after_s", "mission_duration_s",
   "speed"];
 const INTEGERS = new Set(["site_seed", "num_drones", "query_budget"]);
+const OPTIONAL = new Set(["query_threshold"]);  // blank: the server's calibrated default
 const BEHAVIOURS = ["inner", "height", "speed", "safety", "formation"];
 const $ = (id) => document.getElementById(id);
 let token = sessionStorage.getItem("plba-admin") || "";
@@ -113,6 +114,7 @@ function openEditor(study) {
   $("f-name").value = study ? study.name : "";
   if (config) {
     for (const name of NUMBERS) $(`f-${name}`).value = config[name];
+    $("f-yoked").checked = Boolean(config.yoked);
     $("f-consent_text").value = config.consent_text;
     $("f-prolific_return_url").value = config.prolific_return_url || "";
   } else {
@@ -156,6 +158,7 @@ function readForm() {
   const config = {};
   for (const key of NUMBERS) {
     const input = $(`f-${key}`);
+    if (OPTIONAL.has(key) && input.value === "") continue;
     if (!input.checkValidity() || input.value === "") {
       fail(`config.${key}`, input, input.validationMessage || "Enter a number.");
     } else {
@@ -163,6 +166,7 @@ function readForm() {
     }
   }
   config.conditions = [...form.querySelectorAll("[name=conditions]:checked")].map((b) => b.value);
+  config.yoked = $("f-yoked").checked;
   if (!config.conditions.length) fail("config.conditions", null, "Tick at least one condition.");
   const scenes = [...form.querySelectorAll("[name=scene_types]:checked")].map((b) => b.value);
   config.scene_types = scenes.length ? scenes : null;
@@ -392,7 +396,8 @@ async function refreshLearning() {
   if (chart) {
     chart.setData(data);
   } else if (l.curve_num_data.length) {
-    const colours = { plba: "#1f6fb2", linear: "#c05621", fixed: "#2f855a" };
+    const colours = { plba: "#1f6fb2", linear: "#c05621", fixed: "#2f855a",
+      last_answer: "#6b46c1" };
     chart = new uPlot({
       width: Math.min(760, $("curve").clientWidth || 760), height: 260,
       scales: { x: { time: false } },

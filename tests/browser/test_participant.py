@@ -123,7 +123,7 @@ def test_participant_journey(console: LiveConsole, browser: Any, artifacts: Path
         submit.focus()
         page.keyboard.press("Enter")
 
-        view.get_by_text("The swarm has adapted").wait_for(timeout=WAIT_MS)
+        view.get_by_text("Flying your choice").first.wait_for(timeout=WAIT_MS)
         page.screenshot(path=str(artifacts / "participant-04-adapted.png"))
         logger.info("%s at %.1f s", "participant-04-adapted", time.monotonic() - started)
 

@@ -69,3 +69,19 @@ def test_descriptors_do_not_change_with_the_flown_behaviour() -> None:
     places = place_descriptors(generate_site(2, scene_types=tuple(SCENE_TYPES[:2])))
     assert first_a.descriptors.shape == (len(DESCRIPTOR_NAMES),)
     assert np.all(np.isfinite(places.standardised))
+
+
+def test_the_segment_scene_sets_the_scene_indicators() -> None:
+    site = generate_site(1)
+    places = place_descriptors(site)
+    tile = site.scenes[0]
+    x0, y0, x1, y1 = tile.rect_m
+    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+    other = next(s for s in SCENE_TYPES if s != tile.scene)
+    forced = places.at(centre, scene=other)
+    plain = places.at(centre)
+    first = DESCRIPTOR_NAMES.index(f"scene_{SCENE_TYPES[0]}")
+    np.testing.assert_array_equal(forced[:first], plain[:first])
+    assert np.argmax(forced[first:]) == SCENE_TYPES.index(other)
+    with pytest.raises(ValueError, match="scene"):
+        places.at(centre, scene="moon")

@@ -1,0 +1,136 @@
+"""app.closed_loop: simulated participants through the console's learner, policy and
+mission (tiny missions; the targets are measured by ``python -m app.closed_loop``)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+
+import numpy as np
+import pytest
+
+from app.closed_loop import (
+    SimulatedParticipant,
+    main,
+    population,
+    run_closed_loop,
+    summarise,
+)
+from models import calibrate_threshold
+from models.participants import Population
+from sim.behaviour import Behaviour
+from sim.descriptors import DESCRIPTOR_NAMES
+
+
+class _Constant:
+    """A participant who always wants the same behaviour, exactly."""
+
+    def __init__(self, behaviour: Behaviour) -> None:
+        self.behaviour = behaviour
+
+    def answer(
+        self, scene: str, descriptors: Mapping[str, float], rng: np.random.Generator
+    ) -> Behaviour:
+        return self.behaviour
+
+    def truth(self, scene: str, descriptors: Mapping[str, float]) -> Behaviour:
+        return self.behaviour
+
+
+def test_run_closed_loop_returns_the_records() -> None:
+    people = population("logit", 2, seed=0)
+    results = run_closed_loop(people, condition="plba", seed=2, mission_duration_s=20.0)
+    assert [r.index for r in results] == [0, 1]
+    for result in results:
+        assert len(result.decisions) == 20
+        first = result.decisions[0]
+        assert first.sim_time_s == 0.0 and isinstance(first.flown, Behaviour)
+        assert set(first.descriptors) == set(DESCRIPTOR_NAMES)
+        assert isinstance(first.asked, bool) and first.scene
+        for d in result.decisions:
+            assert (d.answer is not None) <= d.asked
+    metrics = summarise(results, mission_duration_s=20.0, skip_first=0)
+    assert set(metrics) >= {"flown_error", "questions_per_session", "within_segment_sd"}
+    assert 0.0 <= metrics["flown_error"] < 1.0
+
+
+def test_answers_hold_and_the_learner_carries_over() -> None:
+    """A person who wants one behaviour everywhere: after they answer, it is flown; the
+    next participant of the same condition starts closer to it than the first did."""
+    wanted = Behaviour(inner_m=14.0, height_m=45.0, speed_mps=6.0, safety_m=8.0, formation=0.5)
+    people = [_Constant(wanted) for _ in range(3)]
+    results = run_closed_loop(
+        people, condition="plba", seed=2, mission_duration_s=40.0, threshold=0.05
+    )
+    first = results[0]
+    asked = [i for i, d in enumerate(first.decisions) if d.asked]
+    assert asked, "the first participant is asked"
+    for d in first.decisions[asked[0] :]:
+        if d.segment_index == first.decisions[asked[0]].segment_index:
+            assert d.target == wanted
+    start_error = [abs(r.decisions[0].target.height_m - wanted.height_m) for r in results]
+    assert start_error[2] < start_error[0]
+    assert summarise(results, mission_duration_s=40.0)["answer_kept"] == 1.0
+
+
+def test_last_answer_and_fixed() -> None:
+    wanted = Behaviour(inner_m=14.0, height_m=45.0, speed_mps=6.0, safety_m=8.0, formation=1.0)
+    people = [_Constant(wanted)]
+    last = run_closed_loop(people, condition="last_answer", seed=2, mission_duration_s=30.0)
+    fixed = run_closed_loop(people, condition="fixed", seed=2, mission_duration_s=30.0)
+    assert any(d.asked for d in last[0].decisions)
+    # both fly the answer for the rest of its segment; nothing else differs at t = 0
+    assert last[0].decisions[0].target == fixed[0].decisions[0].target
+
+
+def test_yoked_conditions_share_one_schedule_rule() -> None:
+    people = population("logit", 1, seed=0)
+    counts = {
+        c: run_closed_loop(people, condition=c, seed=2, mission_duration_s=30.0, yoked=True)[
+            0
+        ].questions
+        for c in ("plba", "fixed")
+    }
+    assert counts["plba"] == counts["fixed"]
+
+
+@pytest.mark.slow
+def test_query_rate_after_calibration() -> None:
+    """The calibrated threshold gives simulated participants the target rate (±1)."""
+    people = population("logit", 2, seed=1)
+
+    def rate(threshold: float) -> float:
+        results = run_closed_loop(
+            people, "plba", seed=2, mission_duration_s=90.0, threshold=threshold
+        )
+        return float(np.mean([r.questions for r in results]))
+
+    threshold, got = calibrate_threshold(rate, 2.0, iterations=5)
+    assert abs(got - 2.0) <= 1.0
+    assert abs(rate(threshold) - got) < 1e-9  # the same seed gives the same sessions
+
+
+def test_simulated_participant_prefers_by_scene() -> None:
+    person = SimulatedParticipant(Population.sample(size=1, seed=0)[0])
+    flat = dict.fromkeys(DESCRIPTOR_NAMES, 0.0)
+    forest, lake = person.truth("forest", flat), person.truth("lake", flat)
+    assert forest.speed_mps < lake.speed_mps and forest.inner_m < lake.inner_m
+    rng = np.random.default_rng(0)
+    answer = person.answer("forest", flat, rng)
+    assert abs(answer.speed_mps - forest.speed_mps) < 3.0
+
+
+def test_bad_arguments(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(ValueError, match="condition"):
+        run_closed_loop([], condition="bandit")
+    with pytest.raises(ValueError, match="mission_duration_s"):
+        run_closed_loop([], mission_duration_s=0.0)
+    with pytest.raises(SystemExit):
+        main(["--participants", "0"])
+
+
+@pytest.mark.slow
+def test_cli_prints_one_json_line(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--json", "--participants", "1", "--duration-s", "15", "--world", "logit"]) == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert set(report["logit"]) >= {"plba", "linear", "last_answer", "fixed", "targets"}
