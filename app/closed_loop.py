@@ -51,6 +51,7 @@ log = logging.getLogger(__name__)
 CONDITIONS: tuple[str, ...] = ("plba", "linear", "last_answer", "fixed")
 _SPAN = RANGE_HIGH - RANGE_LOW
 KEPT_AFTER_S = 10.0
+CALIBRATION_PEOPLE_OFFSET = 100
 KEPT_TOLERANCE = 1e-6
 
 
@@ -193,12 +194,15 @@ def run_closed_loop(
     entry_window_s: float = 5.0,
     first_query_after_s: float = 5.0,
     num_drones: int = 5,
+    schedules: Sequence[frozenset[int]] | None = None,
 ) -> list[ParticipantResult]:
     """Run ``participants`` one after another as one study condition.
 
     The condition's learner is shared and carries over; each participant flies a
     mission of ``mission_duration_s`` simulated seconds on the site of ``seed``.
-    ``threshold`` defaults to the console's calibrated one.
+    ``threshold`` defaults to the console's calibrated one. ``schedules`` (yoked):
+    participant ``i`` is asked on entering exactly the segments ``schedules[i]``, as
+    the console replays a plba partner's schedule (:func:`yoked_schedules`).
     """
     if condition not in CONDITIONS:
         raise ValueError(f"condition must be one of {', '.join(CONDITIONS)}, got {condition!r}")
@@ -214,6 +218,7 @@ def run_closed_loop(
             min_interval_s=min_interval_s,
             budget=budget,
             entry_window_s=entry_window_s,
+            schedule=None if schedules is None else schedules[index % len(schedules)],
         )
         rng = np.random.default_rng(np.random.SeedSequence([seed, index, 7]))
         guidance = _Guidance(
@@ -248,6 +253,11 @@ def run_closed_loop(
             )
         results.append(ParticipantResult(index=index, decisions=decisions))
     return results
+
+
+def yoked_schedules(results: Sequence[ParticipantResult]) -> list[frozenset[int]]:
+    """The segments each participant was asked in (a plba run's, for its yoked partners)."""
+    return [frozenset(d.segment_index for d in r.decisions if d.asked) for r in results]
 
 
 def _scaled(b: Behaviour) -> NDArray[np.float64]:
@@ -338,7 +348,8 @@ def evaluate(
     for world in worlds:
         people = population(world, size, seed)
         table: dict[str, dict[str, float]] = {}
-        for condition in CONDITIONS:
+        schedules: list[frozenset[int]] | None = None
+        for condition in CONDITIONS:  # plba first: the others are yoked to its schedule
             started = time.perf_counter()
             results = run_closed_loop(
                 people,
@@ -347,7 +358,10 @@ def evaluate(
                 mission_duration_s=mission_duration_s,
                 yoked=yoked,
                 threshold=threshold,
+                schedules=schedules,
             )
+            if yoked and condition == "plba":
+                schedules = yoked_schedules(results)
             table[condition] = summarise(results, mission_duration_s=mission_duration_s)
             table[condition]["wall_s"] = time.perf_counter() - started
             log.info("%s / %s: %s", world, condition, table[condition])
@@ -370,8 +384,10 @@ def _target_questions() -> float | None:
 def calibrate(
     *, target: float, size: int, mission_duration_s: float, seed: int, iterations: int
 ) -> dict[str, Any]:
-    """Bisect the threshold for ``target`` questions per session (``plba``, logit world)."""
-    people = population("logit", size, seed)
+    """Bisect the threshold for ``target`` questions per session (``plba``, logit world,
+    on the site of ``seed``), with other simulated people than :func:`evaluate` meets
+    (population seed ``seed + CALIBRATION_PEOPLE_OFFSET``)."""
+    people = population("logit", size, seed + CALIBRATION_PEOPLE_OFFSET)
     trace: list[tuple[float, float]] = []
 
     def questions_at(threshold: float) -> float:
@@ -389,6 +405,7 @@ def calibrate(
         "questions_per_session": rate,
         "target_questions": target,
         "participants": size,
+        "people_seed": seed + CALIBRATION_PEOPLE_OFFSET,
         "mission_duration_s": mission_duration_s,
         "seed": seed,
         "trace": trace,
@@ -413,7 +430,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--not-yoked", action="store_true", help="each condition's own schedule")
     parser.add_argument("--threshold", type=float, default=None)
     parser.add_argument("--calibrate", action="store_true", help="bisect the threshold")
-    parser.add_argument("--target", type=float, default=6.0, help="questions per session")
+    parser.add_argument("--target", type=float, default=3.0, help="questions per session")
     parser.add_argument("--write", action="store_true", help="store the calibrated threshold")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(message)s")

@@ -76,9 +76,7 @@ TABLES: Final[dict[str, dict[str, Column]]] = {
     },
     "decisions": {
         "idx": _c("decision point number within the session", "-", ">=0"),
-        "features": _c(
-            "swarm-state features, for analysis only (JSON list, sim.features order)"
-        ),
+        "features": _c("swarm-state features, for analysis only (JSON list, sim.features order)"),
         "descriptors": _c(
             "place descriptors x, the model's inputs (JSON list, sim.descriptors order, "
             "standardised with site-wide statistics)"

@@ -30,6 +30,7 @@ def add_decision(database: Database, session_id: str, decision: dict[str, Any]) 
         "features": json.dumps([float(v) for v in decision["features"]]),
         "descriptors": json.dumps([float(v) for v in decision["descriptors"]]),
         "target_held": int(bool(decision.get("held", False))),
+        "segment_idx": decision.get("segment_idx"),
         **behaviour_columns("pred", decision["pred"]),
         **behaviour_columns("var", decision["var"]),
         "var_norm_max": float(decision["var_norm_max"]),
@@ -209,6 +210,42 @@ def study_training_rows(
         {"study": study_id, "condition": condition},
     )
     return [{**r, "descriptors": json.loads(r["descriptors"])} for r in rows]
+
+
+def yoked_schedule(
+    database: Database, study_id: str, session_id: str, partner_condition: str = "plba"
+) -> frozenset[int] | None:
+    """The scene segments a yoked session asks in: those its partner was asked in.
+
+    The partner is the ``partner_condition`` session (real, not a pilot) of the same
+    rank in order of arrival as ``session_id`` among its own condition's sessions; when
+    that one has not ended yet, the latest ended one. ``None`` when the study has no
+    ended partner session yet.
+    """
+    rows = database.query(
+        "SELECT s.id, s.condition, s.state FROM sessions s WHERE s.study_id = ? "
+        "AND s.pilot = 0 ORDER BY s.created_at, s.rowid",
+        (study_id,),
+    )
+    own = next((r for r in rows if r["id"] == session_id), None)
+    if own is None:
+        return None
+    rank = [r["id"] for r in rows if r["condition"] == own["condition"]].index(session_id)
+    ended = ("mission_complete", "finished", "aborted")
+    partners = [r for r in rows if r["condition"] == partner_condition]
+    partner = partners[rank] if rank < len(partners) else None
+    if partner is None or partner["state"] not in ended:
+        done = [r for r in partners if r["state"] in ended]
+        partner = done[-1] if done else None
+    if partner is None:
+        return None
+    asked = database.query(
+        "SELECT DISTINCT d.segment_idx AS seg FROM queries q JOIN decisions d "
+        "ON d.session_id = q.session_id AND d.idx = q.decision_idx "
+        "WHERE q.session_id = ? AND d.segment_idx IS NOT NULL",
+        (partner["id"],),
+    )
+    return frozenset(int(r["seg"]) for r in asked)
 
 
 def add_trajectory(

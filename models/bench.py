@@ -4,7 +4,11 @@ One synthetic heteroscedastic problem (N = 1764, D = 16, d = 5, L = 3,
 M = 64), the project's :class:`~models.PreferenceGP` against a reference built
 from stock GPyTorch (:mod:`models._reference`), plus the two baselines, and
 the one-point prediction of the console's own configuration (the defaults with
-a logit link, 300 rows, 20 updates: ``console_predict_one_us_p50``).
+a logit link, 300 rows, 20 updates: ``console_predict_one_us_p50``), and the
+live study's prediction for one participant (that model as the population of a
+:class:`~models.hierarchy.HierarchicalPreference` plus a person with 12 answers:
+``hierarchical_predict_one_us_p50``; its fixed-hyperparameter stage with 39
+population answers: ``hierarchical_fixed_predict_one_us_p50``).
 Progress goes to stderr; the last stdout line is one JSON object.
 """
 
@@ -15,6 +19,7 @@ import json
 import sys
 import time
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -29,6 +34,7 @@ from models._reference import (
     train_reference,
 )
 from models.gp import PreferenceGP
+from models.hierarchy import HierarchicalPreference
 from models.linear import LinearPreference
 from models.neural import NeuralPreference
 
@@ -158,6 +164,20 @@ def run(
         console.update(X_test[i : i + 1], Y_test[i : i + 1])
     out["console_inducing"] = console.num_inducing
     out["console_predict_one_us_p50"] = _p50_us(lambda: console.predict(one), repeats)
+    bounds = np.c_[Y.min(0) - span, Y.max(0) + span]
+    for key, rows, uses_gp in (
+        ("hierarchical_predict_one_us_p50", 300, True),
+        ("hierarchical_fixed_predict_one_us_p50", 39, False),
+    ):
+        live = HierarchicalPreference(
+            bounds=bounds,
+            prior_mean=bounds.mean(axis=1),
+            make_learned=(lambda: console) if uses_gp else None,
+        )
+        live.add_population(X[:rows], Y[:rows])
+        for i in range(12):
+            live.add_answer("person", X_test[i], Y_test[i])
+        out[key] = _p50_us(partial(live.predict, one, "person"), repeats)
 
     linear = LinearPreference()
     linear.fit(X, Y)

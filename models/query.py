@@ -38,6 +38,9 @@ class QueryPolicy:
         budget: most questions per session.
         entry_window_s: ask only within this many seconds of entering a scene
             segment (``None``: anywhere in a segment).
+        schedule: a yoked session's schedule: ask on entering exactly these scene
+            segments (their running numbers), whatever the uncertainty (``None``:
+            the uncertainty decides).
     """
 
     def __init__(
@@ -47,6 +50,7 @@ class QueryPolicy:
         min_interval_s: float,
         budget: int,
         entry_window_s: float | None = None,
+        schedule: frozenset[int] | None = None,
     ) -> None:
         if not math.isfinite(threshold) or threshold <= 0:
             raise ValueError(f"threshold must be finite and positive, got {threshold!r}")
@@ -62,6 +66,7 @@ class QueryPolicy:
         self.min_interval_s = float(min_interval_s)
         self.budget = int(budget)
         self.entry_window_s = entry_window_s
+        self.schedule = schedule
         self._asked = 0
         self._last_ask_s: float | None = None
         self._lock = threading.Lock()
@@ -82,10 +87,16 @@ class QueryPolicy:
             self._last_ask_s = last_ask_s
 
     def should_ask(
-        self, uncertainty: ArrayLike, now_s: float, *, segment_start_s: float | None = None
+        self,
+        uncertainty: ArrayLike,
+        now_s: float,
+        *,
+        segment_start_s: float | None = None,
+        segment_index: int | None = None,
     ) -> bool:
-        """True if any ``uncertainty (d,)`` entry is over the threshold and the interval,
-        the budget and (with ``entry_window_s``) the segment entry allow.
+        """True if any ``uncertainty (d,)`` entry is over the threshold (or, with a
+        ``schedule``, ``segment_index`` is in it) and the interval, the budget and (with
+        ``entry_window_s``) the segment entry allow.
 
         ``now_s`` and ``segment_start_s`` are times in seconds on the caller's clock.
         """
@@ -107,6 +118,8 @@ class QueryPolicy:
                 return False
             if self._last_ask_s is not None and now_s - self._last_ask_s < self.min_interval_s:
                 return False
+        if self.schedule is not None:
+            return segment_index is not None and segment_index in self.schedule
         return bool(np.any(v > self.threshold))
 
     def record_ask(self, now_s: float) -> None:

@@ -11,7 +11,8 @@ nothing heavy):
   :class:`~sim.records.MissionMetrics`;
 * :mod:`sim.protocols` — what the mission needs from the learner and from people;
 * :mod:`sim.behaviour` — the preferred behaviour H and its ranges;
-* :mod:`sim.features` — :data:`~sim.features.FEATURE_NAMES`, units and meanings;
+* :mod:`sim.descriptors` — place descriptors, the preference model's inputs;
+* :mod:`sim.features` — swarm-state features (recorded for analysis), units and meanings;
 * :mod:`sim.regions` — :func:`~sim.regions.largest_free_region` (IRIS in 2D);
 * :mod:`sim.formations`, :mod:`sim.flocking`, :mod:`sim.planning` — the parts of
   the behaviour adjustment and flight;

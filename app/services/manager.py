@@ -221,6 +221,7 @@ class SessionManager:
                 min_interval_s=config.query_interval_s,
                 budget=config.query_budget,
                 entry_window_s=config.query_entry_window_s,
+                schedule=self._yoked_schedule(row, config),
             ),
             view=view,
             on_end=self._on_mission_end,
@@ -234,6 +235,14 @@ class SessionManager:
         else:
             records.set_session_state(self._database, session_id, "running")
         runner.start()
+
+    def _yoked_schedule(self, row: dict[str, Any], config: StudyConfig) -> frozenset[int] | None:
+        """In a yoked study, the segments a non-plba session asks in: its plba partner's
+        (``None`` before any plba session has ended: then the uncertainty of a plba model
+        of the condition's own answers decides, :class:`StudyLearner`'s schedule)."""
+        if not config.yoked or row["condition"] == "plba" or "plba" not in config.conditions:
+            return None
+        return store.yoked_schedule(self._database, row["study_id"], row["id"])
 
     def _on_mission_end(
         self, session_id: str, state: Literal["mission_complete", "aborted"]

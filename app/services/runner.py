@@ -116,6 +116,7 @@ def policy_allows(policy: QueryPolicy, query: GuidanceQuery, first_query_after_s
         query.estimate.uncertainty,
         query.sim_time_s,
         segment_start_s=max(query.segment_start_s, first_query_after_s),
+        segment_index=query.segment_index,
     )
 
 
@@ -293,6 +294,7 @@ class SessionRunner:
                 "descriptors": record.descriptors.tolist(),
                 "features": record.features.tolist(),
                 "held": record.held,
+                "segment_idx": record.segment_index,
                 "pred": estimate.mean.as_tuple(),
                 "var": estimate.var_f.tolist(),
                 "var_norm_max": float(np.max(estimate.var_norm)),

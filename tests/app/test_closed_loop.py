@@ -15,6 +15,7 @@ from app.closed_loop import (
     population,
     run_closed_loop,
     summarise,
+    yoked_schedules,
 )
 from models import calibrate_threshold
 from models.participants import Population
@@ -83,15 +84,14 @@ def test_last_answer_and_fixed() -> None:
     assert last[0].decisions[0].target == fixed[0].decisions[0].target
 
 
-def test_yoked_conditions_share_one_schedule_rule() -> None:
+def test_yoked_conditions_replay_the_plba_schedule() -> None:
     people = population("logit", 1, seed=0)
-    counts = {
-        c: run_closed_loop(people, condition=c, seed=2, mission_duration_s=30.0, yoked=True)[
-            0
-        ].questions
-        for c in ("plba", "fixed")
-    }
-    assert counts["plba"] == counts["fixed"]
+    plba = run_closed_loop(people, "plba", seed=2, mission_duration_s=60.0, threshold=0.05)
+    schedules = yoked_schedules(plba)
+    assert schedules[0], "plba asked somewhere"
+    fixed = run_closed_loop(people, "fixed", seed=2, mission_duration_s=60.0, schedules=schedules)
+    assert yoked_schedules(fixed) == schedules
+    assert fixed[0].questions == plba[0].questions
 
 
 @pytest.mark.slow

@@ -77,3 +77,10 @@ def test_calibration_bisects_to_the_target_rate() -> None:
     assert len(calls) == 10
     with pytest.raises(ValueError, match="target"):
         calibrate_threshold(rate, 0.0)
+
+
+def test_a_schedule_asks_in_its_segments_only() -> None:
+    policy = QueryPolicy(threshold=0.5, min_interval_s=0.0, budget=5, schedule=frozenset({2, 5}))
+    assert policy.should_ask(np.zeros(5), now_s=10.0, segment_index=2)
+    assert not policy.should_ask(np.ones(5), now_s=10.0, segment_index=3)
+    assert not policy.should_ask(np.ones(5), now_s=10.0)
