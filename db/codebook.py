@@ -81,6 +81,11 @@ TABLES: Final[dict[str, dict[str, Column]]] = {
             "place descriptors x, the model's inputs (JSON list, sim.descriptors order, "
             "standardised with site-wide statistics)"
         ),
+        "segment_idx": _c(
+            "running number of the scene segment (a stretch of flight over one scene type)",
+            "-",
+            ">=0 or empty",
+        ),
         "target_held": _c(
             "whether the behaviour asked of the swarm was an answer (or the fallback) held "
             "for the rest of its scene segment rather than the prediction",
