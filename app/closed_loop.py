@@ -29,6 +29,7 @@ import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal, Protocol
 
 import numpy as np
@@ -412,6 +413,40 @@ def calibrate(
     }
 
 
+_COLUMNS = ("flown_error", "questions_per_session", "within_segment_sd", "answer_kept")
+
+
+def report_markdown(report: Mapping[str, Any]) -> str:
+    """The closed-loop report as a Markdown table per world."""
+    lines = [
+        "# Closed-loop evaluation",
+        "",
+        f"`python -m app.closed_loop --json`: {report['participants']} simulated participants "
+        f"one after another per condition, {report['mission_duration_s']:.0f} s missions on "
+        f"site {report['seed']}, yoked: {report['yoked']}, threshold "
+        f"{report['threshold']:.3f} (target {report['target_questions']} questions per "
+        "session). Errors are range-normalised squared errors of the flown behaviour "
+        "against the participant's noiseless preference, over the second half of each "
+        "mission, averaged over participants after the first two.",
+    ]
+    for world in ("logit", "misspecified"):
+        table = report.get(world)
+        if table is None:
+            continue
+        lines += ["", f"## {world} world", "", "| condition | " + " | ".join(_COLUMNS) + " |"]
+        lines.append("|---" * (len(_COLUMNS) + 1) + "|")
+        for condition in CONDITIONS:
+            row = table[condition]
+            lines.append(f"| {condition} | " + " | ".join(f"{row[c]:.4f}" for c in _COLUMNS) + " |")
+        targets = table["targets"]
+        lines += [
+            "",
+            f"plba / last_answer = {targets['plba_over_last_answer']:.3f} (target ≤ 0.8), "
+            f"plba / fixed = {targets['plba_over_fixed']:.3f} (target ≤ 0.5).",
+        ]
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m app.closed_loop", description=__doc__.split("\n")[0]
@@ -432,6 +467,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--calibrate", action="store_true", help="bisect the threshold")
     parser.add_argument("--target", type=float, default=3.0, help="questions per session")
     parser.add_argument("--write", action="store_true", help="store the calibrated threshold")
+    parser.add_argument("--out", type=Path, default=None, help="also write JSON and Markdown here")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(message)s")
     size = args.participants if args.participants is not None else (4 if args.quick else 10)
@@ -459,6 +495,10 @@ def main(argv: list[str] | None = None) -> int:
         yoked=not args.not_yoked,
         threshold=args.threshold,
     )
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "closed_loop.json").write_text(json.dumps(report, indent=2) + "\n", "utf-8")
+        (args.out / "closed_loop.md").write_text(report_markdown(report), "utf-8")
     print(json.dumps(report))
     return 0
 

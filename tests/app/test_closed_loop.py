@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -130,7 +131,10 @@ def test_bad_arguments(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 @pytest.mark.slow
-def test_cli_prints_one_json_line(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["--json", "--participants", "1", "--duration-s", "15", "--world", "logit"]) == 0
+def test_cli_prints_one_json_line(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    argv = ["--json", "--participants", "1", "--duration-s", "15", "--world", "logit"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
     report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert set(report["logit"]) >= {"plba", "linear", "last_answer", "fixed", "targets"}
+    assert json.loads((tmp_path / "closed_loop.json").read_text()) == report
+    assert "| plba |" in (tmp_path / "closed_loop.md").read_text()

@@ -121,11 +121,12 @@ def test_share_button_hidden_and_share_request_never_reaches_viser(live: dict[st
     assert live["shares"] == [], "viser was asked to open a share tunnel"
 
 
-def _handle(server: Any, label: str) -> Any:
-    for handle in server.gui._gui_input_handle_from_uuid.values():
+def _find(server: Any, label: str) -> Any:
+    """The control labelled ``label``, or None while the prompt is still being built."""
+    for handle in list(server.gui._gui_input_handle_from_uuid.values()):
         if getattr(handle, "label", None) == label:
             return handle
-    raise AssertionError(f"no control {label!r}")
+    return None
 
 
 def test_out_of_range_answer_from_the_view_is_refused_with_a_message(live: dict[str, Any]) -> None:
@@ -135,8 +136,8 @@ def test_out_of_range_answer_from_the_view_is_refused_with_a_message(live: dict[
     query = wait_pending(client, created["session_id"], headers)
     server = _viser(live)
     protocol = f"viser-v{viser.__version__}"
-    height = wait_for(lambda: _handle(server, "Flying height (m)"), what="the prompt")
-    submit = _handle(server, "Submit")
+    height = wait_for(lambda: _find(server, "Flying height (m)"), what="the prompt")
+    submit = wait_for(lambda: _find(server, "Submit"), what="the Submit button")
     with client.websocket_connect(f"/s/{created['token']}/view", subprotocols=[protocol]) as ws:
         ws.receive_bytes()
         ws.send_bytes(encode(CAMERA))  # viser acts on a client's input once it is connected
