@@ -12,6 +12,7 @@ import pytest
 from models.environments import SCENES, features_from_descriptors, sample_descriptors
 from models.evaluate import METHODS, Settings, evaluate, main, simulator_descriptors, summary
 from models.experiments import Protocol
+from models.participants import DISSENTER_DIGITS
 
 TINY = Settings(
     participants=1,
@@ -53,7 +54,7 @@ def _dataset(path: Path, per_scene: int = 14) -> Path:
     return path
 
 
-def _check(out: Path) -> dict[str, Any]:
+def _check(out: Path, participants: int = 1) -> dict[str, Any]:
     for name in FILES:
         assert (out / name).stat().st_size > 0, name
     metrics: dict[str, Any] = json.loads((out / "metrics.json").read_text())
@@ -70,7 +71,8 @@ def _check(out: Path) -> dict[str, Any]:
         assert chosen["plba"] in metrics["search"]["grid"]["plba"]
         assert len(w["hyperparameters"]["validation_loss"]["park"]["linear"]) == 4
     assert "dissenters" not in metrics["worlds"]["logit"]
-    assert "dissenters" not in metrics["worlds"]["misspecified"]  # pid 0 agrees with the pool
+    dissenters = [p for p in range(participants) if p % 10 in DISSENTER_DIGITS]
+    assert metrics["worlds"]["misspecified"].get("dissenters", []) == dissenters
     for method in ("plba", "linear", "nn"):
         assert np.isfinite(metrics["similarity_spearman"][method])
     for ablation in ("plba_no_link", "linear_link"):
@@ -133,6 +135,6 @@ def test_quick_cli_in_two_worker_processes(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     assert main(["--out", str(tmp_path), "--quick", "--jobs", "2"]) == 0
-    metrics = _check(tmp_path)
+    metrics = _check(tmp_path, participants=3)
     printed = capsys.readouterr().out
     assert json.loads(printed[: printed.rindex("}") + 1])["targets"] == metrics["targets"]
