@@ -28,7 +28,9 @@ import math
 import sys
 import time
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Literal, Protocol
 
@@ -41,6 +43,7 @@ from app.services.runner import policy_allows
 from models import QueryPolicy, calibrate_threshold
 from models.environments import WITHIN_SCENE_SD, archetype
 from models.participants import Participant, Population
+from models.query import MAX_UNCERTAINTY
 from sim.behaviour import RANGE_HIGH, RANGE_LOW, Behaviour
 from sim.descriptors import DESCRIPTOR_NAMES
 from sim.mission import Mission
@@ -382,31 +385,62 @@ def _target_questions() -> float | None:
     return None if value is None else float(value)
 
 
+def _study_questions(
+    people_seed: int, size: int, seed: int, mission_duration_s: float, threshold: float
+) -> float:
+    """Mean questions per session of one simulated ``plba`` study (a worker's job)."""
+    people = population("logit", size, people_seed)
+    results = run_closed_loop(
+        people, "plba", seed=seed, mission_duration_s=mission_duration_s, threshold=threshold
+    )
+    return float(np.mean([r.questions for r in results]))
+
+
 def calibrate(
-    *, target: float, size: int, mission_duration_s: float, seed: int, iterations: int
+    *,
+    target: float,
+    size: int,
+    mission_duration_s: float,
+    seed: int,
+    iterations: int,
+    studies: int = 2,
+    low: float = 0.05,
+    high: float = MAX_UNCERTAINTY,
 ) -> dict[str, Any]:
     """Bisect the threshold for ``target`` questions per session (``plba``, logit world,
-    on the site of ``seed``), with other simulated people than :func:`evaluate` meets
-    (population seed ``seed + CALIBRATION_PEOPLE_OFFSET``)."""
-    people = population("logit", size, seed + CALIBRATION_PEOPLE_OFFSET)
+    on the site of ``seed``). Each rate is the mean over ``studies`` simulated studies of
+    ``size`` people, run in parallel processes, with other people than :func:`evaluate`
+    meets (population seeds ``seed + CALIBRATION_PEOPLE_OFFSET · k``)."""
+    people_seeds = [seed + CALIBRATION_PEOPLE_OFFSET * (k + 1) for k in range(studies)]
     trace: list[tuple[float, float]] = []
 
     def questions_at(threshold: float) -> float:
-        results = run_closed_loop(
-            people, "plba", seed=seed, mission_duration_s=mission_duration_s, threshold=threshold
-        )
-        rate = float(np.mean([r.questions for r in results]))
+        with ProcessPoolExecutor(max_workers=studies, mp_context=get_context("spawn")) as pool:
+            rates = list(
+                pool.map(
+                    _study_questions,
+                    people_seeds,
+                    [size] * studies,
+                    [seed] * studies,
+                    [mission_duration_s] * studies,
+                    [threshold] * studies,
+                )
+            )
+        rate = float(np.mean(rates))
         trace.append((threshold, rate))
-        log.info("threshold %.3f: %.2f questions per session", threshold, rate)
+        log.info("threshold %.3f: %.2f questions per session (%s)", threshold, rate, rates)
         return rate
 
-    threshold, rate = calibrate_threshold(questions_at, target, iterations=iterations)
+    threshold, rate = calibrate_threshold(
+        questions_at, target, low=low, high=high, iterations=iterations
+    )
     return {
         "threshold": threshold,
         "questions_per_session": rate,
         "target_questions": target,
         "participants": size,
-        "people_seed": seed + CALIBRATION_PEOPLE_OFFSET,
+        "studies": studies,
+        "people_seeds": people_seeds,
         "mission_duration_s": mission_duration_s,
         "seed": seed,
         "trace": trace,
@@ -466,6 +500,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threshold", type=float, default=None)
     parser.add_argument("--calibrate", action="store_true", help="bisect the threshold")
     parser.add_argument("--target", type=float, default=3.0, help="questions per session")
+    parser.add_argument("--studies", type=int, default=2, help="calibration studies per rate")
+    parser.add_argument("--low", type=float, default=0.05, help="calibration bracket")
+    parser.add_argument("--high", type=float, default=MAX_UNCERTAINTY, help="calibration bracket")
     parser.add_argument("--write", action="store_true", help="store the calibrated threshold")
     parser.add_argument("--out", type=Path, default=None, help="also write JSON and Markdown here")
     args = parser.parse_args(argv)
@@ -481,6 +518,9 @@ def main(argv: list[str] | None = None) -> int:
             mission_duration_s=duration,
             seed=args.seed,
             iterations=4 if args.quick else 7,
+            studies=args.studies,
+            low=args.low,
+            high=args.high,
         )
         if args.write:
             write_calibration(record)
