@@ -179,13 +179,20 @@ class StudyLearner:
         self._refit_every = refit_every
         self._background = background
         self._lock = threading.RLock()
-        self._model = self._new_model(self.kind)
-        self._schedule = self._new_model("plba") if yoked and self.kind != "plba" else self._model
+        self.yoked = yoked
+        self._model, self._schedule = self._new_models()
         self._answers: dict[str, list[_Answer]] = {}
         self._population: list[_Answer] = []
         self._rows_at_fit = 0
         self._worker: threading.Thread | None = None
         self._generation = 0
+
+    def _new_models(self) -> tuple[HierarchicalPreference | None, HierarchicalPreference | None]:
+        """The condition's model and the model whose uncertainty schedules its questions
+        (a plba model of the same answers when yoked, else the model itself)."""
+        model = self._new_model(self.kind)
+        schedule = self._new_model("plba") if self.yoked and self.kind != "plba" else model
+        return model, schedule
 
     def _new_model(self, kind: ModelKind) -> HierarchicalPreference | None:
         if kind not in ("plba", "linear"):
@@ -214,12 +221,7 @@ class StudyLearner:
             rows = [{**r, "session_state": "finished"} for r in prior] + rows
         with self._lock:
             self._generation += 1
-            self._model = self._new_model(self.kind)
-            self._schedule = (
-                self._new_model("plba") if self._schedule is not self._model else self._model
-            )
-            if self._schedule is None or self.kind == "plba":
-                self._schedule = self._model
+            self._model, self._schedule = self._new_models()
             self._answers, self._population = {}, []
             ended: list[_Answer] = []
             for r in rows:

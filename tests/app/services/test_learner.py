@@ -205,3 +205,15 @@ def test_reload_after_withdrawal_forgets_the_old_model(database: Database) -> No
     assert not np.allclose(learner.predict("new", x).mean.to_array(), DEFAULT.to_array())
     learner.load()  # the database holds no feedback for this study: as after a withdrawal
     np.testing.assert_allclose(learner.predict("new", x).mean.to_array(), DEFAULT.to_array())
+
+
+def test_reload_keeps_an_unyoked_condition_on_its_own_uncertainty(database: Database) -> None:
+    """A linear condition that is not yoked reads its own model's uncertainty, also
+    after a reload (which once built a plba schedule model for every condition)."""
+    learner = StudyLearner(database, "st1", "linear", background=False)
+    learner.load()
+    x = _place("park", np.random.default_rng(7))
+    assert learner._schedule is learner._model
+    fixed = StudyLearner(database, "st1", "fixed", background=False)
+    fixed.load()
+    assert np.all(fixed.predict("s1", x).uncertainty == 1.0)
