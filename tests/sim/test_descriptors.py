@@ -10,13 +10,14 @@ from sim.descriptors import (
     DESCRIPTOR_MEANINGS,
     DESCRIPTOR_NAMES,
     DESCRIPTOR_UNITS,
+    PlaceDescriptors,
     compute_place_descriptors,
     place_descriptors,
 )
 from sim.mission import Mission
 from sim.protocols import FixedPreference, NoGuidance
 from sim.records import DecisionRecord, MissionConfig
-from sim.site import SCENE_TYPES, generate_site
+from sim.site import SCENE_TYPES, SceneTile, generate_site
 
 
 def test_every_descriptor_has_a_unit_and_a_meaning() -> None:
@@ -38,12 +39,16 @@ def test_same_layout_same_descriptors_and_cached() -> None:
     np.testing.assert_array_equal(compute_place_descriptors(a).raw, place_descriptors(b).raw)
 
 
-def test_scene_indicator_and_smooth_reading() -> None:
+def _first_tile() -> tuple[PlaceDescriptors, SceneTile, np.ndarray]:
+    """Site 1's descriptors, its first tile and that tile's centre."""
     site = generate_site(1)
-    places = place_descriptors(site)
     tile = site.scenes[0]
     x0, y0, x1, y1 = tile.rect_m
-    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+    return place_descriptors(site), tile, np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+
+
+def test_scene_indicator_and_smooth_reading() -> None:
+    places, tile, centre = _first_tile()
     raw = places.raw_at(centre)
     assert raw[DESCRIPTOR_NAMES.index(f"scene_{tile.scene}")] == pytest.approx(1.0)
     # a step of 10 cm moves every descriptor by a small amount only (bilinear reading)
@@ -72,11 +77,7 @@ def test_descriptors_do_not_change_with_the_flown_behaviour() -> None:
 
 
 def test_the_segment_scene_sets_the_scene_indicators() -> None:
-    site = generate_site(1)
-    places = place_descriptors(site)
-    tile = site.scenes[0]
-    x0, y0, x1, y1 = tile.rect_m
-    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+    places, tile, centre = _first_tile()
     other = next(s for s in SCENE_TYPES if s != tile.scene)
     forced = places.at(centre, scene=other)
     plain = places.at(centre)
