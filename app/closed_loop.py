@@ -198,14 +198,14 @@ def run_closed_loop(
     entry_window_s: float = 5.0,
     first_query_after_s: float = 5.0,
     num_drones: int = 5,
-    schedules: Sequence[frozenset[int]] | None = None,
+    schedules: Sequence[tuple[float, ...]] | None = None,
 ) -> list[ParticipantResult]:
     """Run ``participants`` one after another as one study condition.
 
     The condition's learner is shared and carries over; each participant flies a
     mission of ``mission_duration_s`` simulated seconds on the site of ``seed``.
     ``threshold`` defaults to the console's calibrated one. ``schedules`` (yoked):
-    participant ``i`` is asked on entering exactly the segments ``schedules[i]``, as
+    participant ``i`` is asked at the times ``schedules[i]`` (simulated seconds), as
     the console replays a plba partner's schedule (:func:`yoked_schedules`).
     """
     if condition not in CONDITIONS:
@@ -259,9 +259,9 @@ def run_closed_loop(
     return results
 
 
-def yoked_schedules(results: Sequence[ParticipantResult]) -> list[frozenset[int]]:
-    """The segments each participant was asked in (a plba run's, for its yoked partners)."""
-    return [frozenset(d.segment_index for d in r.decisions if d.asked) for r in results]
+def yoked_schedules(results: Sequence[ParticipantResult]) -> list[tuple[float, ...]]:
+    """When each participant was asked (a plba run's, for its yoked partners)."""
+    return [tuple(d.sim_time_s for d in r.decisions if d.asked) for r in results]
 
 
 def _scaled(b: Behaviour) -> NDArray[np.float64]:
@@ -352,7 +352,7 @@ def evaluate(
     for world in worlds:
         people = population(world, size, seed)
         table: dict[str, dict[str, float]] = {}
-        schedules: list[frozenset[int]] | None = None
+        schedules: list[tuple[float, ...]] | None = None
         for condition in CONDITIONS:  # plba first: the others are yoked to its schedule
             started = time.perf_counter()
             results = run_closed_loop(

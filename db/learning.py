@@ -214,8 +214,8 @@ def study_training_rows(
 
 def yoked_schedule(
     database: Database, study_id: str, session_id: str, partner_condition: str = "plba"
-) -> frozenset[int] | None:
-    """The scene segments a yoked session asks in: those its partner was asked in.
+) -> tuple[float, ...] | None:
+    """When a yoked session asks: the simulated times its partner was asked at.
 
     The partner is the ``partner_condition`` session (real, not a pilot) of the same
     rank in order of arrival as ``session_id`` among its own condition's sessions; when
@@ -240,12 +240,10 @@ def yoked_schedule(
     if partner is None:
         return None
     asked = database.query(
-        "SELECT DISTINCT d.segment_idx AS seg FROM queries q JOIN decisions d "
-        "ON d.session_id = q.session_id AND d.idx = q.decision_idx "
-        "WHERE q.session_id = ? AND d.segment_idx IS NOT NULL",
+        "SELECT sim_time_s FROM queries WHERE session_id = ? ORDER BY sim_time_s",
         (partner["id"],),
     )
-    return frozenset(int(r["seg"]) for r in asked)
+    return tuple(float(r["sim_time_s"]) for r in asked)
 
 
 def add_trajectory(

@@ -38,9 +38,10 @@ class QueryPolicy:
         budget: most questions per session.
         entry_window_s: ask only within this many seconds of entering a scene
             segment (``None``: anywhere in a segment).
-        schedule: a yoked session's schedule: ask on entering exactly these scene
-            segments (their running numbers), whatever the uncertainty (``None``:
-            the uncertainty decides).
+        schedule: a yoked session's schedule: the times (seconds, the caller's clock)
+            its partner was asked at; the k-th question is raised at the first chance
+            at or after the k-th time, whatever the uncertainty and the segment entry
+            (``None``: the uncertainty decides).
     """
 
     def __init__(
@@ -50,7 +51,7 @@ class QueryPolicy:
         min_interval_s: float,
         budget: int,
         entry_window_s: float | None = None,
-        schedule: frozenset[int] | None = None,
+        schedule: tuple[float, ...] | None = None,
     ) -> None:
         if not math.isfinite(threshold) or threshold <= 0:
             raise ValueError(f"threshold must be finite and positive, got {threshold!r}")
@@ -66,7 +67,7 @@ class QueryPolicy:
         self.min_interval_s = float(min_interval_s)
         self.budget = int(budget)
         self.entry_window_s = entry_window_s
-        self.schedule = schedule
+        self.schedule = None if schedule is None else tuple(sorted(float(t) for t in schedule))
         self._asked = 0
         self._last_ask_s: float | None = None
         self._lock = threading.Lock()
@@ -92,11 +93,10 @@ class QueryPolicy:
         now_s: float,
         *,
         segment_start_s: float | None = None,
-        segment_index: int | None = None,
     ) -> bool:
-        """True if any ``uncertainty (d,)`` entry is over the threshold (or, with a
-        ``schedule``, ``segment_index`` is in it) and the interval, the budget and (with
-        ``entry_window_s``) the segment entry allow.
+        """True if any ``uncertainty (d,)`` entry is over the threshold and the interval,
+        the budget and (with ``entry_window_s``) the segment entry allow; with a
+        ``schedule``, True when a scheduled time has come that has no question yet.
 
         ``now_s`` and ``segment_start_s`` are times in seconds on the caller's clock.
         """
@@ -107,6 +107,10 @@ class QueryPolicy:
             raise ValueError("uncertainty contains NaN or inf")
         if not math.isfinite(now_s):
             raise ValueError(f"now_s must be finite, got {now_s!r}")
+        if self.schedule is not None:
+            with self._lock:
+                due = sum(1 for t in self.schedule if t <= now_s + 1e-9)
+                return self._asked < min(due, self.budget)
         if (
             self.entry_window_s is not None
             and segment_start_s is not None
@@ -118,8 +122,6 @@ class QueryPolicy:
                 return False
             if self._last_ask_s is not None and now_s - self._last_ask_s < self.min_interval_s:
                 return False
-        if self.schedule is not None:
-            return segment_index is not None and segment_index in self.schedule
         return bool(np.any(v > self.threshold))
 
     def record_ask(self, now_s: float) -> None:

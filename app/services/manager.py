@@ -236,8 +236,8 @@ class SessionManager:
             records.set_session_state(self._database, session_id, "running")
         runner.start()
 
-    def _yoked_schedule(self, row: dict[str, Any], config: StudyConfig) -> frozenset[int] | None:
-        """In a yoked study, the segments a non-plba session asks in: its plba partner's
+    def _yoked_schedule(self, row: dict[str, Any], config: StudyConfig) -> tuple[float, ...] | None:
+        """In a yoked study, when a non-plba session asks: when its plba partner was
         (``None`` before any plba session has ended: then the uncertainty of a plba model
         of the condition's own answers decides, :class:`StudyLearner`'s schedule)."""
         if not config.yoked or row["condition"] == "plba" or "plba" not in config.conditions:

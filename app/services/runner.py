@@ -116,7 +116,6 @@ def policy_allows(policy: QueryPolicy, query: GuidanceQuery, first_query_after_s
         query.estimate.uncertainty,
         query.sim_time_s,
         segment_start_s=max(query.segment_start_s, first_query_after_s),
-        segment_index=query.segment_index,
     )
 
 

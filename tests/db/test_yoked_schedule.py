@@ -1,4 +1,4 @@
-"""A yoked session replays the scene segments its plba partner was asked in."""
+"""A yoked session replays the times its plba partner was asked at."""
 
 from __future__ import annotations
 
@@ -66,12 +66,12 @@ def test_partner_of_the_same_rank_then_the_latest_ended(db: Database) -> None:
     open_query(db, "q1", plba)
     open_query(db, "q2", plba)
     with db.transaction() as tx:
-        tx.execute("UPDATE queries SET decision_idx = 20 WHERE id = 'q2'")
-        tx.execute("UPDATE queries SET decision_idx = 3 WHERE id = 'q1'")
+        tx.execute("UPDATE queries SET decision_idx = 20, sim_time_s = 20.0 WHERE id = 'q2'")
+        tx.execute("UPDATE queries SET decision_idx = 3, sim_time_s = 3.0 WHERE id = 'q1'")
     assert store.yoked_schedule(db, "st1", fixed) is None  # the partner still runs
     records.set_session_state(db, plba, "finished")
-    assert store.yoked_schedule(db, "st1", fixed) == frozenset({1, 4})
+    assert store.yoked_schedule(db, "st1", fixed) == (3.0, 20.0)
     # the second fixed session's partner (the second plba one) has not ended: the latest
     _session(db, 2, conditions)
     later_fixed = _session(db, 3, conditions)
-    assert store.yoked_schedule(db, "st1", later_fixed) == frozenset({1, 4})
+    assert store.yoked_schedule(db, "st1", later_fixed) == (3.0, 20.0)

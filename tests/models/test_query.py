@@ -79,8 +79,16 @@ def test_calibration_bisects_to_the_target_rate() -> None:
         calibrate_threshold(rate, 0.0)
 
 
-def test_a_schedule_asks_in_its_segments_only() -> None:
-    policy = QueryPolicy(threshold=0.5, min_interval_s=0.0, budget=5, schedule=frozenset({2, 5}))
-    assert policy.should_ask(np.zeros(5), now_s=10.0, segment_index=2)
-    assert not policy.should_ask(np.ones(5), now_s=10.0, segment_index=3)
-    assert not policy.should_ask(np.ones(5), now_s=10.0)
+def test_a_schedule_asks_once_per_scheduled_time() -> None:
+    """A yoked session: the k-th question at the first chance after the k-th time,
+    whatever the uncertainty, the interval or the segment entry."""
+    policy = QueryPolicy(
+        threshold=0.5, min_interval_s=100.0, budget=5, entry_window_s=1.0, schedule=(20.0, 7.0)
+    )
+    assert not policy.should_ask(np.ones(5), now_s=6.0)
+    assert policy.should_ask(np.zeros(5), now_s=7.5, segment_start_s=0.0)
+    policy.record_ask(7.5)
+    assert not policy.should_ask(np.ones(5), now_s=19.0)
+    assert policy.should_ask(np.zeros(5), now_s=25.0)
+    policy.record_ask(25.0)
+    assert not policy.should_ask(np.ones(5), now_s=500.0)
