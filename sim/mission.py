@@ -7,8 +7,9 @@ it runs Algorithm 1's body: place descriptors at the swarm's centroid →
 time stands still meanwhile, so the swarm hovers) → free region → formation
 adjustment → H''. An answer (or, when a question expired, the conservative
 fallback) is held as the target for the rest of its scene segment: the stretch
-of flight over one scene type, which ends when the scene under the centroid
-changes. No question is raised while a hold is in force. Snapshots and metrics
+of flight over one scene type, which ends when another scene type has been under
+the centroid for :data:`SEGMENT_CONFIRM_DECISIONS` decisions in a row. No
+question is raised while a hold is in force. Snapshots and metrics
 may be read from other threads.
 """
 
@@ -53,12 +54,12 @@ log = logging.getLogger(__name__)
 MAX_TURN_RATE_RAD_S = math.radians(40.0)
 MAX_HEIGHT_M = 80.0
 CARROT_FRACTION = 0.85
+"""The formation centre travels at this share of the speed cap, so drones behind their
+slots can catch up without exceeding the cap."""
 SEGMENT_CONFIRM_DECISIONS = 3
 """A new scene under the centroid starts a new segment once it has been seen at this
 many decisions in a row (a route along a tile edge must not flicker between two)."""
 CANDIDATE_STEPS = 10
-"""The formation centre travels at this share of the speed cap, so drones behind their
-slots can catch up without exceeding the cap."""
 
 
 class Mission:
