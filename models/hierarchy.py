@@ -404,14 +404,6 @@ class HierarchicalPreference:
                 self._fixed.fit(X_all, self._link(Y_all, "Y"))
             self._recondition_all()
 
-    def reset_population(self) -> None:
-        """Forget the population's answers (the participant effects are kept)."""
-        with self._lock:
-            self._pop_X, self._pop_Y = [], []
-            self._fixed = FixedGP(self.population_prior, self._prior_link)
-            self._learned = None
-            self._recondition_all()
-
     def add_answer(self, person: str, x: ArrayLike, y: ArrayLike) -> None:
         """Record participant ``person``'s answer ``y (d,)`` (output units) at ``x (D,)``."""
         xa = self._inputs(as_matrix(np.atleast_2d(np.asarray(x, dtype=np.float64)), "x"))[0]

@@ -132,10 +132,6 @@ class PlaceDescriptors:
         )
         return out
 
-    def as_dict(self, x: NDArray[np.float64]) -> dict[str, float]:
-        """A descriptor vector ``(D,)`` keyed by :data:`DESCRIPTOR_NAMES`."""
-        return {n: float(v) for n, v in zip(DESCRIPTOR_NAMES, x, strict=True)}
-
 
 _CACHE: dict[tuple[int, float, tuple[str, ...]], PlaceDescriptors] = {}
 _CACHE_LOCK = threading.Lock()

@@ -146,11 +146,6 @@ class Mission:
         """H'' flown now."""
         return self._behaviour
 
-    @property
-    def held(self) -> Behaviour | None:
-        """The answer (or fallback) held for the current segment, if any."""
-        return self._held
-
     def snapshot(self) -> SwarmSnapshot:
         with self._lock:
             z = self._site.water_level_m + self._behaviour.height_m

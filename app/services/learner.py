@@ -320,20 +320,11 @@ class StudyLearner:
             self._teach_population(answers)
         return len(answers)
 
-    def drop_session(self, session_id: str) -> None:
-        """Forget a live session's answers without teaching the population (withdrawal)."""
-        with self._lock:
-            self._answers.pop(session_id, None)
-            for model in self._models():
-                model.drop_person(session_id)
-
     def wait(self, timeout_s: float | None = None) -> None:
         """Wait for a background population update or refit."""
         worker = self._worker
         if worker is not None and worker is not threading.current_thread():
             worker.join(timeout_s)
-
-    wait_for_refit = wait
 
     def _teach_population(self, answers: Sequence[_Answer], *, store: bool = False) -> None:
         with self._lock:
