@@ -112,6 +112,13 @@ def test_share_button_hidden_and_share_request_never_reaches_viser(live: dict[st
             # that camera at the swarm); the second camera follows the share request.
             ws.send_bytes(encode(CAMERA))
             wait_for(lambda: len(server.get_clients()) == 1, timeout_s=30, what="a client")
+            # The viewer frames a new client from a handler thread of its own; a camera
+            # sent before that would be overwritten by it (seen under load in a fresh clone).
+            wait_for(
+                lambda: bool(_camera_z(server)) and 123.0 not in _camera_z(server),
+                timeout_s=30,
+                what="the viewer framing the swarm",
+            )
             ws.send_bytes(encode({"type": "ShareUrlRequest"}))
             ws.send_text("not a viser message")
             ws.send_bytes(encode(CAMERA))
