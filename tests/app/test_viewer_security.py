@@ -105,6 +105,9 @@ def test_share_button_hidden_and_share_request_never_reaches_viser(live: dict[st
     protocol = f"viser-v{viser.__version__}"
     token = live["created"]["token"]
     key = watch_key(ADMIN, live["created"]["session_id"])
+    # The camera that follows the swarm would move a test camera away again within
+    # 0.2 s, before a poll on a loaded machine sees it: this test does not test following.
+    live["manager"]._viewers[live["created"]["session_id"]]._overlays.follow.value = False
     for path in (f"/s/{token}/view", f"/w/{key}/view"):
         with client.websocket_connect(path, subprotocols=[protocol]) as ws:
             ws.receive_bytes()
