@@ -48,6 +48,14 @@ _COMMON: Final[dict[str, Column]] = {
         "narrow_street|city_block|bridge|river|lake|park|forest|county",
     ),
     "condition": _c("study condition of the session"),
+    "model_version": _c(
+        "the model that made the prediction: id of its model_versions row (the fit or "
+        "refit whose population model served, updated online since); empty for the prior "
+        "(before the population model is learned) and for conditions without a model "
+        "(fixed, last_answer)",
+        "-",
+        "model_versions.id or empty",
+    ),
     "pilot": _c(
         "pilot session (the experimenter's scripted participant, app.bot): trained no "
         "model and counted in no condition assignment; drop these rows for analysis",
@@ -141,7 +149,18 @@ TABLES: Final[dict[str, dict[str, Column]]] = {
         "version": _c("model version number within the study", "-", ">=1"),
         "kind": _c("how the version was made", "-", "fit|update|refit"),
         "num_data": _c("feedback rows the model was trained on", "-", ">=0"),
+        "condition": _c("study condition whose model this is (empty in rows before v6)"),
+        "population_rows": _c(
+            "population answers (ended sessions', and a prior study's) the model was fitted "
+            "on; empty for update rows and rows before v6",
+            "-",
+            ">=0 or empty",
+        ),
         "metrics": _c("model metrics (JSON)"),
+    },
+    "assignment_tombstones": {
+        "assigned_at": _c("when the withdrawn participant's session was assigned", _ISO),
+        "withdrawn_at": _c("when the participant withdrew (their data was deleted)", _ISO),
     },
     "events": {
         "at": _c("when the event happened", _ISO),

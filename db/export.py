@@ -35,8 +35,12 @@ _QUERIES: dict[str, str] = {
     "WHERE s.study_id = :study ORDER BY f.id",
     "trajectories": "SELECT t.* FROM trajectories t JOIN sessions s ON s.id = t.session_id "
     "WHERE s.study_id = :study ORDER BY t.session_id, t.sim_time_s, t.drone",
-    "model_versions": "SELECT id, study_id, version, kind, num_data, metrics, created_at "
-    "FROM model_versions WHERE study_id = :study ORDER BY version",
+    "model_versions": "SELECT id, study_id, version, kind, condition, num_data, "
+    "population_rows, metrics, created_at FROM model_versions WHERE study_id = :study "
+    "ORDER BY version",
+    # Withdrawn participants' condition assignments (no participant, session or label).
+    "assignment_tombstones": "SELECT id, study_id, condition, pilot, assigned_at, withdrawn_at "
+    "FROM assignment_tombstones WHERE study_id = :study ORDER BY id",
     "events": "SELECT * FROM events WHERE study_id = :study OR session_id IN "
     "(SELECT id FROM sessions WHERE study_id = :study) ORDER BY id",
 }

@@ -14,8 +14,15 @@ class QueryConflict(RuntimeError):
     """The query cannot be answered: it is expired, answered, or not this session's."""
 
 
-def add_decision(database: Database, session_id: str, decision: dict[str, Any]) -> None:
-    """Store one decision point.
+def add_decision(
+    database: Database,
+    session_id: str,
+    decision: dict[str, Any],
+    *,
+    model_version: int | None = None,
+) -> None:
+    """Store one decision point, predicted by the model ``model_version`` (the id of
+    its ``model_versions`` row; ``None``: the prior or a condition without a model).
 
     ``decision`` has ``idx``, ``sim_time_s``, ``scene``, ``descriptors`` and
     ``features`` (lists), ``pred``, ``var``, ``adj`` (five values each),
@@ -39,6 +46,7 @@ def add_decision(database: Database, session_id: str, decision: dict[str, Any]) 
         "formation": str(decision["formation"]),
         "loss": None if decision["loss"] is None else float(decision["loss"]),
         "region_area_m2": float(decision["region_area_m2"]),
+        "model_version": model_version,
         "created_at": utc_now(),
     }
     with database.transaction() as tx:
@@ -70,8 +78,9 @@ def open_query(
     predicted: Sequence[float],
     variance: Sequence[float],
     deadline_at: str,
+    model_version: int | None = None,
 ) -> None:
-    """Record a newly raised query as pending."""
+    """Record a newly raised query as pending; ``model_version`` as in :func:`add_decision`."""
     with database.transaction() as tx:
         tx.table("queries").insert(
             {
@@ -90,6 +99,7 @@ def open_query(
                 "answered_at": None,
                 "expired_at": None,
                 "sim_time_s": float(sim_time_s),
+                "model_version": model_version,
             }
         )
         add_event(
