@@ -167,7 +167,10 @@ def withdraw_participant(database: Database, participant_id: str) -> dict[str, i
     """Delete every row of a participant's sessions, keep an audit event.
 
     The participant row stays as a withdrawn stub (no label) so the withdrawal is
-    on record; the event names the participant and how many rows went.
+    on record; the event names the participant and how many rows went. Each deleted
+    session leaves a tombstone of its assignment (``assignment_tombstones``: study,
+    condition, pilot flag, when assigned and withdrawn; nothing about the participant),
+    which the condition turn keeps counting (:func:`~db.records.count_assignments`).
 
     Returns:
         Rows deleted per table.
@@ -180,10 +183,26 @@ def withdraw_participant(database: Database, participant_id: str) -> dict[str, i
         if not found:
             raise NotFound(f"participant {participant_id!r} not found")
         study_id = found[0]["study_id"]
-        sessions = [
-            r["id"]
-            for r in tx.query("SELECT id FROM sessions WHERE participant_id = ?", (participant_id,))
-        ]
+        rows = list(
+            tx.query(
+                "SELECT id, study_id, condition, pilot, created_at FROM sessions "
+                "WHERE participant_id = ?",
+                (participant_id,),
+            )
+        )
+        sessions = [r["id"] for r in rows]
+        now = utc_now()
+        # The condition turn keeps counting the withdrawn assignments (not their data).
+        tx.table("assignment_tombstones").insert_all(
+            {
+                "study_id": r["study_id"],
+                "condition": r["condition"],
+                "pilot": r["pilot"],
+                "assigned_at": r["created_at"],
+                "withdrawn_at": now,
+            }
+            for r in rows
+        )
         deleted: dict[str, int] = {}
         marks = ",".join("?" for _ in sessions)
         for table in SESSION_TABLES:
@@ -207,7 +226,7 @@ def withdraw_participant(database: Database, participant_id: str) -> dict[str, i
         )
         tx.table("events").insert(
             {
-                "at": utc_now(),
+                "at": now,
                 "study_id": study_id,
                 "session_id": None,
                 "kind": "participant_withdrawn",

@@ -171,7 +171,9 @@ def create_session_in_turn(
     """Create a session like :func:`create_session` with the next condition in turn.
 
     The condition is ``conditions[n % len(conditions)]``, where ``n`` counts the
-    study's sessions of the same kind (pilot or real, see :func:`count_sessions`).
+    study's assignments of the same kind (pilot or real, see :func:`count_assignments`):
+    its sessions and its withdrawn participants' tombstones, so that a withdrawal does
+    not hand the next arrival a condition the turn already gave.
     Counting and inserting are one write transaction, begun before the count, so
     sessions created at the same moment, by threads of this process or by other
     processes on the same file, each take a turn of their own.
@@ -189,7 +191,7 @@ def create_session_in_turn(
         # These reads run inside the transaction, and create_session's own transaction
         # is a savepoint of it: the count and the insert commit together.
         get_study(database, study_id)
-        existing = count_sessions(database, study_id, pilot=pilot)
+        existing = count_assignments(database, study_id, pilot=pilot)
         condition = conditions[existing % len(conditions)]
         create_session(
             database,
@@ -222,6 +224,19 @@ def count_sessions(database: Database, study_id: str, *, pilot: bool) -> int:
     rows = database.query(
         "SELECT COUNT(*) AS n FROM sessions WHERE study_id = ? AND pilot = ?",
         (study_id, int(pilot)),
+    )
+    return int(rows[0]["n"])
+
+
+def count_assignments(database: Database, study_id: str, *, pilot: bool) -> int:
+    """How many conditions the study's turn has assigned, pilot or real: its sessions
+    plus the tombstones of withdrawn participants' sessions
+    (:func:`db.participation.withdraw_participant`)."""
+    rows = database.query(
+        "SELECT (SELECT COUNT(*) FROM sessions WHERE study_id = :study AND pilot = :pilot) "
+        "+ (SELECT COUNT(*) FROM assignment_tombstones WHERE study_id = :study "
+        "AND pilot = :pilot) AS n",
+        {"study": study_id, "pilot": int(pilot)},
     )
     return int(rows[0]["n"])
 
