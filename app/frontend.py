@@ -23,10 +23,24 @@ def page(name: str) -> HTMLResponse:
     return HTMLResponse(_read(name))
 
 
-def problem_page(title: str, message: str, *, status_code: int) -> HTMLResponse:
-    """A readable page saying what went wrong (a wrong link, a server error …)."""
-    text = _read("problem.html").replace("{{title}}", html.escape(title))
-    return HTMLResponse(text.replace("{{message}}", html.escape(message)), status_code=status_code)
+def problem_page(
+    title: str, message: str, *, status_code: int, retry_after_s: int | None = None
+) -> HTMLResponse:
+    """A readable page saying what went wrong (a wrong link, a server error …).
+
+    Args:
+        retry_after_s: the page reloads itself after this many seconds, and says so in
+            a ``Retry-After`` header (a full study); never when None.
+    """
+    head, headers = "", {}
+    if retry_after_s is not None:
+        head = f'\n  <meta http-equiv="refresh" content="{int(retry_after_s)}">'
+        headers["Retry-After"] = str(int(retry_after_s))
+    text = _read("problem.html").replace("{{head}}", head)
+    text = text.replace("{{title}}", html.escape(title))
+    return HTMLResponse(
+        text.replace("{{message}}", html.escape(message)), status_code=status_code, headers=headers
+    )
 
 
 _VIEW_SCRIPT = '<script src="/static/view-a11y.js" defer></script>'

@@ -168,9 +168,15 @@ SessionState = Literal["created", "running", "mission_complete", "finished", "ab
 
 
 class SessionPublic(BaseModel):
+    """A session's state. A participant never sees their condition (they could rejoin
+    until they got the one they wanted): ``condition`` is null for them and given to
+    the experimenter only."""
+
     session_id: str
     study_id: str
-    condition: str
+    condition: str | None = Field(
+        description="the experimenter's view only; null for a participant"
+    )
     state: SessionState
     sim_time_s: float
     progress: float
@@ -182,6 +188,10 @@ class SessionPublic(BaseModel):
 
 
 class QueryPublic(BaseModel):
+    """An open query. The model's prediction (``predicted_mean``, ``predicted_variance``)
+    tells the conditions apart, so only the experimenter gets it: null for a
+    participant."""
+
     query_id: str
     session_id: str
     decision_idx: int
@@ -190,14 +200,28 @@ class QueryPublic(BaseModel):
     asked_at: str
     deadline_at: str
     current: BehaviourOut
-    predicted_mean: BehaviourOut
-    predicted_variance: BehaviourOut
+    predicted_mean: BehaviourOut | None
+    predicted_variance: BehaviourOut | None
     features: dict[str, float]
     units: dict[str, str]
 
 
 class FinishPublic(BaseModel):
     completion_code: str
+
+
+class Problem(BaseModel):
+    """An error: what went wrong, in a sentence."""
+
+    detail: str
+
+
+class StudyFullProblem(Problem):
+    """503: as many sessions run as the console allows (``PLBA_MAX_RUNNING_SESSIONS``);
+    try again after ``Retry-After`` seconds."""
+
+    reason: Literal["study_full"]
+    retry_after_s: int
 
 
 class Health(BaseModel):

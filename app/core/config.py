@@ -28,6 +28,19 @@ class Settings(BaseSettings):
             larger one is refused with 413 before it is read.
         watch_link_ttl_s: how long a read-only watch link works after it was issued.
         label_resume_per_hour: label-only resume attempts a client may make per hour.
+        max_running_sessions: missions (with their viser servers) that may run at once
+            (``PLBA_MAX_RUNNING_SESSIONS``); a participant arriving when as many run is
+            told the study is full and to try again in a few minutes. Pilot sessions
+            count towards it but are never refused.
+        idle_pause_s: a running session whose page has not polled and whose 3D view has
+            had no client for this long is paused (``PLBA_IDLE_PAUSE_S``): its mission
+            thread and viser server are released; it resumes when the participant
+            returns.
+        consent_per_hour: consent answers (agree or decline) a client may send per hour.
+        events_per_minute: page events a client may send per minute.
+        trust_forwarded_for: identify a client by the last ``X-Forwarded-For`` address
+            (set this only behind a reverse proxy that sets that header); otherwise by
+            the address of the connection.
     """
 
     model_config = SettingsConfigDict(env_prefix="PLBA_", extra="ignore")
@@ -43,6 +56,11 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(default=64 * 1024, ge=1024, le=64 * 1024 * 1024)
     watch_link_ttl_s: float = Field(default=4 * 3600.0, gt=0.0)
     label_resume_per_hour: int = Field(default=10, ge=1)
+    max_running_sessions: int = Field(default=8, ge=1, le=1000)
+    idle_pause_s: float = Field(default=300.0, gt=0.0)
+    consent_per_hour: int = Field(default=60, ge=1)
+    events_per_minute: int = Field(default=120, ge=1)
+    trust_forwarded_for: bool = False
 
     @field_validator("admin_token")
     @classmethod

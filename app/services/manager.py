@@ -3,6 +3,16 @@
 One manager lives in the process (DESIGN §3: one uvicorn worker). It owns each
 running session's :class:`~app.services.runner.SessionRunner` and viser server,
 and each study's learner.
+
+Limits: at most ``PLBA_MAX_RUNNING_SESSIONS`` missions run at once; a participant's
+session that would pass the cap is refused with :class:`StudyFull` (counted and
+started under one lock, so simultaneous arrivals never pass it). Pilot sessions count
+towards the cap but are never refused: the experimenter starts them on purpose, a
+bounded number at a time. A session whose participant has been away (no poll, no view
+client) for ``PLBA_IDLE_PAUSE_S`` is paused by a background reaper: its mission thread
+and viser server are released, its state stays ``running``, and the participant's next
+poll or page starts it again (events ``session_paused`` / ``session_resumed``). A
+mission that ends, however it ends, releases its thread and viser server at once.
 """
 
 from __future__ import annotations
@@ -10,6 +20,9 @@ from __future__ import annotations
 import logging
 import secrets
 import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any, Literal
@@ -18,9 +31,11 @@ from app.core.config import Settings
 from app.core.security import hash_token, new_token
 from app.schemas import StudyConfig
 from app.services.learner import StudyLearner
+from app.services.presence import Periodic, Presence
 from app.services.runner import RunnerConfig, SessionRunner, new_id, record_answer
 from db import Database, NotFound, participation, records
 from db import learning as store
+from db import limits as failures
 from models import QueryPolicy
 from sim.behaviour import Behaviour
 from sim.records import MissionConfig
@@ -30,10 +45,38 @@ logger = logging.getLogger(__name__)
 
 ACTIVE_STATES = ("created", "running")
 _CODE_ALPHABET = "ABCDEFGHJKLMNPQRSTUVWXYZ23456789"
+RETRY_WHEN_FULL_S = 30
+"""Seconds a participant turned away by a full study is told to wait (``Retry-After``)."""
+STOP_WAIT_S = 60.0
+"""Longest wait for a stopping mission to write its data."""
+PAUSED = "session_paused"
+RESUMED = "session_resumed"
 
 
-class SessionGone(RuntimeError):
-    """The session has ended and cannot take this action."""
+class StudyFull(RuntimeError):
+    """As many sessions run as the console allows (``PLBA_MAX_RUNNING_SESSIONS``).
+
+    Attributes:
+        running: sessions running now.
+        limit: the cap.
+        retry_after_s: seconds after which to try again.
+    """
+
+    def __init__(self, running: int, limit: int) -> None:
+        super().__init__(f"the study is full: {running} of {limit} sessions are running")
+        self.running = running
+        self.limit = limit
+        self.retry_after_s = RETRY_WHEN_FULL_S
+
+
+@dataclass(frozen=True)
+class _Figures:
+    """Where a released mission had got to."""
+
+    sim_time_s: float
+    progress: float
+    scene: str | None
+    behaviour: Behaviour | None
 
 
 @dataclass(frozen=True)
@@ -65,9 +108,17 @@ class SessionManager:
         database: the console's database.
         settings: the console's settings.
         with_viewer: start a viser server per session (off in tests of REST alone).
+        clock: monotonic seconds, for the participants' absence (injected in tests).
     """
 
-    def __init__(self, database: Database, settings: Settings, *, with_viewer: bool = True):
+    def __init__(
+        self,
+        database: Database,
+        settings: Settings,
+        *,
+        with_viewer: bool = True,
+        clock: Callable[[], float] = time.monotonic,
+    ):
         self._database = database
         self._settings = settings
         self._with_viewer = with_viewer
@@ -76,6 +127,15 @@ class SessionManager:
         self._viewers: dict[str, Any] = {}
         self._learners: dict[tuple[str, str], StudyLearner] = {}
         self._speeds: dict[str, float] = {}
+        # Missions being stopped (paused, finished, withdrawn), set once their data is
+        # written: a session is started again only after its old mission has ended.
+        self._stopping: dict[str, threading.Event] = {}
+        self._ending: set[str] = set()  # finishing or withdrawn: never started again
+        self._paused: set[str] = set()
+        self._figures: dict[str, _Figures] = {}
+        self._presence = Presence(clock)
+        self._reaper: Periodic | None = None
+        self._closed = False
 
     # --- sessions ------------------------------------------------------------------------
 
@@ -134,8 +194,11 @@ class SessionManager:
 
         Raises:
             db.NotFound: no such study (nothing is written).
+            StudyFull: as many sessions run as the console allows (nothing is written).
         """
         config = study_config(records.get_study(self._database, study_id))
+        with self._lock:
+            self._check_room_locked()
         token = new_token()
         row, created = participation.join_with_consent(
             self._database,
@@ -153,15 +216,56 @@ class SessionManager:
         return records.find_session_by_token_hash(self._database, hash_token(token))
 
     def ensure_running(self, session_id: str) -> None:
-        """Start the session's mission unless it runs or has ended."""
-        with self._lock:
-            runner = self._runners.get(session_id)
-            if runner is not None and runner.alive:
+        """The participant is here: start the session's mission unless it runs or has
+        ended (a paused one resumes).
+
+        Raises:
+            StudyFull: a participant's session would pass ``PLBA_MAX_RUNNING_SESSIONS``.
+        """
+        self._presence.seen(session_id)
+        while True:
+            with self._lock:
+                if self._closed or session_id in self._ending:
+                    return
+                runner = self._runners.get(session_id)
+                if runner is not None and runner.alive:
+                    return
+                stopping = self._stopping.get(session_id)
+                if stopping is None:
+                    row = records.get_session(self._database, session_id)
+                    if row["state"] not in ACTIVE_STATES:
+                        return
+                    if runner is not None:  # its thread died without ending the session
+                        self._runners.pop(session_id)
+                    if not row["pilot"]:
+                        self._check_room_locked()
+                    self._start_locked(row)
+                    self._start_reaper_locked()
+                    return
+            # Its old mission is still writing its data (it is being paused): wait.
+            if not stopping.wait(STOP_WAIT_S):
                 return
-            row = records.get_session(self._database, session_id)
-            if row["state"] not in ACTIVE_STATES:
-                return
-            self._start_locked(row)
+
+    def _running_locked(self) -> int:
+        return sum(1 for r in self._runners.values() if r.alive) + len(self._stopping)
+
+    def _check_room_locked(self) -> None:
+        running = self._running_locked()
+        if running >= self._settings.max_running_sessions:
+            raise StudyFull(running, self._settings.max_running_sessions)
+
+    def _start_reaper_locked(self) -> None:
+        if self._reaper is None:
+            period_s = min(30.0, max(0.05, self._settings.idle_pause_s / 10.0))
+            self._reaper = Periodic(period_s, self.reap_idle, "session-reaper")
+            self._reaper.start()
+
+    @contextmanager
+    def viewer_client(self, session_id: str) -> Iterator[None]:
+        """The participant's 3D view is connected for the ``with`` block: the session
+        is not idle meanwhile."""
+        with self._presence.connected(session_id):
+            yield
 
     def _learner_locked(self, study_id: str, condition: str) -> StudyLearner:
         key = (study_id, condition)
@@ -191,6 +295,9 @@ class SessionManager:
             max_duration_s=config.mission_duration_s,
         )
         learner = self._learner_locked(row["study_id"], row["condition"])
+        old_view = self._viewers.pop(session_id, None)
+        if old_view is not None:  # of a mission that died: never left serving
+            old_view.close()
         view = None
         if self._with_viewer:
             from app.viewer.scene import SessionViewer
@@ -204,7 +311,36 @@ class SessionManager:
                 title=study["name"],
             )
             self._viewers[session_id] = view
-        runner = SessionRunner(
+        try:
+            runner = self._new_runner(row, config, mission_config, learner, view)
+        except BaseException:
+            self._viewers.pop(session_id, None)
+            if view is not None:
+                view.close()
+            raise
+        self._runners[session_id] = runner
+        self._presence.seen(session_id)
+        if row["state"] == "running":
+            # Paused, or the process restarted under a running session: its open query
+            # died with the old mission.
+            store.expire_all_pending(self._database, session_id)
+            after = "pause" if session_id in self._paused else "restart"
+            self._paused.discard(session_id)
+            records.add_session_event(self._database, session_id, RESUMED, {"after": after})
+        else:
+            records.set_session_state(self._database, session_id, "running")
+        runner.start()
+
+    def _new_runner(
+        self,
+        row: dict[str, Any],
+        config: StudyConfig,
+        mission_config: MissionConfig,
+        learner: StudyLearner,
+        view: Any,
+    ) -> SessionRunner:
+        session_id = row["id"]
+        return SessionRunner(
             database=self._database,
             session_id=session_id,
             study_id=row["study_id"],
@@ -226,15 +362,6 @@ class SessionManager:
             view=view,
             on_end=self._on_mission_end,
         )
-        self._runners[session_id] = runner
-        if row["state"] == "running":
-            # The process restarted under a running session: its open query died with
-            # the old mission, which starts again from the same seed.
-            store.expire_all_pending(self._database, session_id)
-            records.add_session_event(self._database, session_id, "session_resumed")
-        else:
-            records.set_session_state(self._database, session_id, "running")
-        runner.start()
 
     def _yoked_schedule(self, row: dict[str, Any], config: StudyConfig) -> tuple[float, ...] | None:
         """In a yoked study, when a non-plba session asks: when its plba partner was
@@ -247,10 +374,20 @@ class SessionManager:
     def _on_mission_end(
         self, session_id: str, state: Literal["mission_complete", "aborted"]
     ) -> None:
-        row = records.get_session(self._database, session_id)
-        if row["state"] == "running":
-            records.set_session_state(self._database, session_id, state)
-        self._end_learning(row)
+        try:
+            row = records.get_session(self._database, session_id)
+            if row["state"] == "running":
+                records.set_session_state(self._database, session_id, state)
+            self._end_learning(row)
+        finally:
+            # Called on the mission's own thread as it ends: nothing to wait for.
+            with self._lock:
+                runner = self._runners.pop(session_id, None)
+                view = self._viewers.pop(session_id, None)
+            if runner is not None:
+                self._remember(runner)
+            if view is not None:
+                view.close()
 
     def _end_learning(self, row: dict[str, Any]) -> None:
         """The session's answers join its condition's population model."""
@@ -263,9 +400,16 @@ class SessionManager:
         view = self._viewers.get(session_id)
         return None if view is None else int(view.port)
 
+    def _remember(self, runner: SessionRunner) -> None:
+        self._figures[runner.session_id] = _Figures(
+            runner.sim_time_s, runner.progress, runner.scene, runner.behaviour
+        )
+
     def status(self, session_id: str) -> SessionStatus:
         row = records.get_session(self._database, session_id)
-        runner = self._runners.get(session_id)
+        runner: SessionRunner | _Figures | None = self._runners.get(session_id)
+        if runner is None:
+            runner = self._figures.get(session_id)
         counts = self._database.query(
             "SELECT state, COUNT(*) AS n FROM queries WHERE session_id = ? GROUP BY state",
             (session_id,),
@@ -335,31 +479,40 @@ class SessionManager:
     def finish(self, session_id: str) -> str:
         """Stop the mission, save its data, and return the completion code.
 
-        Raises:
-            SessionGone: the session was aborted.
+        A session whose mission failed (``aborted``) gets a code too and stays
+        ``aborted`` for the experimenter (:func:`db.limits.code_after_failure`).
         """
         row = records.get_session(self._database, session_id)
-        if row["state"] == "finished":
+        if row["completion_code"]:
             return str(row["completion_code"])
-        if row["state"] == "aborted":
-            raise SessionGone(f"session {session_id!r} was aborted")
-        self._stop_session(session_id)
-        runner = self._runners.get(session_id)
-        # Of simultaneous finishes only the first stores its code; all get that one.
-        code = records.finish_session(
-            self._database,
-            session_id,
-            completion_code(),
-            sim_time_s=None if runner is None else runner.sim_time_s,
-        )
+        with self._lock:
+            self._ending.add(session_id)
+        try:
+            figures = self._release(session_id)
+            row = records.get_session(self._database, session_id)
+            if row["state"] == "aborted":
+                return failures.code_after_failure(self._database, session_id, completion_code())
+            # Of simultaneous finishes only the first stores its code; all get that one.
+            code = records.finish_session(
+                self._database,
+                session_id,
+                completion_code(),
+                sim_time_s=None if figures is None else figures.sim_time_s,
+            )
+        except BaseException:
+            with self._lock:
+                self._ending.discard(session_id)
+            raise
         self._end_learning(row)
         return code
 
     def stop(self, session_id: str) -> None:
-        """Stop a session's mission and view without changing its state (withdrawal)."""
-        self._stop_session(session_id)
+        """Stop a session's mission and view for good, without changing its state
+        (withdrawal)."""
         with self._lock:
-            self._runners.pop(session_id, None)
+            self._ending.add(session_id)
+        self._release(session_id)
+        self._presence.forget(session_id)
 
     def relearn(self, study_id: str) -> None:
         """Retrain the study's learners from the stored feedback (after a withdrawal)."""
@@ -368,29 +521,89 @@ class SessionManager:
         for learner in learners:
             learner.load()
 
-    def _stop_session(self, session_id: str) -> None:
+    def _release(self, session_id: str) -> _Figures | None:
+        """Stop the session's mission (waiting until its data is written) and close its
+        view; returns where the mission had got to (None if it never ran here)."""
         with self._lock:
-            runner = self._runners.get(session_id)
+            runner = self._runners.pop(session_id, None)
             view = self._viewers.pop(session_id, None)
-        if runner is not None:
-            runner.stop()
-        if view is not None:
-            view.close()
+            other = self._stopping.get(session_id)
+            done = threading.Event()
+            if runner is not None:
+                self._stopping[session_id] = done
+        try:
+            if runner is not None:
+                runner.stop(STOP_WAIT_S)
+                self._remember(runner)
+            elif other is not None:  # being paused: wait for its data
+                other.wait(STOP_WAIT_S)
+            if view is not None:
+                view.close()
+        finally:
+            if runner is not None:
+                with self._lock:
+                    self._stopping.pop(session_id, None)
+                done.set()
+        return self._figures.get(session_id)
+
+    def reap_idle(self) -> list[str]:
+        """Pause every running session whose participant has been away (no poll, no
+        view client) for ``PLBA_IDLE_PAUSE_S``, and release missions that died without
+        ending their session; returns the paused sessions' ids."""
+        now = self._presence.now()
+        with self._lock:
+            if self._closed:
+                return []
+            dead = [sid for sid, r in self._runners.items() if not r.alive]
+            idle = [
+                sid
+                for sid, r in self._runners.items()
+                if r.alive and self._presence.absent_s(sid, now) >= self._settings.idle_pause_s
+            ]
+        for session_id in dead:
+            self._release(session_id)
+        for session_id in idle:
+            self._pause(session_id, now)
+        return idle
+
+    def _pause(self, session_id: str, now: float) -> None:
+        with self._lock:
+            self._paused.add(session_id)
+        figures = self._release(session_id)
+        if records.get_session(self._database, session_id)["state"] != "running":
+            return  # it ended meanwhile
+        self._presence.forget(session_id)
+        records.add_session_event(
+            self._database,
+            session_id,
+            PAUSED,
+            {
+                "sim_time_s": None if figures is None else figures.sim_time_s,
+                "idle_s": self._settings.idle_pause_s,
+            },
+        )
+        logger.info("session %s paused: its participant has been away", session_id)
 
     @property
     def running_count(self) -> int:
-        return sum(1 for r in self._runners.values() if r.alive)
+        """Missions running now (pilot ones included)."""
+        with self._lock:
+            return self._running_locked()
 
     def shutdown(self, timeout_s: float = 60.0) -> bool:
-        """Stop every mission (their data is flushed) and every viewer.
+        """Stop the reaper, every mission (their data is flushed) and every viewer.
 
         Returns:
             True when every mission thread has ended (so the database may be closed).
         """
         with self._lock:
+            self._closed = True
+            reaper, self._reaper = self._reaper, None
             runners = list(self._runners.values())
             viewers = list(self._viewers.values())
             self._viewers.clear()
+        if reaper is not None:
+            reaper.stop()
         for runner in runners:
             runner.request_stop()
         for runner in runners:

@@ -69,6 +69,38 @@ async function start() {
   show("consent");
 }
 
+// The console runs as many sessions as it allows: say so, count down, and agree again.
+function full(response) {
+  let seconds = Number(response.headers.get("Retry-After")) || 30;
+  const counter = document.getElementById("full-seconds");
+  counter.textContent = seconds;
+  show("full");
+  const tick = setInterval(() => {
+    seconds = Math.max(0, seconds - 1);
+    counter.textContent = seconds;
+    if (seconds === 0) {
+      clearInterval(tick);
+      agree();
+    }
+  }, 1000);
+}
+
+async function agree() {
+  const error = document.getElementById("agree-error");
+  const response = await post(`/api/join/${encodeURIComponent(studyId)}/consent`,
+    { ...who, agree: true });
+  if (response.status === 503) {
+    full(response);
+    return;
+  }
+  if (!response.ok) {
+    show("consent");
+    error.textContent = await problemText(response);
+    return;
+  }
+  afterJoin(await response.json());
+}
+
 document.getElementById("consent-form").addEventListener("submit", async (event) => {
   event.preventDefault();
   const box = document.getElementById("agree-box");
@@ -79,13 +111,7 @@ document.getElementById("consent-form").addEventListener("submit", async (event)
     return;
   }
   error.textContent = "";
-  const response = await post(`/api/join/${encodeURIComponent(studyId)}/consent`,
-    { ...who, agree: true });
-  if (!response.ok) {
-    error.textContent = await problemText(response);
-    return;
-  }
-  afterJoin(await response.json());
+  await agree();
 });
 
 document.getElementById("decline").addEventListener("click", async () => {

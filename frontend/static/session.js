@@ -6,6 +6,8 @@ const headers = { Authorization: `Bearer ${token}` };
 const $ = (id) => document.getElementById(id);
 let sessionId = null;
 let ended = false;
+let failureShown = false;
+const POLL_MS = 1000;
 $("view").src = `/s/${token}/view/`;
 
 async function lookup() {
@@ -37,9 +39,32 @@ async function showDebrief() {
   }
   $("finish").disabled = true;
   $("state").textContent = "finished";
-  if ($("confirm").open) $("confirm").close();
+  showEnded("Thank you!", "Your answers are saved. You can close this page now.");
+  for (const id of ["confirm", "failed"]) if ($(id).open) $(id).close();
   $("debrief").showModal();
   return true;
+}
+
+// The mission has ended (its 3D view is closed): a note in place of the view.
+function showEnded(title, text) {
+  $("view").hidden = true;
+  $("ended-title").textContent = title;
+  $("ended-text").textContent = text;
+  $("ended").hidden = false;
+}
+
+async function finish(errorId, button) {
+  $(button).disabled = true;
+  $(errorId).textContent = "Saving your answers …";
+  try {
+    const response = await fetch(`/api/sessions/${sessionId}/finish`, { method: "POST", headers });
+    if (!response.ok) throw new Error(await problemText(response));
+    await showDebrief();
+  } catch (error) {
+    $(errorId).textContent = `${error.message} Nothing is lost; please try again.`;
+  } finally {
+    $(button).disabled = false;
+  }
 }
 
 function render(s) {
@@ -53,6 +78,7 @@ function render(s) {
 }
 
 async function poll() {
+  let wait = POLL_MS;
   try {
     if (sessionId === null) await lookup();
     const response = await fetch(`/api/sessions/${sessionId}`, { headers });
@@ -60,15 +86,32 @@ async function poll() {
       const s = await response.json();
       render(s);
       if (s.state === "finished" && !ended) await showDebrief();
-      if (s.state === "aborted") $("notice").textContent = "The session stopped. Please "
-        + "contact the researcher.";
+      if (s.state === "mission_complete") {
+        showEnded("The mission is complete", "Press Finish at the top to get your "
+          + "completion code.");
+      }
+      if (s.state === "aborted" && !ended) {
+        showEnded("The session stopped early", "Your answers so far are saved. Press "
+          + "Finish to get your completion code.");
+        $("notice").textContent = "The session stopped early: press Finish for your code";
+        if (!failureShown) {
+          failureShown = true;
+          $("failed").showModal();
+        }
+      }
+    } else if (response.status === 503) {
+      // The console is full: this session is waiting for a free place.
+      const seconds = Number(response.headers.get("Retry-After")) || 30;
+      $("state").textContent = "waiting";
+      $("notice").textContent = `The study is full right now; trying again in ${seconds} s`;
+      wait = seconds * 1000;
     } else {
       $("notice").textContent = await problemText(response);
     }
   } catch (error) {
     $("state").textContent = "connection lost";
   }
-  if (!ended) setTimeout(poll, 1000);
+  if (!ended) setTimeout(poll, wait);
 }
 
 $("finish").addEventListener("click", () => {
@@ -76,19 +119,8 @@ $("finish").addEventListener("click", () => {
   $("confirm").showModal();
 });
 $("finish-no").addEventListener("click", () => $("confirm").close());
-$("finish-yes").addEventListener("click", async () => {
-  $("finish-yes").disabled = true;
-  $("finish-error").textContent = "Saving your answers …";
-  try {
-    const response = await fetch(`/api/sessions/${sessionId}/finish`, { method: "POST", headers });
-    if (!response.ok) throw new Error(await problemText(response));
-    await showDebrief();
-  } catch (error) {
-    $("finish-error").textContent = `${error.message} Nothing is lost; please try again.`;
-  } finally {
-    $("finish-yes").disabled = false;
-  }
-});
+$("finish-yes").addEventListener("click", () => finish("finish-error", "finish-yes"));
+$("failed-finish").addEventListener("click", () => finish("failed-error", "failed-finish"));
 
 // Focus and visibility: moving into the 3D view (the iframe) blurs this window, so a
 // blur counts only when focus left the page altogether.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -32,8 +33,10 @@ def settings_for(tmp_path: Path, port: int = 8123) -> Settings:
     return Settings(db_path=tmp_path / "plba.sqlite", admin_token=ADMIN, seed_demo=False, port=port)
 
 
-def make_client(tmp_path: Path, *, with_viewer: bool = False) -> TestClient:
-    return TestClient(create_app(settings_for(tmp_path), with_viewer=with_viewer))
+def make_client(tmp_path: Path, *, with_viewer: bool = False, **settings: Any) -> TestClient:
+    """The app on a database in ``tmp_path``; ``settings`` override the test settings."""
+    configured = settings_for(tmp_path).model_copy(update=settings)
+    return TestClient(create_app(configured, with_viewer=with_viewer))
 
 
 @pytest.fixture
@@ -79,6 +82,15 @@ def wait_pending(client: TestClient, session_id: str, headers: dict[str, str]) -
 
     result: dict[str, Any] = wait_for(poll, what="a pending query")
     return result
+
+
+def events_of(client: TestClient, session_id: str, kind: str) -> list[dict[str, Any]]:
+    """The payloads of the session's events of ``kind``, oldest first."""
+    rows = client.app.state.plba.database.query(  # type: ignore[attr-defined]
+        "SELECT payload FROM events WHERE session_id = ? AND kind = ? ORDER BY id",
+        (session_id, kind),
+    )
+    return [json.loads(r["payload"]) for r in rows]
 
 
 VALID_ANSWER: dict[str, Any] = {

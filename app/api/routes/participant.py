@@ -7,20 +7,26 @@ no password: it never opens a session. A label-only resume is answered exactly l
 one for a label nobody has (no enumeration), audited and rate-limited per client; a
 consent whose label already has a session is refused (409) and the owner's link is
 never touched.
+
+Consents and page events are rate-limited per client address (429 with
+``Retry-After``); a consent while the console runs as many sessions as it allows is
+answered 503 "the study is full right now" with ``Retry-After`` (the page retries).
 """
 
 from __future__ import annotations
 
 import logging
+from typing import Literal
 
 from fastapi import APIRouter, HTTPException, Request, Response, status
-from fastapi.responses import HTMLResponse
+from fastapi.responses import HTMLResponse, JSONResponse
 
+from app.api.limits import FULL_RESPONSES, client_limits, client_of, full_json, too_many
 from app.api.ui_schemas import ConsentIn, Debrief, JoinIn, JoinOut, PageEventIn, StudyIntro
-from app.core.ratelimit import RateLimiter
+from app.core.ratelimit import Limited
 from app.deps import SessionDep, StateDep
 from app.frontend import page, problem_page
-from app.services.manager import study_config
+from app.services.manager import StudyFull, study_config
 from app.services.runner import new_id
 from db import NotFound, participation, records
 
@@ -82,22 +88,11 @@ def _from_cookie(state: StateDep, study_id: str, cookie_token: str | None) -> st
     return None
 
 
-def _label_limiter(request: Request, state: StateDep) -> RateLimiter:
-    limiter: RateLimiter | None = getattr(request.app.state, "label_limiter", None)
-    if limiter is None:
-        limiter = RateLimiter(state.settings.label_resume_per_hour, 3600.0)
-        request.app.state.label_limiter = limiter
-    return limiter
-
-
-def _client(request: Request) -> str:
-    return request.client.host if request.client is not None else "unknown"
-
-
 def _check_label_rate(request: Request, state: StateDep) -> None:
     """429 when this client has used up its label-only attempts (the same answer for
     any label)."""
-    wait = _label_limiter(request, state).retry_after(_client(request))
+    limiter = client_limits(request, state.settings).label_resume
+    wait = limiter.retry_after(client_of(request, state.settings))
     if wait is not None:
         raise HTTPException(
             status_code=status.HTTP_429_TOO_MANY_REQUESTS,
@@ -107,11 +102,15 @@ def _check_label_rate(request: Request, state: StateDep) -> None:
         )
 
 
+def _count_label_attempt(request: Request, state: StateDep) -> None:
+    client_limits(request, state.settings).label_resume.hit(client_of(request, state.settings))
+
+
 def _refuse_label_only(request: Request, state: StateDep, study_id: str, label: str) -> None:
     """A label-only resume: audited, counted, never answered differently for a label
     that has a session; no token is made and the owner's link is untouched."""
     _check_label_rate(request, state)
-    _label_limiter(request, state).hit(_client(request))
+    _count_label_attempt(request, state)
     row = participation.find_session_by_label(state.database, study_id, label)
     if row is None:
         records.add_study_event(state.database, study_id, "label_resume_refused", {"known": False})
@@ -162,10 +161,10 @@ def resume(
     raise HTTPException(status_code=404, detail=_NO_SESSION)
 
 
-@router.post("/api/join/{study_id}/consent")
+@router.post("/api/join/{study_id}/consent", response_model=JoinOut, responses=FULL_RESPONSES)
 def consent(
     study_id: str, body: ConsentIn, request: Request, response: Response, state: StateDep
-) -> JoinOut:
+) -> JoinOut | JSONResponse:
     """Agree (a session is created, or this browser's resumed) or decline.
 
     Declining stores only the decline: a participant row with its time. Agreeing
@@ -173,7 +172,12 @@ def consent(
     transaction, so a failure leaves neither a session nor a consent behind. A label
     that already has a session is refused (409, audited, counted against the
     client's label attempts): only that browser's cookie or its link opens it.
+
+    Each client may send ``PLBA_CONSENT_PER_HOUR`` consents (429 with ``Retry-After``
+    after that); a new session is refused with 503 and ``Retry-After`` while the
+    console runs ``PLBA_MAX_RUNNING_SESSIONS`` sessions.
     """
+    _take(request, state, "consent")
     _study(state, study_id)
     if not body.agree:
         participation.record_decline(state.database, study_id, new_id("p"), body.label)
@@ -187,17 +191,36 @@ def consent(
         _check_label_rate(request, state)
     try:
         session_id, token, created = state.manager.join_with_consent(study_id, body.label)
+    except StudyFull as exc:
+        return full_json(exc)
     except participation.LabelTaken as exc:
-        _label_limiter(request, state).hit(_client(request))
+        _count_label_attempt(request, state)
         records.add_session_event(state.database, exc.session_id, "label_join_refused", {})
         raise HTTPException(status_code=status.HTTP_409_CONFLICT, detail=LABEL_TAKEN) from exc
     joined = _joined(state, response, study_id, session_id, token)
     return joined.model_copy(update={"status": "joined"}) if created else joined
 
 
+def _take(request: Request, state: StateDep, which: Literal["consent", "events"]) -> None:
+    """Count one consent or page event of this client, or 429 naming the limit."""
+    settings, limits = state.settings, client_limits(request, state.settings)
+    if which == "consent":
+        limiter, what = limits.consent, f"{settings.consent_per_hour} consents per hour"
+    else:
+        limiter, what = limits.events, f"{settings.events_per_minute} page events per minute"
+    try:
+        limiter.take(client_of(request, settings), what)
+    except Limited as exc:
+        raise too_many(exc) from exc
+
+
 @router.post("/api/sessions/{session_id}/events", status_code=status.HTTP_204_NO_CONTENT)
-def page_event(body: PageEventIn, access: SessionDep, state: StateDep) -> Response:
-    """Record what the participant's page saw: focus, blur, hidden, practice done."""
+def page_event(
+    body: PageEventIn, request: Request, access: SessionDep, state: StateDep
+) -> Response:
+    """Record what the participant's page saw: focus, blur, hidden, practice done
+    (``PLBA_EVENTS_PER_MINUTE`` per client, then 429 with ``Retry-After``)."""
+    _take(request, state, "events")
     payload: dict[str, object] = {}
     if body.elapsed_s is not None:
         payload["elapsed_s"] = body.elapsed_s
@@ -207,15 +230,16 @@ def page_event(body: PageEventIn, access: SessionDep, state: StateDep) -> Respon
 
 @router.get("/api/sessions/{session_id}/debrief")
 def debrief(access: SessionDep, state: StateDep) -> Debrief:
-    """The completion code and the return link, once the session's data is saved."""
+    """The completion code and the return link, once the session's data is saved (a
+    session whose mission failed has its code once the participant finished it)."""
     row = records.get_session(state.database, access.session["id"])
-    if row["state"] != "finished":
+    if not row["completion_code"]:
         return Debrief(state=row["state"], completion_code=None, return_url=None)
     code = str(row["completion_code"])
     config = study_config(records.get_study(state.database, row["study_id"]))
     url = config.prolific_return_url
     return Debrief(
-        state="finished",
+        state=row["state"],
         completion_code=code,
         return_url=None if url is None else url.replace("{code}", code),
     )

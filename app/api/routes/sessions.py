@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Response, status
+from fastapi.responses import JSONResponse
 
-from app.deps import AdminDep, SessionDep, StateDep
+from app.api.limits import FULL_RESPONSES, full_json
+from app.deps import AdminDep, SessionAccess, SessionDep, StateDep
 from app.schemas import (
     AnswerCreate,
     AnswerPublic,
@@ -15,7 +17,7 @@ from app.schemas import (
     SessionCreated,
     SessionPublic,
 )
-from app.services.manager import SessionGone
+from app.services.manager import StudyFull
 from db import NotFound
 from db import learning as store
 from db.records import BEHAVIOUR_COLUMNS, behaviour_values
@@ -49,17 +51,32 @@ def create_session(body: SessionCreate, state: StateDep, _: AdminDep) -> Session
     )
 
 
-@router.get("/{session_id}")
-def get_session(access: SessionDep, state: StateDep) -> SessionPublic:
-    """The session's state; a participant's first call starts the mission."""
+def _participant_here(access: SessionAccess, state: StateDep) -> JSONResponse | None:
+    """A participant's call keeps their mission running (and starts or resumes it);
+    the 503 to answer when the console is full."""
+    if access.is_admin:
+        return None
+    try:
+        state.manager.ensure_running(access.session["id"])
+    except StudyFull as exc:
+        return full_json(exc)
+    return None
+
+
+@router.get("/{session_id}", response_model=SessionPublic, responses=FULL_RESPONSES)
+def get_session(access: SessionDep, state: StateDep) -> SessionPublic | JSONResponse:
+    """The session's state; a participant's call starts (or resumes) the mission, or
+    gets 503 with ``Retry-After`` while the console runs as many sessions as it allows.
+    Only the experimenter sees the condition."""
     session_id = access.session["id"]
-    if not access.is_admin:
-        state.manager.ensure_running(session_id)
+    full = _participant_here(access, state)
+    if full is not None:
+        return full
     status_ = state.manager.status(session_id)
     return SessionPublic(
         session_id=session_id,
         study_id=status_.row["study_id"],
-        condition=status_.row["condition"],
+        condition=status_.row["condition"] if access.is_admin else None,
         state=status_.row["state"],
         sim_time_s=status_.sim_time_s,
         progress=status_.progress,
@@ -76,13 +93,15 @@ def get_session(access: SessionDep, state: StateDep) -> SessionPublic:
 @router.get(
     "/{session_id}/queries/pending",
     response_model=QueryPublic,
-    responses={204: {"description": "no query is open"}},
+    responses={204: {"description": "no query is open"}, **FULL_RESPONSES},
 )
 def pending_query(access: SessionDep, state: StateDep) -> QueryPublic | Response:
-    """The open query, or 204 when there is none."""
+    """The open query, or 204 when there is none (the model's prediction for the
+    experimenter only)."""
     session_id = access.session["id"]
-    if not access.is_admin:
-        state.manager.ensure_running(session_id)
+    full = _participant_here(access, state)
+    if full is not None:
+        return full
     row = store.pending_query(state.database, session_id)
     if row is None:
         return Response(status_code=status.HTTP_204_NO_CONTENT)
@@ -96,8 +115,8 @@ def pending_query(access: SessionDep, state: StateDep) -> QueryPublic | Response
         asked_at=row["asked_at"],
         deadline_at=row["deadline_at"],
         current=_behaviour(behaviour_values(row, "cur")),
-        predicted_mean=_behaviour(behaviour_values(row, "pred")),
-        predicted_variance=_behaviour(behaviour_values(row, "var")),
+        predicted_mean=_behaviour(behaviour_values(row, "pred")) if access.is_admin else None,
+        predicted_variance=_behaviour(behaviour_values(row, "var")) if access.is_admin else None,
         features=dict(zip(FEATURE_NAMES, features, strict=False)),
         units={
             **{f"behaviour.{k}": v for k, v in BEHAVIOUR_UNITS.items()},
@@ -123,9 +142,7 @@ def answer_query(
 
 @router.post("/{session_id}/finish")
 def finish_session(access: SessionDep, state: StateDep) -> FinishPublic:
-    """End the session; the completion code comes only after its data is saved."""
-    try:
-        code = state.manager.finish(access.session["id"])
-    except SessionGone as exc:
-        raise HTTPException(status_code=409, detail=str(exc)) from exc
-    return FinishPublic(completion_code=code)
+    """End the session; the completion code comes only after its data is saved. A
+    session whose mission failed can be finished too: it gets its code and stays
+    ``aborted`` for the experimenter."""
+    return FinishPublic(completion_code=state.manager.finish(access.session["id"]))

@@ -1,14 +1,23 @@
-"""The participant's page and the session's 3D view, behind the session token."""
+"""The participant's page and the session's 3D view, behind the session token.
+
+Opening the page (or the view) starts the session's mission, or resumes a paused
+one; while the console runs as many sessions as it allows the page is "the study is
+full right now", reloading itself after ``Retry-After``. A connected view keeps the
+session from being paused as idle.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 from fastapi import APIRouter, HTTPException, WebSocket, status
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import HTMLResponse, RedirectResponse
 
+from app.api.limits import full_page
 from app.deps import StateDep
 from app.frontend import problem_page, view_html
+from app.services.manager import StudyFull
 from app.viewer.proxy import participant_may_send, relay
 
 router = APIRouter(tags=["viewer"])
@@ -34,8 +43,10 @@ def participant_page(token: str, state: StateDep) -> HTMLResponse:
             "otherwise please contact the researcher.",
             status_code=status.HTTP_401_UNAUTHORIZED,
         )
-    session_id = str(row["id"])
-    state.manager.ensure_running(session_id)
+    try:
+        state.manager.ensure_running(str(row["id"]))
+    except StudyFull as exc:
+        return full_page(exc)
     page = (FRONTEND / "session.html").read_text(encoding="utf-8")
     return HTMLResponse(page)
 
@@ -55,17 +66,36 @@ def view_redirect(token: str) -> RedirectResponse:
 def view_page(token: str, state: StateDep) -> HTMLResponse:
     """The viser client page of the session's 3D view."""
     session_id = _session_for(state, token)
-    state.manager.ensure_running(session_id)
+    try:
+        state.manager.ensure_running(session_id)
+    except StudyFull as exc:
+        return full_page(exc)
     return HTMLResponse(view_html())
+
+
+TRY_AGAIN_LATER = 1013
+"""Websocket close code: the console is full (the viser client reconnects later)."""
 
 
 @router.websocket("/s/{token}/view")
 async def view_socket(websocket: WebSocket, token: str) -> None:
-    """The viser websocket, relayed to the session's own viser server."""
+    """The viser websocket, relayed to the session's own viser server (a paused
+    session is started again first)."""
     state = websocket.app.state.plba
-    row = state.manager.session_for_token(token)
-    port = None if row is None else state.manager.viewer_port(row["id"])
-    if port is None:
-        await websocket.close(code=4401 if row is None else 4404)
+    manager = state.manager
+    row = await run_in_threadpool(manager.session_for_token, token)
+    if row is None:
+        await websocket.close(code=4401)
         return
-    await relay(websocket, port, host=state.settings.viser_host, forward=participant_may_send)
+    session_id = str(row["id"])
+    try:
+        await run_in_threadpool(manager.ensure_running, session_id)
+    except StudyFull:
+        await websocket.close(code=TRY_AGAIN_LATER)
+        return
+    port = manager.viewer_port(session_id)
+    if port is None:
+        await websocket.close(code=4404)
+        return
+    with manager.viewer_client(session_id):
+        await relay(websocket, port, host=state.settings.viser_host, forward=participant_may_send)
