@@ -8,6 +8,8 @@ detected at a rate that falls with height, ``rate = r0 exp(−h / h_ref)``.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -16,6 +18,21 @@ HALF_FOV_RAD = math.radians(30.0)
 MAX_FOOTPRINT_M = 40.0
 DETECT_RATE_PER_S = 2.0
 DETECT_HEIGHT_REF_M = 30.0
+
+
+@dataclass(frozen=True, eq=False)
+class CoverageState:
+    """What :class:`CoverageTracker` has seen, for its ``export_state`` / ``restore_state``.
+
+    Attributes:
+        seen: ``(C, C)`` coverage cells seen.
+        detected: ``(V,)`` victims detected.
+        rng: the detection draws' generator state (``bit_generator.state``).
+    """
+
+    seen: NDArray[np.bool_]
+    detected: NDArray[np.bool_]
+    rng: dict[str, Any]
 
 
 class CoverageTracker:
@@ -61,3 +78,25 @@ class CoverageTracker:
         p_detect = 1.0 - np.prod(p_miss, axis=0)
         hits = self._rng.random(len(self.victims_m)) < p_detect
         self.detected |= hits
+
+    def export_state(self) -> CoverageState:
+        return CoverageState(
+            seen=self.seen.copy(),
+            detected=self.detected.copy(),
+            rng=dict(self._rng.bit_generator.state),
+        )
+
+    def restore_state(self, state: CoverageState) -> None:
+        """Continue from an exported state.
+
+        Raises:
+            ValueError: the state is of another grid or number of victims.
+        """
+        if state.seen.shape != self.seen.shape or state.detected.shape != self.detected.shape:
+            raise ValueError(
+                f"coverage state of shapes {state.seen.shape}, {state.detected.shape}; "
+                f"this site needs {self.seen.shape}, {self.detected.shape}"
+            )
+        self.seen = state.seen.astype(bool, copy=True)
+        self.detected = state.detected.astype(bool, copy=True)
+        self._rng.bit_generator.state = state.rng

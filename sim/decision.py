@@ -170,11 +170,10 @@ def adjust(
     )
 
 
-def obstacle_window(
-    obstacles: ObstacleSet, carrot_m: NDArray[np.float64], target: Behaviour, *, half_m: float
-) -> ObstacleSet:
-    """Obstacles around the IRIS window and the feature scan of this decision."""
-    return obstacles.local(carrot_m, half_m * 1.5 + target.speed_mps * 2.0 + 40.0)
+def window_radius_m(target: Behaviour, *, half_m: float) -> float:
+    """Radius of the obstacles kept around the carrot for the IRIS window (half side
+    ``half_m``) and the feature scan of a decision flying ``target``."""
+    return half_m * 1.5 + target.speed_mps * 2.0 + 40.0
 
 
 def check_estimate(estimate: PreferenceEstimate) -> None:

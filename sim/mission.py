@@ -25,21 +25,22 @@ from types import TracebackType
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.behaviour import CONSERVATIVE, DEFAULT, Behaviour
+from sim.behaviour import CONSERVATIVE, DEFAULT, RANGE_HIGH, Behaviour
 from sim.coverage import CoverageTracker
 from sim.decision import (
     Adjustment,
     adjust,
     check_estimate,
     local_region,
-    obstacle_window,
     window_half_m,
+    window_radius_m,
 )
 from sim.descriptors import place_descriptors
 from sim.features import compute_features
 from sim.flocking import FlockingParams, flocking_velocity, pairwise_dist, shill_range_m
 from sim.formations import FormationAdjuster, assign_slots
-from sim.navigator import Navigator
+from sim.mission_state import MissionState
+from sim.navigator import TRAIL_STEP_M, Navigator
 from sim.occupancy import ObstacleSet
 from sim.protocols import Guidance, GuidanceQuery, PreferenceSource
 from sim.proximity import ProximityIndex
@@ -103,9 +104,12 @@ class Mission:
         self._region: ConvexRegion | None = None
         self._perm = np.arange(n)
         self._heading = math.atan2(*self._nav.tangent()[::-1])
-        self._local = self._obstacles.local(start, 200.0)
+        # the obstacle window and the obstacle candidates, with what they were made from
+        self._window: tuple[NDArray[np.float64], float] = (start.copy(), 200.0)
+        self._local = self._obstacles.local(*self._window)
         self._prox = ProximityIndex(self._obstacles)
-        self._candidates = self._prox.candidates(positions, 0.0)
+        self._candidates_at: tuple[NDArray[np.float64], float] = (positions.copy(), 0.0)
+        self._candidates = self._prox.candidates(*self._candidates_at)
         self._contacts: set[tuple[int, int]] = set()
         self._time_s = 0.0
         self._steps = 0
@@ -177,6 +181,100 @@ class Mission:
                 np.array([t for t, _ in self._trajectory]),
                 np.stack([p for _, p in self._trajectory]),
             )
+
+    @property
+    def decisions(self) -> int:
+        """Decision points run so far (also those before a :meth:`restore`)."""
+        return self._decisions
+
+    # -- state -------------------------------------------------------------------------------
+
+    def export_state(self) -> MissionState:
+        """Everything needed to continue this mission elsewhere (:mod:`sim.mission_state`).
+
+        Meant to be called right after a decision (from ``on_decision``); a mission
+        restored from it continues with the control steps that follow that decision.
+        """
+        n = self.config.num_drones
+        # a fallback column trails the route at up to the widest spacing
+        trail_points = int(n * RANGE_HIGH[0] / TRAIL_STEP_M) + 3
+        with self._lock:
+            return MissionState(
+                config=self.config,
+                time_s=self._time_s,
+                steps=self._steps,
+                next_decision_s=self._next_decision_s,
+                decisions=self._decisions,
+                last_change_s=self._last_change_s,
+                segment_scene=self._segment_scene,
+                scene_seen=self._scene_seen,
+                segment_index=self._segment_index,
+                segment_start_s=self._segment_start_s,
+                held=self._held,
+                behaviour=self._behaviour,
+                adjustment=self._adjustment,
+                region=self._region,
+                perm=np.asarray(self._perm, dtype=np.int64).copy(),
+                heading_rad=float(self._heading),
+                window_center_m=self._window[0].copy(),
+                window_radius_m=float(self._window[1]),
+                candidates_at_m=self._candidates_at[0].copy(),
+                candidates_radius_m=float(self._candidates_at[1]),
+                contacts=tuple(sorted(self._contacts)),
+                slots_m=self._slots.copy(),
+                finished=self._finished,
+                world=self._world.export_state(),
+                navigator=self._nav.export_state(trail_points=trail_points),
+                coverage=self._coverage.export_state(),
+                monitor=self._monitor.export_state(),
+            )
+
+    def restore(self, state: MissionState) -> None:
+        """Continue from ``state`` (exported by a mission of the same configuration):
+        simulated time, drones, route, behaviour, held answer and segment, coverage and
+        safety counters. The in-memory :meth:`trajectory` starts at the restore.
+
+        Raises:
+            ValueError: ``state`` comes from another configuration (nothing is changed)
+                or is malformed (the mission may be half restored: build a new one).
+        """
+        if state.config != self.config:
+            raise ValueError(
+                f"the mission state is of configuration {state.config}, not {self.config}"
+            )
+        n = self.config.num_drones
+        for name, shape in (("perm", (n,)), ("slots_m", (n, 3)), ("candidates_at_m", (n, 3))):
+            if np.shape(getattr(state, name)) != shape:
+                raise ValueError(f"mission state {name} must have shape {shape}")
+        with self._lock:
+            self._world.restore_state(state.world)
+            self._nav.restore_state(state.navigator)
+            self._coverage.restore_state(state.coverage)
+            self._monitor.restore_state(state.monitor)
+            self._time_s = state.time_s
+            self._steps = state.steps
+            self._next_decision_s = state.next_decision_s
+            self._decisions = state.decisions
+            self._last_change_s = state.last_change_s
+            self._segment_scene = state.segment_scene
+            self._scene_seen = state.scene_seen
+            self._segment_index = state.segment_index
+            self._segment_start_s = state.segment_start_s
+            self._held = state.held
+            self._behaviour = state.behaviour
+            self._adjustment = state.adjustment
+            self._region = state.region
+            self._perm = state.perm.copy()
+            self._heading = state.heading_rad
+            self._window = (state.window_center_m.copy(), state.window_radius_m)
+            self._local = self._obstacles.local(*self._window)
+            self._candidates_at = (state.candidates_at_m.copy(), state.candidates_radius_m)
+            self._candidates = self._prox.candidates(*self._candidates_at)
+            self._contacts = {(int(a), int(b)) for a, b in state.contacts}
+            self._slots = state.slots_m.copy()
+            self._finished = state.finished
+            self._positions, self._velocities = self._world.state()
+            self._trajectory = []
 
     # -- loop --------------------------------------------------------------------------------
 
@@ -282,7 +380,8 @@ class Mission:
         z = water + target.height_m
         carrot = self._nav.carrot_m
         half = window_half_m(n, target)
-        self._local = obstacle_window(self._obstacles, carrot, target, half_m=half)
+        self._window = (np.array(carrot, dtype=np.float64), window_radius_m(target, half_m=half))
+        self._local = self._obstacles.local(*self._window)
         region = local_region(
             self._local,
             carrot,
@@ -386,7 +485,8 @@ class Mission:
         radius = b.safety_m + shill_range_m(self._params, b.speed_mps) + 1.0
         if self._steps % CANDIDATE_STEPS == 0:
             margin = b.speed_mps * CANDIDATE_STEPS * dt + 2.0
-            self._candidates = self._prox.candidates(pos, radius + margin)
+            self._candidates_at = (pos.copy(), radius + margin)
+            self._candidates = self._prox.candidates(*self._candidates_at)
         dist, close = self._prox.closest_points(pos, radius, self._candidates)
         # the state read at the end of the previous step is accounted here, once
         clearance = dist.min(axis=1) if dist.shape[1] else np.full(len(pos), np.inf)

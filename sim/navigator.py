@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +25,33 @@ GRID_CELL_M = 2.0
 BAND_STEP_M = 5.0
 TRAIL_STEP_M = 1.0
 TRAIL_POINTS = 2000
+
+BandKey = tuple[float, float, float]
+
+
+@dataclass(frozen=True, eq=False)
+class NavigatorState:
+    """Route progress, for :meth:`Navigator.export_state` / :meth:`Navigator.restore_state`.
+
+    Attributes:
+        route_m: ``(R, 2)`` the coverage route's goals.
+        goal_index: the goal of the current leg.
+        path_m: ``(P, 2)`` the current leg.
+        arc_m: the carrot's distance along the leg.
+        done: the route is flown.
+        band: the height band key the leg was planned in (``None``: none yet).
+        leg_key: the band key and goal index of the planned leg (``None``: none yet).
+        trail_m: ``(K, 2)`` the newest points of the route flown, oldest first.
+    """
+
+    route_m: NDArray[np.float64]
+    goal_index: int
+    path_m: NDArray[np.float64]
+    arc_m: float
+    done: bool
+    band: BandKey | None
+    leg_key: tuple[BandKey, int] | None
+    trail_m: NDArray[np.float64]
 
 
 class Navigator:
@@ -49,8 +77,8 @@ class Navigator:
         self.arc_m = 0.0
         self.done = False
         self._cum = np.zeros(2)
-        self._band: tuple[float, float, float] | None = None
-        self._leg_key: tuple[tuple[float, float, float], int] | None = None
+        self._band: BandKey | None = None
+        self._leg_key: tuple[BandKey, int] | None = None
         self._labels: dict[tuple[float, float, float], NDArray[np.int32]] = {}
         self._trail: list[NDArray[np.float64]] = []
         # the carrot at (arc, path) as last computed: the control loop asks several times
@@ -217,3 +245,41 @@ class Navigator:
                 log.info("goal %d unreachable at band %s; skipped", self.goal_index, band)
                 self._set_path(np.array([self.carrot_m, self.carrot_m]))
                 self.arc_m = 0.0
+
+    def export_state(self, *, trail_points: int = TRAIL_POINTS) -> NavigatorState:
+        """The route progress, with the newest ``trail_points`` points of the trail (as
+        many as :meth:`trail` can use for the formations flown keep it exact)."""
+        trail = self._trail[-trail_points:] if trail_points > 0 else []
+        return NavigatorState(
+            route_m=self.route.copy(),
+            goal_index=self.goal_index,
+            path_m=self.path.copy(),
+            arc_m=float(self.arc_m),
+            done=self.done,
+            band=self._band,
+            leg_key=self._leg_key,
+            trail_m=np.array(trail, dtype=np.float64).reshape(-1, 2),
+        )
+
+    def restore_state(self, state: NavigatorState) -> None:
+        """Continue from an exported state (grids are rebuilt when next needed).
+
+        Raises:
+            ValueError: the state's arrays are not ``(k, 2)`` points or its goal is not
+                on its route.
+        """
+        for name in ("route_m", "path_m", "trail_m"):
+            arr = getattr(state, name)
+            if arr.ndim != 2 or arr.shape[1] != 2:
+                raise ValueError(f"navigator state {name} must have shape (k, 2)")
+        if not 0 <= state.goal_index <= len(state.route_m):
+            raise ValueError(f"navigator state goal_index {state.goal_index} is off its route")
+        self.route = state.route_m.copy()
+        self.goal_index = int(state.goal_index)
+        self._set_path(state.path_m.copy())
+        self.arc_m = float(state.arc_m)
+        self.done = bool(state.done)
+        self._band = state.band
+        self._leg_key = state.leg_key
+        self._trail = list(state.trail_m.copy())
+        self._carrot = None

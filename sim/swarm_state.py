@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,6 +62,24 @@ def spawn_positions(
     return start, np.column_stack([xy, z])
 
 
+Pair = tuple[int, int]
+"""A contact: (drone body id, other body id) in the mission's pybullet world."""
+
+
+@dataclass(frozen=True, eq=False)
+class MonitorState:
+    """A :class:`SafetyMonitor`'s running minima and counters (its ``export_state``)."""
+
+    min_inter_m: float
+    min_clearance_m: float
+    collisions: int
+    speed_violations: int
+    min_inner_ratio: float
+    min_clearance_ratio: float
+    cap_mps: float | None
+    contacts: tuple[Pair, ...]
+
+
 class SafetyMonitor:
     """Running minima and counters over a mission's control steps."""
 
@@ -114,6 +133,28 @@ class SafetyMonitor:
         if settled:
             self.min_inner_ratio = min(self.min_inner_ratio, inter / behaviour.inner_m)
             self.min_clearance_ratio = min(self.min_clearance_ratio, clear / behaviour.safety_m)
+
+    def export_state(self) -> MonitorState:
+        return MonitorState(
+            min_inter_m=float(self.min_inter_m),
+            min_clearance_m=float(self.min_clearance_m),
+            collisions=int(self.collisions),
+            speed_violations=int(self.speed_violations),
+            min_inner_ratio=float(self.min_inner_ratio),
+            min_clearance_ratio=float(self.min_clearance_ratio),
+            cap_mps=None if self._cap_mps is None else float(self._cap_mps),
+            contacts=tuple(sorted(self._contacts)),
+        )
+
+    def restore_state(self, state: MonitorState) -> None:
+        self.min_inter_m = state.min_inter_m
+        self.min_clearance_m = state.min_clearance_m
+        self.collisions = state.collisions
+        self.speed_violations = state.speed_violations
+        self.min_inner_ratio = state.min_inner_ratio
+        self.min_clearance_ratio = state.min_clearance_ratio
+        self._cap_mps = state.cap_mps
+        self._contacts = {(int(a), int(b)) for a, b in state.contacts}
 
     def metrics(
         self, coverage: CoverageTracker, sim_time_s: float, decisions: int

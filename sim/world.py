@@ -124,6 +124,24 @@ class DroneDynamics:
         return max(s, cap_mps)
 
 
+@dataclass(frozen=True, eq=False)
+class WorldState:
+    """The drones as pybullet holds them (world frame), for
+    :meth:`World.export_state` / :meth:`World.restore_state`.
+
+    Attributes:
+        positions_m: ``(n, 3)`` base positions.
+        orientations_xyzw: ``(n, 4)`` base orientations, quaternions ``x, y, z, w``.
+        velocities_mps: ``(n, 3)`` linear velocities.
+        angular_rad_s: ``(n, 3)`` angular velocities.
+    """
+
+    positions_m: NDArray[np.float64]
+    orientations_xyzw: NDArray[np.float64]
+    velocities_mps: NDArray[np.float64]
+    angular_rad_s: NDArray[np.float64]
+
+
 class World:
     """One pybullet client holding a site and ``n`` drones."""
 
@@ -330,6 +348,50 @@ class World:
         ):
             pb.resetBasePositionAndOrientation(uid, p, [0.0, 0.0, 0.0, 1.0], physicsClientId=cid)
             pb.resetBaseVelocity(uid, v, [0.0, 0.0, 0.0], physicsClientId=cid)
+
+    def export_state(self) -> WorldState:
+        """The drones' poses and velocities as pybullet holds them."""
+        cid = self.client
+        poses = [pb.getBasePositionAndOrientation(u, physicsClientId=cid) for u in self.drone_ids]
+        speeds = [pb.getBaseVelocity(u, physicsClientId=cid) for u in self.drone_ids]
+        return WorldState(
+            positions_m=np.array([p for p, _ in poses], dtype=np.float64).reshape(-1, 3),
+            orientations_xyzw=np.array([q for _, q in poses], dtype=np.float64).reshape(-1, 4),
+            velocities_mps=np.array([v for v, _ in speeds], dtype=np.float64).reshape(-1, 3),
+            angular_rad_s=np.array([w for _, w in speeds], dtype=np.float64).reshape(-1, 3),
+        )
+
+    def restore_state(self, state: WorldState) -> None:
+        """Put the drones back into an exported state (the same number of drones).
+
+        Raises:
+            ValueError: the state is of another number of drones.
+        """
+        n = self.n
+        shapes = {
+            "positions_m": (n, 3),
+            "orientations_xyzw": (n, 4),
+            "velocities_mps": (n, 3),
+            "angular_rad_s": (n, 3),
+        }
+        for name, shape in shapes.items():
+            if np.shape(getattr(state, name)) != shape:
+                raise ValueError(f"world state {name} must have shape {shape}")
+        cid = self.client
+        self._state = None
+        for k, uid in enumerate(self.drone_ids):
+            pb.resetBasePositionAndOrientation(
+                uid,
+                state.positions_m[k].tolist(),
+                state.orientations_xyzw[k].tolist(),
+                physicsClientId=cid,
+            )
+            pb.resetBaseVelocity(
+                uid,
+                state.velocities_mps[k].tolist(),
+                state.angular_rad_s[k].tolist(),
+                physicsClientId=cid,
+            )
 
     def close(self) -> None:
         if not self._closed:
