@@ -259,11 +259,16 @@ def yoked_schedule(
 def add_trajectory(
     database: Database, session_id: str, samples: Sequence[dict[str, float | int]]
 ) -> None:
-    """Store down-sampled drone states (``sim_time_s, drone, x_m … vz_mps`` per sample)."""
+    """Store down-sampled drone states (``sim_time_s, drone, x_m … vz_mps`` per sample).
+
+    A sample of a (session, simulated time, drone) already stored is ignored: a mission
+    continued after a restart flies the stretch since its last saved state again."""
     if not samples:
         return
     with database.transaction() as tx:
-        tx.table("trajectories").insert_all([{"session_id": session_id, **s} for s in samples])
+        tx.table("trajectories").insert_all(
+            [{"session_id": session_id, **s} for s in samples], ignore=True
+        )
 
 
 def add_model_version(
