@@ -279,8 +279,12 @@ def add_model_version(
     num_data: int,
     metrics: dict[str, Any],
     params: bytes | None,
+    condition: str | None = None,
+    population_rows: int | None = None,
 ) -> int:
-    """Store a new model version of a study; returns its version number."""
+    """Store a new model version of a study (numbered on from the study's last);
+    returns its row id, what ``decisions.model_version`` and ``queries.model_version``
+    name. ``population_rows``: the population answers a checkpoint (``params``) learned."""
     with database.transaction() as tx:
         rows = list(
             tx.query(
@@ -289,19 +293,92 @@ def add_model_version(
             )
         )
         version = int(rows[0]["v"]) + 1
-        tx.table("model_versions").insert(
-            {
-                "study_id": study_id,
-                "version": version,
-                "kind": kind,
-                "num_data": int(num_data),
-                "metrics": json.dumps(metrics, sort_keys=True),
-                "params": params,
-                "created_at": utc_now(),
-            }
+        row_id = (
+            tx.table("model_versions")
+            .insert(
+                {
+                    "study_id": study_id,
+                    "version": version,
+                    "kind": kind,
+                    "condition": condition,
+                    "num_data": int(num_data),
+                    "population_rows": population_rows,
+                    "metrics": json.dumps(metrics, sort_keys=True),
+                    "params": params,
+                    "created_at": utc_now(),
+                }
+            )
+            .last_rowid
         )
-        add_event(tx, "model_version", {"version": version, "kind": kind}, study_id=study_id)
-        return version
+        assert row_id is not None
+        add_event(
+            tx,
+            "model_version",
+            {"id": row_id, "version": version, "kind": kind},
+            study_id=study_id,
+        )
+        return int(row_id)
+
+
+def withdrawn_participants(database: Database, study_ids: Sequence[str]) -> int:
+    """How many participants of the studies ``study_ids`` have withdrawn."""
+    marks = ",".join("?" for _ in study_ids)
+    rows = database.query(
+        f"SELECT COUNT(*) AS n FROM participants WHERE withdrawn = 1 AND study_id IN ({marks})",
+        tuple(study_ids),
+    )
+    return int(rows[0]["n"])
+
+
+def add_checkpoint(
+    database: Database,
+    *,
+    study_id: str,
+    condition: str,
+    kind: Literal["fit", "refit"],
+    num_data: int,
+    population_rows: int,
+    metrics: dict[str, Any],
+    params: bytes,
+    study_ids: Sequence[str],
+    withdrawn: int,
+) -> int | None:
+    """Store a model version with parameters (as :func:`add_model_version`) unless a
+    participant of ``study_ids`` (the study and any it starts its population from)
+    withdrew since the model's answers were read, that is unless
+    :func:`withdrawn_participants` is still ``withdrawn``: no withdrawn participant's
+    answers are kept inside a stored model. Returns the row id, or ``None`` when
+    nothing was stored."""
+    with database.transaction(immediate=True):
+        if withdrawn_participants(database, study_ids) != withdrawn:
+            return None
+        return add_model_version(
+            database,
+            study_id=study_id,
+            kind=kind,
+            num_data=num_data,
+            metrics=metrics,
+            params=params,
+            condition=condition,
+            population_rows=population_rows,
+        )
+
+
+def model_checkpoints(database: Database, study_id: str, condition: str) -> list[dict[str, Any]]:
+    """The study's model versions of ``condition`` that have parameters, newest first:
+    ``id``, ``kind``, ``num_data`` and ``population_rows`` (not the parameters,
+    :func:`model_params`)."""
+    return database.query(
+        "SELECT id, kind, num_data, population_rows FROM model_versions "
+        "WHERE study_id = ? AND condition = ? AND params IS NOT NULL ORDER BY version DESC",
+        (study_id, condition),
+    )
+
+
+def model_params(database: Database, version_id: int) -> bytes | None:
+    """The parameters of model version ``version_id`` (``None``: none, or dropped)."""
+    rows = database.query("SELECT params FROM model_versions WHERE id = ?", (version_id,))
+    return bytes(rows[0]["params"]) if rows and rows[0]["params"] is not None else None
 
 
 def latest_model_params(database: Database, study_id: str) -> tuple[int, bytes] | None:

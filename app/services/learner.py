@@ -19,29 +19,44 @@ gets the same question schedule; otherwise each condition's own uncertainty
 decides (``last_answer``: 1 in a scene type not yet answered, else 0; ``fixed``:
 always 1).
 
-Model versions are stored at every answer (the error it corrected, for the
-learning curve) without parameters, and with parameters whenever the population
-model is fitted (:data:`models.hierarchy.HierarchicalPreference.learn_after_rows`
-answers) and at every background refit (every :data:`REFIT_EVERY` population
-answers; it replaces the model only if, on the most recent answers held out, it
-is no worse than the online model was before learning them).
+Model versions: every answer is a version without parameters (the error it
+corrected, for the learning curve). A *checkpoint*, a version with the learned
+population models' parameters (:mod:`app.services.checkpoints`), is written when the
+population model is first fitted (:data:`LEARN_AFTER_ROWS` answers) and at every
+accepted background refit (every :data:`REFIT_EVERY` population answers; a refit
+replaces the model only if, on the most recent answers held out, it is no worse than
+the online model was before learning them). Checkpoints are serialised and written on
+the population thread (or the caller's, without ``background``), never under the
+learner's lock, and never while a participant who withdrew since may be inside the
+model. :meth:`StudyLearner.load` restores the newest checkpoint of the condition
+whose answers are all still stored instead of fitting again, and fits only when
+there is none (an unreadable one is recorded as a ``model_checkpoint_invalid``
+event). :attr:`StudyLearner.version` names the checkpoint that serves predictions.
 """
 
 from __future__ import annotations
 
 import logging
-import tempfile
+import sqlite3
 import threading
-from collections.abc import Sequence
-from dataclasses import dataclass
-from pathlib import Path
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from typing import Literal, get_args
 
 import numpy as np
 from numpy.typing import NDArray
 
+from app.services import checkpoints
+from app.services.checkpoints import Adopted, CheckpointError, SavedModel, row_key
 from db import Database
-from db.learning import add_model_version, study_training_rows
+from db.learning import (
+    add_checkpoint,
+    add_model_version,
+    model_checkpoints,
+    model_params,
+    study_training_rows,
+    withdrawn_participants,
+)
 from db.records import BEHAVIOUR_COLUMNS, add_study_event
 from models import LinearPreference, PreferenceGP
 from models.base import behaviour_prior_sd
@@ -84,7 +99,7 @@ def scaled_error(predicted: NDArray[np.float64], observed: NDArray[np.float64]) 
     return float(np.mean(((predicted - observed) / _SCALE) ** 2))
 
 
-def learned_population(kind: Literal["plba", "linear"], seed: int = 0) -> LinkModel:
+def learned_population(kind: Literal["plba", "linear"], seed: int = 0) -> SavedModel:
     """The console's population model that learns its hyperparameters (one preset,
     used by the console and by :mod:`app.closed_loop`)."""
     if kind == "plba":
@@ -108,17 +123,28 @@ def input_weights() -> NDArray[np.float64]:
 
 
 def hierarchical_model(
-    kind: Literal["plba", "linear"], seed: int = 0, *, learn_after_rows: int = LEARN_AFTER_ROWS
+    kind: Literal["plba", "linear"],
+    seed: int = 0,
+    *,
+    learn_after_rows: int = LEARN_AFTER_ROWS,
+    make_learned: Callable[[], LinkModel] | None = None,
 ) -> HierarchicalPreference:
-    """The console's model of a ``plba`` or ``linear`` condition (one preset)."""
+    """The console's model of a ``plba`` or ``linear`` condition (one preset);
+    ``make_learned`` replaces :func:`learned_population` (a restored checkpoint)."""
     return HierarchicalPreference(
         input_weights=input_weights(),
         bounds=_BOUNDS,
         prior_mean=DEFAULT.to_array(),
         population_prior=POPULATION_PRIOR if kind == "plba" else POPULATION_PRIOR_LINEAR,
-        make_learned=lambda: learned_population(kind, seed),
+        make_learned=make_learned or (lambda: learned_population(kind, seed)),
         learn_after_rows=learn_after_rows,
     )
+
+
+_LOADERS: dict[str, checkpoints.Loader] = {
+    "plba": PreferenceGP.load,
+    "linear": LinearPreference.load,
+}
 
 
 def model_kind(condition: str) -> ModelKind:
@@ -136,6 +162,22 @@ class _Answer:
     scene: str
     error_before: float | None
 
+    @property
+    def key(self) -> int:
+        return row_key(self.descriptors, self.behaviour)
+
+
+@dataclass(frozen=True)
+class _Snapshot:
+    """What a checkpoint stores, taken under the learner's lock and written after it."""
+
+    kind: Literal["fit", "refit"]
+    models: dict[str, SavedModel]
+    population: tuple[_Answer, ...]
+    num_data: int
+    metrics: dict[str, float]
+    generation: int
+
 
 class StudyLearner:
     """The preference model of one study and condition.
@@ -147,8 +189,9 @@ class StudyLearner:
         condition: the condition whose feedback trains this model.
         yoked: raise questions on a ``plba`` schedule model of the same answers.
         refit_every: population answers between background refits (0: none).
-        background: run population updates and refits in a background thread (the
-            console) or in the caller's (closed-loop evaluation, tests).
+        background: run population updates, refits and checkpoint writes in a
+            background thread (the console) or in the caller's (closed-loop
+            evaluation, tests).
         seed: seeds the models.
         prior_study_id: an earlier study whose answers (every condition's, pilots
             excluded) the population starts from.
@@ -186,18 +229,57 @@ class StudyLearner:
         self._rows_at_fit = 0
         self._worker: threading.Thread | None = None
         self._generation = 0
+        self._version: int | None = None
+        self._withdrawn = 0 if database is None else self._count_withdrawn(database)
 
-    def _new_models(self) -> tuple[HierarchicalPreference | None, HierarchicalPreference | None]:
+    def _new_models(
+        self, restored: dict[str, SavedModel] | None = None
+    ) -> tuple[HierarchicalPreference | None, HierarchicalPreference | None]:
         """The condition's model and the model whose uncertainty schedules its questions
-        (a plba model of the same answers when yoked, else the model itself)."""
-        model = self._new_model(self.kind)
-        schedule = self._new_model("plba") if self.yoked and self.kind != "plba" else model
+        (a plba model of the same answers when yoked, else the model itself); with
+        ``restored``, each takes over the population model of that name when fitted."""
+        restored = restored or {}
+        model = self._new_model(self.kind, restored.get("model"))
+        schedule = (
+            self._new_model("plba", restored.get("schedule"))
+            if self.yoked and self.kind != "plba"
+            else model
+        )
         return model, schedule
 
-    def _new_model(self, kind: ModelKind) -> HierarchicalPreference | None:
+    def _new_model(
+        self, kind: ModelKind, restored: SavedModel | None
+    ) -> HierarchicalPreference | None:
         if kind not in ("plba", "linear"):
             return None
-        return hierarchical_model(kind, self._seed, learn_after_rows=self._learn_after_rows)  # type: ignore[arg-type]
+        return hierarchical_model(
+            kind,  # type: ignore[arg-type]
+            self._seed,
+            learn_after_rows=self._learn_after_rows,
+            make_learned=None if restored is None else (lambda: Adopted(restored)),
+        )
+
+    def _named_models(self) -> dict[str, HierarchicalPreference]:
+        """The models a checkpoint holds the population models of, by member name."""
+        named = {"model": self._model, "schedule": self._schedule}
+        if self._schedule is self._model:
+            del named["schedule"]
+        return {name: m for name, m in named.items() if m is not None}
+
+    def _learned_models(self) -> dict[str, SavedModel]:
+        """The named models' population models that learn their hyperparameters."""
+        out: dict[str, SavedModel] = {}
+        for name, model in self._named_models().items():
+            learned = model.learned
+            if learned is not None and hasattr(learned, "save"):
+                out[name] = learned  # type: ignore[assignment]
+        return out
+
+    def _count_withdrawn(self, database: Database) -> int:
+        return withdrawn_participants(database, self._study_ids())
+
+    def _study_ids(self) -> list[str]:
+        return [self.study_id] + ([self.prior_study_id] if self.prior_study_id else [])
 
     @property
     def num_data(self) -> int:
@@ -209,38 +291,148 @@ class StudyLearner:
     def num_population(self) -> int:
         return len(self._population)
 
+    @property
+    def version(self) -> int | None:
+        """The id of the ``model_versions`` checkpoint whose population model (and in a
+        yoked study the schedule model) serves predictions now, updated online with the
+        answers learned since; ``None`` before a population model is learned (the
+        prior), for ``fixed`` and ``last_answer`` unless yoked, and when the checkpoint
+        could not be stored. Between a fit and the write of its checkpoint (the time to
+        serialise it) the previous value stands."""
+        return self._version
+
     # --------------------------------------------------------------- loading
     def load(self) -> None:
         """Rebuild from every stored answer of the study's condition: the answers of
-        ended sessions train the population, a running session's its own effect."""
+        ended sessions train the population, a running session's its own effect.
+
+        The population models come from the newest checkpoint of the condition whose
+        answers are all still stored (the answers stored since are taught as updates);
+        only without one are they fitted, and the fit is checkpointed."""
         if self._database is None:
             return
+        withdrawn = self._count_withdrawn(self._database)
         rows = study_training_rows(self._database, self.study_id, self.condition)
         if self.prior_study_id is not None:
             prior = study_training_rows(self._database, self.prior_study_id)
             rows = [{**r, "session_state": "finished"} for r in prior] + rows
+        running: list[_Answer] = []
+        ended: list[_Answer] = []
+        for r in rows:
+            answer = _Answer(
+                session_id=str(r["session_id"]),
+                descriptors=np.asarray(r["descriptors"], dtype=np.float64),
+                behaviour=Behaviour.from_array([r[f"pref_{n}"] for n in BEHAVIOUR_COLUMNS])
+                .clipped()
+                .to_array(),  # as learn() learned it
+                scene=str(r["scene"]),
+                error_before=None,
+            )
+            live = r["session_state"] in ("created", "running")
+            (running if live else ended).append(answer)
         with self._lock:
             self._generation += 1
-            self._model, self._schedule = self._new_models()
+            self._withdrawn = withdrawn
+            self._version = None
+            self._rows_at_fit = 0
             self._answers, self._population = {}, []
-            ended: list[_Answer] = []
-            for r in rows:
-                answer = _Answer(
-                    session_id=str(r["session_id"]),
-                    descriptors=np.asarray(r["descriptors"], dtype=np.float64),
-                    behaviour=np.array(
-                        [r[f"pref_{n}"] for n in BEHAVIOUR_COLUMNS], dtype=np.float64
-                    ),
-                    scene=str(r["scene"]),
-                    error_before=None,
+            restored = self._restore(ended)
+            if restored is None:
+                self._model, self._schedule = self._new_models()
+                snapshot = self._teach_locked(ended)
+            else:
+                snapshot = None
+            for answer in running:
+                self._answers.setdefault(answer.session_id, []).append(answer)
+                for model in self._models():
+                    model.add_answer(answer.session_id, answer.descriptors, answer.behaviour)
+        if snapshot is not None:
+            self._in_background(self._write_checkpoint, snapshot)
+        elif restored is None and ended and self._model is not None:
+            # the rebuild on record, as a version without parameters (the prior)
+            self._add_version("fit", {})
+
+    def _restore(self, population: list[_Answer]) -> int | None:
+        """Install the newest usable checkpoint's models, taught ``population``; returns
+        its id (``None``: none is usable, nothing changed). Call under the lock."""
+        assert self._database is not None
+        if not population:
+            return None
+        keys = [a.key for a in population]
+        loaders = {"model": _LOADERS.get(self.kind), "schedule": _LOADERS["plba"]}
+        expected = set(self._named_models())
+        for row in model_checkpoints(self._database, self.study_id, self.condition):
+            blob = model_params(self._database, int(row["id"]))
+            if blob is None:
+                continue
+            try:
+                found = checkpoints.from_bytes(
+                    blob, {n: f for n, f in loaders.items() if f is not None and n in expected}
                 )
-                if r["session_state"] in ("created", "running"):
-                    self._answers.setdefault(answer.session_id, []).append(answer)
-                    for model in self._models():
-                        model.add_answer(answer.session_id, answer.descriptors, answer.behaviour)
-                else:
-                    ended.append(answer)
-            self._teach_population(ended, store=True)
+                order = checkpoints.checkpoint_order(found.keys, keys)
+                if order is None or set(found.models) != expected:
+                    logger.info("checkpoint %s of %s is stale", row["id"], self.study_id)
+                    continue
+                models = self._new_models(found.models)
+                ordered = [population[i] for i in order]
+                self._teach_restored(models, found, ordered)
+            except (CheckpointError, ValueError, RuntimeError) as exc:
+                logger.warning("checkpoint %s of %s is unusable: %s", row["id"], self.study_id, exc)
+                add_study_event(
+                    self._database,
+                    self.study_id,
+                    "model_checkpoint_invalid",
+                    {
+                        "model_version": int(row["id"]),
+                        "condition": self.condition,
+                        "error": repr(exc),
+                    },
+                )
+                continue
+            self._model, self._schedule = models
+            self._population = ordered
+            self._rows_at_fit = len(found.keys)
+            self._version = int(row["id"])
+            add_study_event(
+                self._database,
+                self.study_id,
+                "model_checkpoint_loaded",
+                {
+                    "model_version": int(row["id"]),
+                    "condition": self.condition,
+                    "population_rows": len(found.keys),
+                    "added_rows": len(ordered) - len(found.keys),
+                },
+            )
+            return int(row["id"])
+        return None
+
+    def _teach_restored(
+        self,
+        models: tuple[HierarchicalPreference | None, HierarchicalPreference | None],
+        found: checkpoints.Checkpoint,
+        ordered: list[_Answer],
+    ) -> None:
+        """Teach fresh ``models`` the checkpoint's answers (its models take over as the
+        population models, untrained) and then the answers it did not learn."""
+        k = len(found.keys)
+        X = np.stack([a.descriptors for a in ordered])
+        Y = np.stack([a.behaviour for a in ordered])
+        named = {"model": models[0], "schedule": models[1] if models[1] is not models[0] else None}
+        for name, model in named.items():
+            if model is None:
+                continue
+            model.add_population(X[:k], Y[:k])
+            restored = found.models[name]
+            learned = model.learned
+            if not isinstance(learned, Adopted) or learned.model is not restored:
+                raise CheckpointError(
+                    f"checkpoint {name!r} learned {k} rows, fewer than the "
+                    f"{model.learn_after_rows} its population model starts from"
+                )
+            model.replace_learned(restored)
+            if k < len(ordered):
+                model.add_population(X[k:], Y[k:])
 
     def _models(self) -> list[HierarchicalPreference]:
         out = [m for m in (self._model, self._schedule) if m is not None]
@@ -284,7 +476,8 @@ class StudyLearner:
     ) -> float | None:
         """Learn one answered query of ``session_id`` at ``descriptors (D,)`` in a segment
         of type ``scene`` (``None``: the scene the descriptors indicate); returns the
-        error of the prediction it corrected (:func:`scaled_error`)."""
+        error of the prediction it corrected (:func:`scaled_error`), stored as a model
+        version without parameters after the learner's lock is released."""
         x = np.asarray(descriptors, dtype=np.float64)
         y = preferred.clipped().to_array()
         scene = scene or _scene_of(x)
@@ -295,7 +488,8 @@ class StudyLearner:
             self._answers.setdefault(session_id, []).append(answer)
             for model in self._models():
                 model.add_answer(session_id, x, y)
-            self._store("update", {"error_before": error}, params=False)
+            counts = self._counts()
+        self._add_version("update", {"error_before": error}, counts=counts)
         return error
 
     def end_session(self, session_id: str) -> int:
@@ -307,56 +501,79 @@ class StudyLearner:
             for model in self._models():
                 model.drop_person(session_id)
             return 0
-        if self._background:
-            self.wait()
-            self._worker = threading.Thread(
-                target=self._teach_population,
-                args=(answers,),
-                name=f"population-{self.study_id}-{self.condition}",
-                daemon=True,
-            )
-            self._worker.start()
-        else:
-            self._teach_population(answers)
+        self._in_background(self._teach_population, answers)
         return len(answers)
 
     def wait(self, timeout_s: float | None = None) -> None:
-        """Wait for a background population update or refit."""
+        """Wait for a background population update, refit or checkpoint write."""
         worker = self._worker
         if worker is not None and worker is not threading.current_thread():
             worker.join(timeout_s)
 
-    def _teach_population(self, answers: Sequence[_Answer], *, store: bool = False) -> None:
+    def _in_background(self, target: Callable[..., None], *args: object) -> None:
+        """Run ``target(*args)`` after the previous background work, in a thread of its
+        own when the learner was built with ``background``, else now."""
+        if not self._background:
+            target(*args)
+            return
+        self.wait()
+        self._worker = threading.Thread(
+            target=target,
+            args=args,
+            name=f"population-{self.study_id}-{self.condition}",
+            daemon=True,
+        )
+        self._worker.start()
+
+    def _teach_population(self, answers: Sequence[_Answer]) -> None:
         with self._lock:
             generation = self._generation
-            sessions = {a.session_id for a in answers}
-            for each in self._models():
-                for session in sessions:
-                    each.drop_person(session)
-                if answers:
-                    each.add_population(
-                        np.stack([a.descriptors for a in answers]),
-                        np.stack([a.behaviour for a in answers]),
-                    )
-            self._population.extend(answers)
+            snapshot = self._teach_locked(answers)
             model = self._model
-            if model is None or not answers:
-                return
-            if model.learns_hyperparameters and self._rows_at_fit == 0:
-                self._rows_at_fit = len(self._population)
-                self._store("fit", {}, params=True)
-            elif store:
-                self._store("fit", {}, params=True)
             due = (
-                model.learns_hyperparameters
+                model is not None
+                and model.learns_hyperparameters
                 and self._refit_every > 0
                 and len(self._population) - self._rows_at_fit >= self._refit_every
             )
+        if snapshot is not None:
+            self._write_checkpoint(snapshot)
         if due:
             self._refit(generation)
 
+    def _teach_locked(self, answers: Sequence[_Answer]) -> _Snapshot | None:
+        """Teach every model the population ``answers``; the checkpoint to write when a
+        population model began to learn its hyperparameters now. Call under the lock."""
+        sessions = {a.session_id for a in answers}
+        learning = set(self._learned_models())
+        for each in self._models():
+            for session in sessions:
+                each.drop_person(session)
+            if answers:
+                each.add_population(
+                    np.stack([a.descriptors for a in answers]),
+                    np.stack([a.behaviour for a in answers]),
+                )
+        self._population.extend(answers)
+        started = set(self._learned_models()) - learning
+        if not started:
+            return None
+        self._rows_at_fit = len(self._population)
+        return self._snapshot("fit", {})
+
+    def _snapshot(self, kind: Literal["fit", "refit"], metrics: dict[str, float]) -> _Snapshot:
+        return _Snapshot(
+            kind=kind,
+            models=self._learned_models(),
+            population=tuple(self._population),
+            num_data=self.num_data,
+            metrics=metrics,
+            generation=self._generation,
+        )
+
     def _refit(self, generation: int) -> None:
-        """Fit a fresh population model off the lock; swap it in only if it validates."""
+        """Fit a fresh population model off the lock; swap it in only if it validates,
+        after its checkpoint is written (so :attr:`version` names it from the swap on)."""
         with self._lock:
             population = list(self._population)
             model = self._model
@@ -392,49 +609,94 @@ class StudyLearner:
             if self._database is not None:
                 add_study_event(self._database, self.study_id, "model_refit_rejected", metrics)
             return
+        candidate.update(X[n - held :], Y[n - held :])
         with self._lock:
             if generation != self._generation:
                 return  # the data changed under the refit (a withdrawal)
-            candidate.update(X[n - held :], Y[n - held :])
             extra = self._population[n:]
-            if extra:
-                candidate.update(
-                    np.stack([a.descriptors for a in extra]), np.stack([a.behaviour for a in extra])
-                )
+            snapshot = self._snapshot("refit", metrics)
+        if extra:
+            candidate.update(
+                np.stack([a.descriptors for a in extra]), np.stack([a.behaviour for a in extra])
+            )
+        version = self._store_checkpoint(
+            replace(snapshot, models={**snapshot.models, "model": candidate})
+        )
+        with self._lock:
+            if generation != self._generation or len(self._population) != n + len(extra):
+                return
             model.replace_learned(candidate)
             self._rows_at_fit = len(self._population)
-            self._store("refit", metrics, params=True)
+            self._version = version
 
-    def _store(
-        self, kind: Literal["fit", "update", "refit"], extra: dict[str, float], *, params: bool
+    # ---------------------------------------------------------------- storing
+    def _counts(self) -> tuple[int, int]:
+        """``(num_data, population)`` now (under the lock)."""
+        return self.num_data, len(self._population)
+
+    def _add_version(
+        self,
+        kind: Literal["fit", "update"],
+        extra: dict[str, float],
+        *,
+        counts: tuple[int, int] | None = None,
     ) -> None:
-        if self._database is None or (self._model is None and kind != "update"):
+        """Store a version without parameters (call without the lock)."""
+        if self._database is None:
             return
-        metrics: dict[str, float | str] = {
-            "condition": self.condition,
-            "num_data": float(self.num_data),
-            "population": float(len(self._population)),
-            **extra,
-        }
-        blob = self._model_bytes() if params else None
+        num_data, population = counts if counts is not None else self._counts()
         add_model_version(
             self._database,
             study_id=self.study_id,
             kind=kind,
-            num_data=self.num_data,
-            metrics=metrics,
-            params=blob,
+            num_data=num_data,
+            metrics={
+                "condition": self.condition,
+                "num_data": float(num_data),
+                "population": float(population),
+                **extra,
+            },
+            params=None,
+            condition=self.condition,
         )
 
-    def _model_bytes(self) -> bytes | None:
-        model = self._model
-        learned = None if model is None else model.learned
-        if learned is None or not hasattr(learned, "save"):
+    def _write_checkpoint(self, snapshot: _Snapshot) -> None:
+        """Store a fit's checkpoint and name it the serving version (without the lock)."""
+        version = self._store_checkpoint(snapshot)
+        with self._lock:
+            if snapshot.generation == self._generation and all(
+                self._learned_models().get(name) is model for name, model in snapshot.models.items()
+            ):
+                self._version = version
+
+    def _store_checkpoint(self, snapshot: _Snapshot) -> int | None:
+        """Serialise and store ``snapshot``; its row id, or ``None`` when not stored (no
+        database, a participant withdrew meanwhile, or the write failed)."""
+        if self._database is None or not snapshot.models:
             return None
-        with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / "model.pt"
-            learned.save(path)
-            return path.read_bytes()
+        population = snapshot.population
+        try:
+            blob = checkpoints.to_bytes(snapshot.models, [a.key for a in population])
+            return add_checkpoint(
+                self._database,
+                study_id=self.study_id,
+                condition=self.condition,
+                kind=snapshot.kind,
+                num_data=snapshot.num_data,
+                population_rows=len(population),
+                metrics={
+                    "condition": self.condition,
+                    "num_data": float(snapshot.num_data),
+                    "population": float(len(population)),
+                    **snapshot.metrics,
+                },
+                params=blob,
+                study_ids=self._study_ids(),
+                withdrawn=self._withdrawn,
+            )
+        except (OSError, RuntimeError, sqlite3.Error):
+            logger.exception("checkpoint of %s (%s) not stored", self.study_id, self.condition)
+            return None
 
 
 class SessionPreference:
