@@ -21,15 +21,17 @@ COLOURS = {
     "population_prior": "tab:gray",
     "linear_link": "tab:purple",
     "plba_no_link": "tab:olive",
+    "plba_gp": "tab:cyan",
 }
 LABELS = {
-    "plba": "PLBA (SVGP)",
+    "plba": "PLBA (console hierarchy)",
     "linear": "linear (ridge)",
     "nn": "neural network",
     "scene_mean": "scene mean of the first k answers",
     "population_prior": "population prior (other scenes' mean)",
     "linear_link": "ridge with the logit link",
-    "plba_no_link": "PLBA without the link",
+    "plba_no_link": "PLBA's GP without the link",
+    "plba_gp": "PLBA's GP alone (paper)",
 }
 WORLD_TITLES = {"logit": "well-specified (logit) world", "misspecified": "misspecified world"}
 

@@ -10,7 +10,7 @@ from models._figures import LABELS, WORLD_TITLES
 METHODS = ("plba", "scene_mean", "population_prior", "linear_link", "linear", "nn")
 PAPER_METHODS = ("plba", "linear", "nn")
 GRID_TEXT = {
-    "plba": "fit iterations {n/2, n} × noise-slope prior sd τ {0.1, 0.3}",
+    "plba": "its population GP's fit iterations {n/2, n} × noise-slope prior sd τ {0.1, 0.3}",
     "linear_link": "ridge penalty α {0.1, 1, 10, 100}",
     "linear": "ridge penalty α {0.1, 1, 10, 100}",
     "nn": "hidden width {32, 64} × Adam iterations {n/2, n}",
@@ -98,6 +98,7 @@ def _world_section(name: str, world: dict[str, Any], targets: dict[str, Any]) ->
         "",
         *_by_target(world),
         "",
+        *_ablation(world),
     ]
     groups = world.get("loss_at_5_by_group")
     if groups:
@@ -116,27 +117,30 @@ def _world_section(name: str, world: dict[str, Any], targets: dict[str, Any]) ->
     return lines
 
 
-def _ablation(metrics: dict[str, Any]) -> list[str]:
-    """What the logit link of the bounded behaviours alone is worth (same runs as Fig. 5A)."""
-    ab = metrics.get("ablation_loss_after_updates")
-    if not ab or "plba_no_link" not in ab:
+def _ablation(world: dict[str, Any]) -> list[str]:
+    """What the hierarchy and the logit link are worth (same runs as the table above)."""
+    ab = world.get("ablation_loss_after_updates")
+    if not ab or "plba_gp" not in ab:
         return []
-    loss = metrics["loss_after_updates"]
+    loss = world["loss_after_updates"]
     rows = {
-        "PLBA (SVGP, logit link; the default)": loss["plba"],
-        "PLBA without the link (PLBA's chosen hyperparameters)": ab["plba_no_link"],
-        "linear (ridge), as in the table above": loss["linear"],
-        "linear (ridge) with the link, as in the table above": ab["linear_link"],
-    }
-    return [
-        "Ablation of the logit link (logit world, same runs; loss after 0 / 1 / 5 / 10 updates):",
-        "",
-        "| model | 0 | 1 | 5 | 10 |",
-        "|---|---|---|---|---|",
-        *[
-            f"| {k} | " + " | ".join(f"{v[i]:.4f}" for i in (0, 1, 5, 10)) + " |"
-            for k, v in rows.items()
+        "PLBA (the console's hierarchy, scene identity among the inputs; the default)": loss[
+            "plba"
         ],
+        "PLBA's population GP alone on the features (the paper's PLBA)": ab["plba_gp"],
+        **({"that GP without the logit link": ab["plba_no_link"]} if "plba_no_link" in ab else {}),
+        "linear (ridge), as in the table above": loss["linear"],
+        "linear (ridge) with the link, as in the table above": loss["linear_link"],
+    }
+    picks = [k for k in (0, 1, 5, 10) if k < len(loss["plba"])]
+    return [
+        "Ablation (same runs, PLBA's chosen hyperparameters; loss after "
+        + " / ".join(str(k) for k in picks)
+        + " updates):",
+        "",
+        "| model | " + " | ".join(str(k) for k in picks) + " |",
+        "|---" * (len(picks) + 1) + "|",
+        *[f"| {k} | " + " | ".join(f"{v[i]:.4f}" for i in picks) + " |" for k, v in rows.items()],
         "",
     ]
 
@@ -267,14 +271,21 @@ def write_report(path: Path, metrics: dict[str, Any]) -> None:
         "**population prior** predicts the mean of the participant's answers in the other "
         "(source) scenes and ignores the new scene's answers: what one would say knowing "
         "nothing of it. Neither uses the target scene's held-out places or any other "
-        "participant. Ridge with the logit link is PLBA's link on a linear model.",
+        "participant. Ridge with the logit link is PLBA's link on a linear model. **PLBA** "
+        "is the model the console flies (`models.presets.HierarchicalPLBA`): a population "
+        "GP with the logit link (PLBA's SVGP) trained on the participant's answers in the "
+        "source scenes, plus a participant effect (an exact GP with fixed hyperparameters) "
+        "that takes the answers in the new scene, with the scene identity among the inputs "
+        "(one indicator per scene, standardised over the pool's places like the console's "
+        "descriptors over the site; the target's indicator is set only at its own places, "
+        "never in training). The scene mean uses the same knowledge: which answers come "
+        "from the new scene. Ridge and the MLP see the features only, as in the paper.",
         "",
         "## Fig. 5A: loss against updates in an unseen environment",
         "",
     ]
     for world, w in metrics["worlds"].items():
         lines += _world_section(world, w, t)
-    lines += _ablation(metrics)
     lines += _search(metrics)
     lines += [
         "## Fig. 5B: adaptation error after one update against environment similarity",

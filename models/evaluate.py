@@ -5,7 +5,10 @@ environment pool (the feature generator of :mod:`models.environments`, or the
 simulator's ``python -m sim.dataset`` file via ``--dataset``). For each
 participant and unseen target scene every method is trained on the other
 scenes and updated one answer at a time in the target (Fig. 5A). The methods:
-PLBA (:class:`~models.PreferenceGP`), the naive baselines of :mod:`models.naive`
+PLBA (the console's model, :class:`~models.presets.HierarchicalPLBA`: a
+population GP plus a participant effect, with the scene identity among its
+inputs; the paper's PLBA, :class:`~models.PreferenceGP` on the features alone,
+is an ablation), the naive baselines of :mod:`models.naive`
 (the scene mean of the first k answers; the population prior, the mean of the
 other scenes' answers), ridge with PLBA's logit link, ridge, and the MLP
 ensemble. Every tuned method gets the same hyperparameter search
@@ -69,10 +72,13 @@ PAPER_METHODS = ("plba", "linear", "nn")
 """Fig. 5B (the paper's three methods, default hyperparameters)."""
 TRACE_METHODS = ("plba", "scene_mean", "linear_link", "linear", "nn")
 """Fig. 6 (default hyperparameters)."""
-ABLATIONS = ("plba_no_link",)
-"""Fig. 5A, logit world only: PLBA without the logit link of the bounded behaviours,
-at PLBA's chosen hyperparameters, to show how much of PLBA's lead the link accounts for
+ABLATIONS = ("plba_gp", "plba_no_link")
+"""Fig. 5A at PLBA's chosen hyperparameters: PLBA's population GP alone on the
+features (no scene identity, no participant effect; the paper's PLBA), in both
+worlds, and, in the logit world, that GP without the logit link of the bounded
+behaviours: how much of PLBA's result the hierarchy and the link account for
 (ridge with the link is a reported method)."""
+WORLD_ABLATIONS = {"logit": ABLATIONS, "misspecified": ABLATIONS[:1]}
 POPULATION_SIZE = 20
 
 
@@ -241,7 +247,7 @@ def fig5a(
     run: Runner,
     *,
     world: str,
-    ablations: bool,
+    ablations: tuple[str, ...],
 ) -> WorldResult:
     """Search per target on the validation split, then every method's loss curves."""
     base = defaults(s.gp_iterations, s.nn_iterations)
@@ -273,8 +279,9 @@ def fig5a(
             m: grid[m][select(scores[target][m])] if len(grid[m]) > 1 else grid[m][0]
             for m in METHODS
         }
-        chosen_spec[target]["plba_no_link"] = chosen_spec[target]["plba"].with_kind("plba_no_link")
-    names = METHODS + (ABLATIONS if ablations else ())
+        for name in ablations:
+            chosen_spec[target][name] = chosen_spec[target]["plba"].with_kind(name)
+    names = METHODS + ablations
     tasks: list[tuple[str, Task]] = []
     runs_index: list[tuple[int, str]] = []
     for pi in range(s.participants):
@@ -315,7 +322,7 @@ def _worlds(
         pop = _population(s, world)
         sds[world] = population_sd(pop, pool)
         results[world] = fig5a(
-            pool, pop, s, sds[world], run, world=world, ablations=world == "logit"
+            pool, pop, s, sds[world], run, world=world, ablations=WORLD_ABLATIONS.get(world, ())
         )
     return results, sds
 

@@ -37,7 +37,9 @@ from models.participants import Participant, Population
 
 Array = NDArray[np.float64]
 ModelFactory = Callable[[int], PreferenceModel]
-"""Builds a fresh, unfitted model from a seed."""
+"""Builds a fresh, unfitted model from a seed. A factory whose ``scene_inputs``
+attribute is true gets :meth:`EnvironmentPool.scene_inputs` (the features and
+the scene identity) instead of the raw features."""
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,18 @@ class EnvironmentPool:
     @property
     def scenes(self) -> tuple[str, ...]:
         return tuple(s for s in SCENES if np.any(self.scene == s))
+
+    def scene_inputs(self) -> Array:
+        """``(n, D + S)`` the features followed by one indicator per scene of
+        :data:`~models.environments.SCENES`, every column standardised with the
+        pool's statistics (the console standardises its place descriptors, scene
+        indicators included, with site-wide ones). Only the places enter, never an
+        answer, so a target scene's places standardise like everyone else's."""
+        onehot = (self.scene[:, None] == np.array(SCENES)[None, :]).astype(np.float64)
+        Z = np.concatenate([self.X, onehot], axis=1)
+        sd = Z.std(axis=0)
+        out: Array = (Z - Z.mean(axis=0)) / np.where(sd > 1e-12, sd, 1.0)
+        return out
 
 
 def synthetic_pool(per_scene: int, seed: int) -> EnvironmentPool:
@@ -140,7 +154,12 @@ def adaptation_curve(
     pop_sd: Array,
     seed: int,
 ) -> Array:
-    """``(updates + 1,)`` target-scene L2 loss after 0 … ``updates`` updates."""
+    """``(updates + 1,)`` target-scene L2 loss after 0 … ``updates`` updates.
+
+    A factory with ``scene_inputs`` (see :data:`ModelFactory`) sees which scene a
+    place is in; the target scene's indicator is never set in its training rows.
+    """
+    X = pool.scene_inputs() if getattr(factory, "scene_inputs", False) else pool.X
     rng = np.random.default_rng(seed)
     train = np.concatenate(
         [rng.choice(pool.rows(s), protocol.train_per_scene, replace=False) for s in sources]
@@ -148,12 +167,12 @@ def adaptation_curve(
     target_rows = rng.permutation(pool.rows(target))
     upd, test = target_rows[: protocol.updates], target_rows[protocol.updates :][: protocol.test]
     model = factory(seed)
-    model.fit(pool.X[train], participant.answer_at(pool.z[train], rng))
+    model.fit(X[train], participant.answer_at(pool.z[train], rng))
     truth = participant.preference_at(pool.z[test])
-    losses = [l2_loss(model.predict(pool.X[test]).mean, truth, pop_sd)]
+    losses = [l2_loss(model.predict(X[test]).mean, truth, pop_sd)]
     for row in upd:
-        model.update(pool.X[row : row + 1], participant.answer_at(pool.z[row : row + 1], rng))
-        losses.append(l2_loss(model.predict(pool.X[test]).mean, truth, pop_sd))
+        model.update(X[row : row + 1], participant.answer_at(pool.z[row : row + 1], rng))
+        losses.append(l2_loss(model.predict(X[test]).mean, truth, pop_sd))
     return np.asarray(losses)
 
 

@@ -16,15 +16,18 @@ from dataclasses import dataclass
 from typing import Any
 
 from models.base import PreferenceModel, behaviour_bounds, behaviour_prior_sd
+from models.environments import SCENES
 from models.gp import PreferenceGP
 from models.linear import LinearPreference
 from models.naive import PopulationPrior, SceneMean
 from models.neural import NeuralPreference
+from models.presets import HierarchicalPLBA
 
 Param = int | float | bool
 
 KINDS = (
     "plba",
+    "plba_gp",
     "plba_no_link",
     "linear",
     "linear_link",
@@ -43,9 +46,13 @@ NN_HIDDEN = (32, 64)
 class Spec:
     """A method (one of :data:`KINDS`) and its hyperparameters; call with a seed for a model.
 
-    PLBA gets the console's configuration (``output_scale`` the uniform spread of
-    each range and, but for ``plba_no_link``, the logit link); ``linear_link`` is
-    ridge through the same link.
+    ``plba`` is the console's model (:class:`~models.presets.HierarchicalPLBA`:
+    the population GP with the logit link plus a participant effect, with the
+    scene identity among its inputs, see :attr:`scene_inputs`); its
+    hyperparameters are those of the population GP. ``plba_gp`` is that GP alone
+    on the features (no scene identity, no participant effect: the paper's PLBA),
+    ``plba_no_link`` the same without the logit link; both get ``output_scale``
+    the uniform spread of each range. ``linear_link`` is ridge through the link.
     """
 
     kind: str
@@ -66,10 +73,23 @@ class Spec:
     def with_kind(self, kind: str) -> Spec:
         return Spec(kind, self.params)
 
+    @property
+    def scene_inputs(self) -> bool:
+        """Whether the model sees the scene identity (the console's model does)."""
+        return self.kind == "plba"
+
     def __call__(self, seed: int) -> PreferenceModel:
         kw: dict[str, Any] = self.kwargs
         bounds = behaviour_bounds()
         if self.kind == "plba":
+            return HierarchicalPLBA(
+                seed=seed,
+                bounds=bounds,
+                output_scale=behaviour_prior_sd(),
+                num_scenes=len(SCENES),
+                **kw,
+            )
+        if self.kind == "plba_gp":
             return PreferenceGP(
                 seed=seed, output_scale=behaviour_prior_sd(), output_bounds=bounds, **kw
             )
@@ -90,6 +110,7 @@ def defaults(gp_iterations: int, nn_iterations: int) -> dict[str, Spec]:
     """Each method at its library defaults (the iterations from the run's settings)."""
     return {
         "plba": Spec("plba", (("iterations", gp_iterations),)),
+        "plba_gp": Spec("plba_gp", (("iterations", gp_iterations),)),
         "plba_no_link": Spec("plba_no_link", (("iterations", gp_iterations),)),
         "linear": Spec("linear"),
         "linear_link": Spec("linear_link"),
@@ -102,7 +123,8 @@ def defaults(gp_iterations: int, nn_iterations: int) -> dict[str, Spec]:
 def grids(gp_iterations: int, nn_iterations: int) -> dict[str, tuple[Spec, ...]]:
     """The configurations tried per method: :data:`GRID_SIZE` for each tuned one.
 
-    PLBA: fit iterations ``{n/2, n}`` × noise-slope prior sd ``{0.1, 0.3}``; the
+    PLBA: its population GP's fit iterations ``{n/2, n}`` × noise-slope prior sd
+    ``{0.1, 0.3}``; the
     MLP ensemble: width ``{32, 64}`` × iterations ``{n/2, n}``; ridge (with and
     without the link): ``alpha`` in :data:`RIDGE_ALPHAS`. The library defaults are
     among them.

@@ -75,15 +75,21 @@ def _check(out: Path, participants: int = 1) -> dict[str, Any]:
     assert metrics["worlds"]["misspecified"].get("dissenters", []) == dissenters
     for method in ("plba", "linear", "nn"):
         assert np.isfinite(metrics["similarity_spearman"][method])
-    for ablation in ("plba_no_link", "linear_link"):
+    for ablation in ("plba_gp", "plba_no_link", "linear_link"):
         assert len(metrics["ablation_loss_after_updates"][ablation]) == 11
+    for world in ("logit", "misspecified"):  # the paper's PLBA beside the console's
+        ablations = metrics["worlds"][world]["ablation_loss_after_updates"]
+        assert set(ablations) == ({"plba_gp", "plba_no_link"} if world == "logit" else {"plba_gp"})
+        assert ablations["plba_gp"] != metrics["worlds"][world]["loss_after_updates"]["plba"]
     for flag in TARGET_FLAGS:
         assert isinstance(metrics["targets"][flag], bool)
     report = (out / "report.md").read_text()
     for text in (
         "fig5a_loss.png",
         "fig5a_loss_misspecified.png",
-        "Ablation of the logit link",
+        "Ablation (same runs",
+        "the paper's PLBA",
+        "models.presets.HierarchicalPLBA",
         "## Hyperparameter search",
         "ridge penalty α {0.1, 1, 10, 100}",
         "## Simulator descriptors",

@@ -9,6 +9,7 @@ import pytest
 
 from models import LinearPreference, NeuralPreference, PreferenceGP
 from models.naive import PopulationPrior, SceneMean
+from models.presets import HierarchicalPLBA
 from models.search import GRID_SIZE, KINDS, Spec, defaults, describe, grids
 
 
@@ -29,7 +30,9 @@ def test_every_tuned_method_gets_the_same_budget_and_the_defaults_are_in_it() ->
 def test_specs_build_fresh_models_and_pickle() -> None:
     built = {kind: spec(0) for kind, spec in defaults(5, 5).items()}
     assert set(built) == set(KINDS)
-    assert isinstance(built["plba"], PreferenceGP) and built["plba"].config["output_bounds"]
+    assert isinstance(built["plba"], HierarchicalPLBA) and built["plba"].iterations == 5
+    assert defaults(5, 5)["plba"].scene_inputs and not defaults(5, 5)["plba_gp"].scene_inputs
+    assert isinstance(built["plba_gp"], PreferenceGP) and built["plba_gp"].config["output_bounds"]
     assert isinstance(built["plba_no_link"], PreferenceGP)
     assert built["plba_no_link"].config["output_bounds"] is None
     assert isinstance(built["linear_link"], LinearPreference)
