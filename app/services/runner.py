@@ -4,6 +4,21 @@ The runner is the mission's :class:`sim.protocols.Guidance`: when the query
 policy says so it raises a query (stored in the database, shown in the session's
 3D view, open over REST), lets the swarm hover until the query is answered or
 expires, and hands the answer to the study's learner.
+
+Each decision point is stored in one transaction with the trajectory flown up to it,
+the session's simulated time and the whole mission state
+(:mod:`sim.mission_state`, :mod:`db.mission_state`). A runner started for a session
+that has a saved state (after a crash, a restart of the console or a pause)
+continues the mission from it: the same simulated time, swarm, route, behaviour
+and held answer; the query policy counts the questions already raised; decisions
+keep numbering after the stored ones. A question raised by a decision that the
+crash kept from being stored is not asked again: its answer (or its expiry) is
+flown when the continued mission reaches that decision.
+
+Failures are recorded as session events with their cause (:mod:`db.failures`): a
+mission that raises ends aborted; a learner that cannot learn a stored answer is
+recorded and the swarm flies the answer anyway; a last write that fails ends the
+session aborted rather than leaving it running.
 """
 
 from __future__ import annotations
@@ -23,18 +38,20 @@ import numpy as np
 from app.services.learner import StudyLearner
 from db import Database, records
 from db import learning as store
+from db import mission_state as saved_missions
+from db.failures import record_failure
 from models import QueryPolicy
 from sim.behaviour import Behaviour
 from sim.mission import Mission
+from sim.mission_state import MissionState
 from sim.protocols import GuidanceQuery
 from sim.records import DecisionRecord, MissionConfig, MissionMetrics, SwarmSnapshot
 
 logger = logging.getLogger(__name__)
 
 TRAJECTORY_PERIOD_S = 1.0
-"""Simulated seconds between stored trajectory samples."""
-FLUSH_PERIOD_S = 5.0
-"""Simulated seconds between database writes of progress and trajectories."""
+"""Simulated seconds between stored trajectory samples (one at the first control step at
+or after each multiple, so a continued mission samples the same times)."""
 VIEW_PERIOD_WALL_S = 1.0 / 20.0
 """Wall seconds between pose updates pushed to the 3D view (20 Hz)."""
 
@@ -160,10 +177,17 @@ class SessionRunner:
         self._trajectory: list[dict[str, Any]] = []
         self.error: BaseException | None = None
         self._pending_resumed = False
-        # A mission started again after a restart numbers its decisions after the stored ones.
-        self._decision_offset = store.next_decision_idx(database, session_id)
-        self.sim_time_s = 0.0
-        self.progress = 0.0
+        # The state a mission started again continues from (None: a new mission).
+        self._saved = saved_missions.load(database, session_id)
+        # Stored decision idx minus the mission's own decision index (set at start:
+        # a mission that cannot continue from a saved state numbers after the stored).
+        self._decision_offset = 0
+        # Queries raised by decisions that were not stored (a crash, a stop while asking),
+        # by decision idx: the answer is flown, an unanswered one asked again.
+        self._replay: dict[int, dict[str, Any]] = {}
+        self._abandoned_decision = False
+        self.sim_time_s = 0.0 if self._saved is None else self._saved.sim_time_s
+        self.progress = 0.0 if self._saved is None else self._saved.progress
         self.behaviour: Behaviour | None = None
         self.scene: str | None = None
 
@@ -195,32 +219,106 @@ class SessionRunner:
 
     def _run(self) -> None:
         ended: Literal["mission_complete", "aborted"] = "aborted"
+        failed = False
         try:
-            with Mission(
-                self._mission_config,
-                self._learner.for_session(self.session_id),
-                self,
-                on_decision=self._record_decision,
-            ) as mission:
+            with self._open_mission() as mission:
                 self._mission = mission
                 self._loop(mission)
                 if mission.finished:
                     ended = "mission_complete"
                 self._record_metrics(mission.metrics())
-        except Exception as exc:  # the session ends; the error is logged and kept
+        except Exception as exc:  # the session ends; the cause is recorded
             logger.exception("session %s mission failed", self.session_id)
-            self.error = exc
+            self.error, failed = exc, True
+            record_failure(
+                self._database, self.session_id, "mission_failed", exc, sim_time_s=self.sim_time_s
+            )
         finally:
-            self._flush()
-            if not self._stop.is_set() or ended == "mission_complete":
-                self._on_end(self.session_id, ended)
+            try:
+                self._flush()
+            except Exception as exc:  # the data since the last decision is lost
+                logger.exception("session %s: the last write failed", self.session_id)
+                self.error, failed = self.error or exc, True
+                record_failure(
+                    self._database,
+                    self.session_id,
+                    "flush_failed",
+                    exc,
+                    sim_time_s=self.sim_time_s,
+                    samples_lost=len(self._trajectory),
+                )
+            if failed:
+                ended = "aborted"
+            # A stopped mission that neither failed nor completed stays running, to
+            # continue from its saved state when it is started again.
+            if failed or not self._stop.is_set() or ended == "mission_complete":
+                self._end(ended)
+
+    def _end(self, ended: Literal["mission_complete", "aborted"]) -> None:
+        try:
+            self._on_end(self.session_id, ended)
+        except Exception as exc:
+            logger.exception("session %s: ending it failed", self.session_id)
+            record_failure(self._database, self.session_id, "flush_failed", exc, ended=ended)
+
+    def _open_mission(self) -> Mission:
+        """The session's mission: continued from its saved state when it has one (a
+        state that cannot be restored is recorded and the mission starts at t = 0), with
+        the query policy's count and the decision numbering carried on."""
+        mission = self._new_mission()
+        saved = self._saved
+        if saved is not None:
+            try:
+                mission.restore(MissionState.from_bytes(saved.state))
+            except ValueError as exc:
+                logger.warning("session %s: saved mission state unusable: %s", self.session_id, exc)
+                mission.close()
+                record_failure(
+                    self._database,
+                    self.session_id,
+                    "mission_state_unusable",
+                    exc,
+                    sim_time_s=saved.sim_time_s,
+                )
+                mission, saved = self._new_mission(), None
+        try:
+            stored = store.next_decision_idx(self._database, self.session_id)
+            self._decision_offset = stored - mission.decisions
+            asked, last_ask_s = saved_missions.questions_asked(self._database, self.session_id)
+            self._policy.restore(asked, last_ask_s)
+            self._replay = {
+                int(q["decision_idx"]): q
+                for q in saved_missions.queries_from(self._database, self.session_id, stored)
+            }
+            self.sim_time_s, self.progress = mission.sim_time_s, mission.progress
+            if saved is not None:
+                records.add_session_event(
+                    self._database,
+                    self.session_id,
+                    "mission_restored",
+                    {"sim_time_s": mission.sim_time_s, "decisions": stored, "questions": asked},
+                )
+        except BaseException:
+            mission.close()
+            raise
+        return mission
+
+    def _new_mission(self) -> Mission:
+        return Mission(
+            self._mission_config,
+            self._learner.for_session(self.session_id),
+            self,
+            on_decision=self._record_decision,
+        )
 
     def _loop(self, mission: Mission) -> None:
         wall_start = time.monotonic()
         sim_start = mission.sim_time_s
         last_view = 0.0
-        next_sample = 0.0
-        next_flush = FLUSH_PERIOD_S
+        # Samples at the first step at or after each multiple of the period; a continued
+        # mission has sampled every multiple up to its state's time already.
+        period = TRAJECTORY_PERIOD_S
+        next_k = 0 if mission.sim_time_s == 0.0 else math.floor(sim_start / period + 1e-9) + 1
         while not self._stop.is_set() and not mission.finished:
             before = mission.sim_time_s
             mission.step()
@@ -237,12 +335,9 @@ class SessionRunner:
                 self.scene = snapshot.scene
                 self.view.update(snapshot)
                 last_view = now
-            if mission.sim_time_s >= next_sample:
+            if mission.sim_time_s >= next_k * period - 1e-9:
                 self._sample(mission.snapshot())
-                next_sample = mission.sim_time_s + TRAJECTORY_PERIOD_S
-            if mission.sim_time_s >= next_flush:
-                self._flush()
-                next_flush = mission.sim_time_s + FLUSH_PERIOD_S
+                next_k = math.floor(mission.sim_time_s / period + 1e-9) + 1
             target = wall_start + (mission.sim_time_s - sim_start) / self._config.speed
             delay = target - time.monotonic()
             if delay > 0:
@@ -282,6 +377,32 @@ class SessionRunner:
         records.add_session_event(self._database, self.session_id, "mission_metrics", payload)
 
     def _record_decision(self, record: DecisionRecord) -> None:
+        """Store the decision with the trajectory flown up to it, the simulated time and
+        the mission's state, in one transaction (the state and the stored rows agree)."""
+        if self._abandoned_decision:
+            return  # stopped while asking; the saved state stays before this decision
+        mission = self._mission
+        state = None if mission is None else mission.export_state()
+        samples, self._trajectory = self._trajectory, []
+        try:
+            with self._database.transaction():
+                self._add_decision(record)
+                store.add_trajectory(self._database, self.session_id, samples)
+                records.update_sim_time(self._database, self.session_id, record.sim_time_s)
+                if mission is not None and state is not None:
+                    saved_missions.save(
+                        self._database,
+                        self.session_id,
+                        decisions=state.decisions,
+                        sim_time_s=state.time_s,
+                        progress=mission.progress,
+                        state=state.to_bytes(),
+                    )
+        except BaseException:
+            self._trajectory = samples + self._trajectory  # the last write tries them again
+            raise
+
+    def _add_decision(self, record: DecisionRecord) -> None:
         estimate = record.estimate
         store.add_decision(
             self._database,
@@ -308,11 +429,19 @@ class SessionRunner:
     # --- Guidance ------------------------------------------------------------------------
 
     def should_ask(self, query: GuidanceQuery) -> bool:
+        if self._decision_offset + query.decision_index in self._replay:
+            return True
         return policy_allows(self._policy, query, self._config.first_query_after_s)
 
     def ask(self, query: GuidanceQuery) -> Behaviour | None:
         """Raise the query and wait for its answer (the swarm hovers meanwhile)."""
-        self._policy.record_ask(query.sim_time_s)
+        replay = self._replay.pop(self._decision_offset + query.decision_index, None)
+        if replay is None:
+            self._policy.record_ask(query.sim_time_s)
+        elif (answer := self._replayed_answer(replay, query)) is not None:
+            return answer
+        # else: the question this decision raised before the mission stopped was never
+        # answered: it is asked again (the policy counted it once already)
         query_id = new_id("q")
         now = time.monotonic()
         deadline = datetime.now(UTC) + timedelta(seconds=self._config.query_timeout_s)
@@ -356,7 +485,12 @@ class SessionRunner:
             # Timed out, or the mission is stopping: the query expires unless an
             # answer reached the database first.
             if store.expire_query(self._database, self.session_id, query_id):
-                if self.view is not None and not self._stop.is_set():
+                if self._stop.is_set():
+                    # The mission stops before a person could answer: this decision is
+                    # not stored, and the continued mission asks its question again.
+                    self._abandoned_decision = True
+                    return None
+                if self.view is not None:
                     self.view.notify(
                         "No answer in time",
                         f"The swarm flies its safest behaviour while over the {_place(query)}.",
@@ -371,16 +505,42 @@ class SessionRunner:
                 self._learner.learn(
                     self.session_id, query.descriptors, preferred, scene=query.scene
                 )
-        except (ValueError, RuntimeError):
-            # The answer is stored and flown; a model that cannot learn it must not
-            # end the participant's session.
-            logger.exception("session %s: the learner rejected an answer", self.session_id)
+        except Exception as exc:
+            # The answer is stored and flown; a model that cannot learn it (or a store
+            # that cannot record the model) must not end the participant's session.
+            logger.exception("session %s: the learner failed on an answer", self.session_id)
+            record_failure(
+                self._database,
+                self.session_id,
+                "learner_failed",
+                exc,
+                query_id=query_id,
+                kept_flying=True,
+            )
+        self._notify_flying(query)
+        return preferred
+
+    def _notify_flying(self, query: GuidanceQuery) -> None:
         if self.view is not None:
             self.view.notify(
                 "Flying your choice",
                 f"The swarm flies the behaviour you chose while over the {_place(query)}.",
             )
-        return preferred
+
+    def _replayed_answer(self, stored: dict[str, Any], query: GuidanceQuery) -> Behaviour | None:
+        """The answer to a query this decision raised before the mission stopped (its
+        decision was not stored): the stored answer, learned already (the learner loads
+        the session's answers), or ``None`` when it was not answered (an open one is
+        expired now)."""
+        query_id = str(stored["id"])
+        if stored["state"] == "pending" and not store.expire_query(
+            self._database, self.session_id, query_id
+        ):
+            stored = {**stored, **store.get_feedback(self._database, query_id), "state": "answered"}
+        if stored["state"] != "answered":
+            return None
+        self._notify_flying(query)
+        return Behaviour.from_array([stored[f"pref_{n}"] for n in records.BEHAVIOUR_COLUMNS])
 
     @property
     def pending_query_id(self) -> str | None:
