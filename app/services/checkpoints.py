@@ -14,19 +14,25 @@ from __future__ import annotations
 
 import hashlib
 import io
+import logging
 import tempfile
 import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from models.hierarchy import LinkModel
+from db import Database
+from db.learning import model_checkpoints, model_params
+from models.hierarchy import HierarchicalPreference, LinkModel
+
+logger = logging.getLogger(__name__)
 
 ROWS_MEMBER = "rows.npy"
+T = TypeVar("T")
 
 Array = NDArray[np.float64]
 
@@ -157,3 +163,80 @@ class Adopted:
 
     def predict_link(self, X: ArrayLike) -> tuple[Array, Array, Array]:
         return self.model.predict_link(X)
+
+
+def teach_restored(
+    models: Mapping[str, HierarchicalPreference], found: Checkpoint, X: Array, Y: Array
+) -> None:
+    """Teach fresh ``models`` (built to adopt ``found``'s models of the same names, see
+    :class:`Adopted`) the population ``X (n, D)``, ``Y (n, 5)`` in
+    :func:`checkpoint_order`: the checkpoint's answers, which its models take over
+    untrained, then as updates the answers it did not learn.
+
+    Raises:
+        CheckpointError: a model did not adopt its checkpoint (it learned fewer answers
+            than the model's ``learn_after_rows``).
+    """
+    k = len(found.keys)
+    for name, model in models.items():
+        model.add_population(X[:k], Y[:k])
+        restored = found.models[name]
+        learned = model.learned
+        if not isinstance(learned, Adopted) or learned.model is not restored:
+            raise CheckpointError(
+                f"checkpoint {name!r} learned {k} rows, fewer than the "
+                f"{model.learn_after_rows} its population model starts from"
+            )
+        model.replace_learned(restored)
+        if k < X.shape[0]:
+            model.add_population(X[k:], Y[k:])
+
+
+Event = tuple[str, dict[str, object]]
+
+
+def restore_newest(
+    database: Database,
+    *,
+    study_id: str,
+    condition: str,
+    keys: Sequence[int],
+    loaders: Mapping[str, Loader],
+    install: Callable[[Checkpoint, list[int]], T],
+    events: list[Event],
+) -> tuple[int, T] | None:
+    """Restore the newest checkpoint of ``condition`` that holds exactly the models
+    ``loaders`` names and whose answers are all among ``keys`` (the stored population):
+    ``install(checkpoint, order)`` (``order`` from :func:`checkpoint_order`) builds the
+    models from it. Returns its id and what ``install`` returned, or ``None``.
+
+    A checkpoint that cannot be read, or that ``install`` refuses (``ValueError`` or
+    ``RuntimeError``), is skipped and appended to ``events`` as
+    ``model_checkpoint_invalid``; the one restored, as ``model_checkpoint_loaded``.
+    """
+    for row in model_checkpoints(database, study_id, condition):
+        version_id = int(row["id"])
+        blob = model_params(database, version_id)
+        if blob is None:
+            continue
+        try:
+            found = from_bytes(blob, loaders)
+            order = checkpoint_order(found.keys, keys)
+            if order is None or set(found.models) != set(loaders):
+                logger.info("checkpoint %s of %s is stale", version_id, study_id)
+                continue
+            installed = install(found, order)
+        except (ValueError, RuntimeError) as exc:
+            logger.warning("checkpoint %s of %s is unusable: %s", version_id, study_id, exc)
+            payload = {"model_version": version_id, "condition": condition, "error": repr(exc)}
+            events.append(("model_checkpoint_invalid", payload))
+            continue
+        payload = {
+            "model_version": version_id,
+            "condition": condition,
+            "population_rows": len(found.keys),
+            "added_rows": len(keys) - len(found.keys),
+        }
+        events.append(("model_checkpoint_loaded", payload))
+        return version_id, installed
+    return None

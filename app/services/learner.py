@@ -47,13 +47,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.services import checkpoints
-from app.services.checkpoints import Adopted, CheckpointError, SavedModel, row_key
+from app.services.checkpoints import Adopted, SavedModel, row_key
 from db import Database
 from db.learning import (
     add_checkpoint,
     add_model_version,
-    model_checkpoints,
-    model_params,
     study_training_rows,
     withdrawn_participants,
 )
@@ -167,6 +165,10 @@ class _Answer:
         return row_key(self.descriptors, self.behaviour)
 
 
+_Models = tuple[HierarchicalPreference | None, HierarchicalPreference | None]
+"""A condition's model and its schedule model (the same object unless yoked)."""
+
+
 @dataclass(frozen=True)
 class _Snapshot:
     """What a checkpoint stores, taken under the learner's lock and written after it."""
@@ -232,9 +234,7 @@ class StudyLearner:
         self._version: int | None = None
         self._withdrawn = 0 if database is None else self._count_withdrawn(database)
 
-    def _new_models(
-        self, restored: dict[str, SavedModel] | None = None
-    ) -> tuple[HierarchicalPreference | None, HierarchicalPreference | None]:
+    def _new_models(self, restored: dict[str, SavedModel] | None = None) -> _Models:
         """The condition's model and the model whose uncertainty schedules its questions
         (a plba model of the same answers when yoked, else the model itself); with
         ``restored``, each takes over the population model of that name when fitted."""
@@ -330,13 +330,14 @@ class StudyLearner:
             )
             live = r["session_state"] in ("created", "running")
             (running if live else ended).append(answer)
+        events: list[checkpoints.Event] = []
         with self._lock:
             self._generation += 1
             self._withdrawn = withdrawn
             self._version = None
             self._rows_at_fit = 0
             self._answers, self._population = {}, []
-            restored = self._restore(ended)
+            restored = self._restore(ended, events)
             if restored is None:
                 self._model, self._schedule = self._new_models()
                 snapshot = self._teach_locked(ended)
@@ -346,93 +347,52 @@ class StudyLearner:
                 self._answers.setdefault(answer.session_id, []).append(answer)
                 for model in self._models():
                     model.add_answer(answer.session_id, answer.descriptors, answer.behaviour)
+        for kind, payload in events:
+            add_study_event(self._database, self.study_id, kind, payload)
         if snapshot is not None:
             self._in_background(self._write_checkpoint, snapshot)
         elif restored is None and ended and self._model is not None:
             # the rebuild on record, as a version without parameters (the prior)
             self._add_version("fit", {})
 
-    def _restore(self, population: list[_Answer]) -> int | None:
+    def _restore(self, population: list[_Answer], events: list[checkpoints.Event]) -> int | None:
         """Install the newest usable checkpoint's models, taught ``population``; returns
-        its id (``None``: none is usable, nothing changed). Call under the lock."""
+        its id (``None``: none is usable, nothing changed). Appends to ``events`` the
+        study events to record (after the lock: call under it)."""
         assert self._database is not None
         if not population:
             return None
-        keys = [a.key for a in population]
+        names = self._named_models()
         loaders = {"model": _LOADERS.get(self.kind), "schedule": _LOADERS["plba"]}
-        expected = set(self._named_models())
-        for row in model_checkpoints(self._database, self.study_id, self.condition):
-            blob = model_params(self._database, int(row["id"]))
-            if blob is None:
-                continue
-            try:
-                found = checkpoints.from_bytes(
-                    blob, {n: f for n, f in loaders.items() if f is not None and n in expected}
-                )
-                order = checkpoints.checkpoint_order(found.keys, keys)
-                if order is None or set(found.models) != expected:
-                    logger.info("checkpoint %s of %s is stale", row["id"], self.study_id)
-                    continue
-                models = self._new_models(found.models)
-                ordered = [population[i] for i in order]
-                self._teach_restored(models, found, ordered)
-            except (CheckpointError, ValueError, RuntimeError) as exc:
-                logger.warning("checkpoint %s of %s is unusable: %s", row["id"], self.study_id, exc)
-                add_study_event(
-                    self._database,
-                    self.study_id,
-                    "model_checkpoint_invalid",
-                    {
-                        "model_version": int(row["id"]),
-                        "condition": self.condition,
-                        "error": repr(exc),
-                    },
-                )
-                continue
-            self._model, self._schedule = models
-            self._population = ordered
-            self._rows_at_fit = len(found.keys)
-            self._version = int(row["id"])
-            add_study_event(
-                self._database,
-                self.study_id,
-                "model_checkpoint_loaded",
-                {
-                    "model_version": int(row["id"]),
-                    "condition": self.condition,
-                    "population_rows": len(found.keys),
-                    "added_rows": len(ordered) - len(found.keys),
-                },
-            )
-            return int(row["id"])
-        return None
 
-    def _teach_restored(
-        self,
-        models: tuple[HierarchicalPreference | None, HierarchicalPreference | None],
-        found: checkpoints.Checkpoint,
-        ordered: list[_Answer],
-    ) -> None:
-        """Teach fresh ``models`` the checkpoint's answers (its models take over as the
-        population models, untrained) and then the answers it did not learn."""
-        k = len(found.keys)
-        X = np.stack([a.descriptors for a in ordered])
-        Y = np.stack([a.behaviour for a in ordered])
-        named = {"model": models[0], "schedule": models[1] if models[1] is not models[0] else None}
-        for name, model in named.items():
-            if model is None:
-                continue
-            model.add_population(X[:k], Y[:k])
-            restored = found.models[name]
-            learned = model.learned
-            if not isinstance(learned, Adopted) or learned.model is not restored:
-                raise CheckpointError(
-                    f"checkpoint {name!r} learned {k} rows, fewer than the "
-                    f"{model.learn_after_rows} its population model starts from"
-                )
-            model.replace_learned(restored)
-            if k < len(ordered):
-                model.add_population(X[k:], Y[k:])
+        def install(
+            found: checkpoints.Checkpoint, order: list[int]
+        ) -> tuple[_Models, list[_Answer], int]:
+            models = self._new_models(found.models)
+            fresh = {"model": models[0], "schedule": models[1]}
+            ordered = [population[i] for i in order]
+            checkpoints.teach_restored(
+                {name: m for name in names if (m := fresh[name]) is not None},
+                found,
+                np.stack([a.descriptors for a in ordered]),
+                np.stack([a.behaviour for a in ordered]),
+            )
+            return models, ordered, len(found.keys)
+
+        restored = checkpoints.restore_newest(
+            self._database,
+            study_id=self.study_id,
+            condition=self.condition,
+            keys=[a.key for a in population],
+            loaders={n: f for n, f in loaders.items() if f is not None and n in names},
+            install=install,
+            events=events,
+        )
+        if restored is None:
+            return None
+        version_id, ((self._model, self._schedule), self._population, self._rows_at_fit) = restored
+        self._version = version_id
+        return version_id
 
     def _models(self) -> list[HierarchicalPreference]:
         out = [m for m in (self._model, self._schedule) if m is not None]
