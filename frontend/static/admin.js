@@ -211,7 +211,7 @@ function sessionRow(s) {
   if (!row) {
     row = body.insertRow();
     row.dataset.session = s.session_id;
-    for (let i = 0; i < 8; i += 1) row.insertCell();
+    for (let i = 0; i < 9; i += 1) row.insertCell();
     const progress = document.createElement("progress");
     progress.max = 1;
     row.cells[3].append(progress, document.createElement("span"));
@@ -226,7 +226,7 @@ function sessionRow(s) {
     withdraw.className = "danger";
     withdraw.textContent = "Withdraw";
     withdraw.addEventListener("click", () => withdrawParticipant(row));
-    row.cells[7].append(watch, " ", withdraw);
+    row.cells[8].append(watch, " ", withdraw);
   }
   const label = s.participant_label || s.participant_id;
   Object.assign(row.dataset, { label, watch: s.watch_url, participant: s.participant_id });
@@ -238,8 +238,33 @@ function sessionRow(s) {
   cell(row, 4, (s.scene || "–").replaceAll("_", " "));
   cell(row, 5, s.answered);
   cell(row, 6, s.expired + (s.pending ? " (1 open)" : ""));
-  row.cells[7].firstChild.disabled = !["created", "running"].includes(s.state);
+  failuresCell(row.cells[7], s);
+  row.cells[8].firstChild.disabled = !["created", "running"].includes(s.state);
   return row;
+}
+
+// How many failures were recorded for the session, and the latest causes (newest first).
+function failuresCell(td, s) {
+  const key = s.latest_failures.map((f) => f.at).join(" ");
+  if (td.dataset.key === key && td.dataset.count === String(s.failures)) return;
+  td.dataset.key = key;
+  td.dataset.count = String(s.failures);
+  if (!s.failures) {
+    td.replaceChildren("–");
+    return;
+  }
+  const details = document.createElement("details");
+  const summary = document.createElement("summary");
+  summary.textContent = `${s.failures} ${s.failures === 1 ? "failure" : "failures"}`;
+  const list = document.createElement("ul");
+  for (const f of s.latest_failures) {
+    const item = document.createElement("li");
+    const when = new Date(f.at).toLocaleTimeString();
+    item.textContent = `${when} ${f.kind.replaceAll("_", " ")}: ${f.error}: ${f.message}`;
+    list.append(item);
+  }
+  details.append(summary, list);
+  td.replaceChildren(details);
 }
 
 function startWatching(label, url, session) {

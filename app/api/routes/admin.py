@@ -17,19 +17,19 @@ import json
 import logging
 import re
 import time
+from typing import Any
 
 from fastapi import APIRouter, HTTPException, Request, WebSocket, status
 from fastapi.responses import HTMLResponse
 
+from app.api.overview_schemas import FailureOut, OverviewOut, SessionRowOut
 from app.api.routes.studies import _public
 from app.api.ui_schemas import (
     Learning,
     ModelVersion,
-    Overview,
     PilotIn,
     PilotOut,
     PreferenceRow,
-    SessionRow,
     WithdrawOut,
 )
 from app.deps import AdminDep, AppState, StateDep
@@ -39,6 +39,7 @@ from app.services.manager import study_config
 from app.services.pilot import PilotRun, PilotRunner
 from app.viewer.proxy import relay, watcher_may_send
 from db import NotFound, dashboard, participation, records
+from db.failures import session_failures
 
 logger = logging.getLogger(__name__)
 
@@ -116,14 +117,16 @@ def edit_study(study_id: str, body: StudyCreate, state: StateDep, _: AdminDep) -
     return _public(records.get_study(state.database, study_id))
 
 
-def _session_row(state: AppState, row: dict[str, object]) -> SessionRow:
+def _session_row(
+    state: AppState, row: dict[str, object], failures: dict[str, Any]
+) -> SessionRowOut:
     session_id = str(row["id"])
     label = row["participant_label"]
     live = state.manager.status(session_id)
     behaviour = None
     if live.behaviour is not None:
         behaviour = BehaviourOut(**live.behaviour.to_dict())
-    return SessionRow(
+    return SessionRowOut(
         session_id=session_id,
         participant_id=str(row["participant_id"]),
         participant_label=None if label is None else str(label),
@@ -139,15 +142,19 @@ def _session_row(state: AppState, row: dict[str, object]) -> SessionRow:
         pending=int(str(row["pending"])),
         created_at=str(row["created_at"]),
         watch_url=f"/w/{watch_key(state.admin_token, session_id)}/view/",
+        failures=int(failures.get("count", 0)),
+        latest_failures=[FailureOut(**f) for f in failures.get("latest", [])],
     )
 
 
 @router.get("/api/admin/studies/{study_id}/overview")
-def overview(study_id: str, state: StateDep, _: AdminDep) -> Overview:
-    """The study's configuration, participant counts and every session, live."""
+def overview(study_id: str, state: StateDep, _: AdminDep) -> OverviewOut:
+    """The study's configuration, participant counts and every session, live, with the
+    failures recorded for each (how many, and the latest causes)."""
     study = _study_or_404(state, study_id)
     counts = dashboard.participant_counts(state.database, study_id)
-    return Overview(
+    failures = session_failures(state.database, study_id)
+    return OverviewOut(
         study_id=study_id,
         name=str(study["name"]),
         config=study_config(study),
@@ -155,7 +162,10 @@ def overview(study_id: str, state: StateDep, _: AdminDep) -> Overview:
         consented=counts["consented"],
         declined=counts["declined"],
         withdrawn=counts["withdrawn"],
-        sessions=[_session_row(state, r) for r in dashboard.session_rows(state.database, study_id)],
+        sessions=[
+            _session_row(state, r, failures.get(str(r["id"]), {}))
+            for r in dashboard.session_rows(state.database, study_id)
+        ],
     )
 
 
