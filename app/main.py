@@ -8,16 +8,16 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 
 import torch
-from fastapi import FastAPI, Request
-from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
 from app import __version__
+from app.api.errors import install_error_handlers
+from app.api.openapi import install_openapi
 from app.api.routes import admin, health, participant, sessions, studies, viewer
 from app.core.config import Settings
 from app.core.http import BodyLimit, SecurityHeaders
-from app.core.logs import install_redaction, redact
+from app.core.logs import install_redaction
 from app.core.security import load_admin_token
 from app.deps import AppState
 from app.services.demo import ensure_demo_study
@@ -71,35 +71,12 @@ def create_app(settings: Settings | None = None, *, with_viewer: bool = True) ->
         lifespan=lifespan,
     )
 
-    @app.exception_handler(RequestValidationError)
-    async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
-        # Name every offending field plainly; never echo a stack trace.
-        errors = [
-            {
-                "field": ".".join(str(p) for p in e["loc"] if p != "body"),
-                "message": e["msg"],
-                "type": e["type"],
-            }
-            for e in exc.errors()
-        ]
-        fields = ", ".join(e["field"] for e in errors)
-        return JSONResponse(
-            status_code=422, content={"detail": f"invalid input: {fields}", "errors": errors}
-        )
-
-    @app.exception_handler(Exception)
-    async def server_error(request: Request, exc: Exception) -> JSONResponse:
-        # Logged with its traceback here; the browser gets a readable sentence only.
-        logger.error("%s %s failed", request.method, redact(request.url.path), exc_info=exc)
-        return JSONResponse(
-            status_code=500,
-            content={"detail": "The console hit an internal error; what was saved is kept."},
-        )
-
+    install_error_handlers(app)
     for module in (health, studies, sessions, viewer, participant, admin):
         app.include_router(module.router)
     app.mount("/static", StaticFiles(directory=FRONTEND / "static"), name="static")
     app.mount("/vendor", StaticFiles(directory=FRONTEND / "vendor"), name="vendor")
+    install_openapi(app)
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
     app.add_middleware(SecurityHeaders)
     return app
