@@ -7,6 +7,9 @@ stderr). Keys:
   (5 / 50 drones, decisions at 1 Hz, fixed preferences, no guidance);
 * ``decision_ms_p50``, ``decision_ms_p95``: one decision point (features, IRIS,
   adjustment over all prototypes), from the 5-drone run;
+* ``state_ms_p50``, ``state_bytes``: exporting and encoding the whole mission state
+  after a decision (what the console saves at each one, :mod:`sim.mission_state`),
+  5 drones, and its encoded size;
 * ``iris_ms_p50_50``, ``iris_ms_p50_300``: :func:`sim.regions.largest_free_region`
   with 50 and 300 obstacles in a 100 m window;
 * ``ref_iris_ms_p50_300``, ``iris_area_ratio``: the plain cvxpy IRIS on the same
@@ -125,6 +128,25 @@ def bench_rtf(num_drones: int, duration_s: float) -> tuple[float, list[float]]:
         return mission.sim_time_s / wall, mission.decision_wall_ms
 
 
+def bench_state(duration_s: float) -> dict[str, float]:
+    """Time :meth:`Mission.export_state` plus :meth:`MissionState.to_bytes` after every
+    decision of a 5-drone mission."""
+    times: list[float] = []
+    sizes: list[int] = []
+    mission: Mission
+
+    def export(_: object) -> None:
+        t0 = time.perf_counter()
+        sizes.append(len(mission.export_state().to_bytes()))
+        times.append(time.perf_counter() - t0)
+
+    config = MissionConfig(seed=0, num_drones=5, max_duration_s=duration_s)
+    with Mission(config, FixedPreference(DEFAULT), NoGuidance(), on_decision=export) as m:
+        mission = m
+        m.run()
+    return {"state_ms_p50": 1e3 * float(np.median(times)), "state_bytes": float(max(sizes))}
+
+
 def bench_safety(*, seeds: int, duration_s: float) -> dict[str, float]:
     rng = np.random.default_rng(2026)
     totals = {"collisions": 0.0, "speed_violations": 0.0}
@@ -151,12 +173,14 @@ def run(*, quick: bool = False) -> dict[str, Any]:
     out["rtf_5"] = rtf5
     out["decision_ms_p50"] = float(np.percentile(decisions, 50))
     out["decision_ms_p95"] = float(np.percentile(decisions, 95))
+    out.update(bench_state(30.0 if quick else 60.0))
     out["rtf_50"], _ = bench_rtf(50, 10.0 if quick else 30.0)
     out.update(bench_iris(rng, trials=10 if quick else 30, ref_trials=3 if quick else 10))
     out.update(bench_astar())
     out.update(bench_safety(seeds=2 if quick else 10, duration_s=20.0 if quick else 40.0))
     out["collisions"] = int(out["collisions"])
     out["speed_violations"] = int(out["speed_violations"])
+    out["state_bytes"] = int(out["state_bytes"])
     # JSON has no infinity: a ratio that never had a settled formation to measure is null
     return {
         k: (round(v, 4) if math.isfinite(v) else None) if isinstance(v, float) else v
