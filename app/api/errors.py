@@ -18,7 +18,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel
 from starlette.exceptions import HTTPException as StarletteHTTPException
-from starlette.routing import Match
+from starlette.routing import Match, Mount
 from starlette.types import Scope
 
 from app.core.logs import redact
@@ -61,14 +61,13 @@ def validation_problem(exc: RequestValidationError) -> ValidationProblem:
 
 
 def allowed_methods(app: FastAPI, scope: Scope) -> list[str]:
-    """Every method some route of ``app`` answers for the path of ``scope``."""
+    """Every method some route of ``app`` answers for the path of ``scope`` (mounted
+    apps, which match every method, say their own)."""
+    routes = [route for route in app.router.routes if not isinstance(route, Mount)]
     return [
         method
         for method in HTTP_METHODS
-        if any(
-            route.matches({**scope, "method": method})[0] == Match.FULL
-            for route in app.router.routes
-        )
+        if any(route.matches({**scope, "method": method})[0] == Match.FULL for route in routes)
     ]
 
 
@@ -81,9 +80,10 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException) -> Response:
-        if exc.status_code == 405:
-            allow = ", ".join(allowed_methods(app, request.scope))
-            exc = StarletteHTTPException(405, exc.detail, headers={"Allow": allow})
+        allowed = allowed_methods(app, request.scope) if exc.status_code == 405 else []
+        if allowed:
+            headers = {**(exc.headers or {}), "Allow": ", ".join(allowed)}
+            exc = StarletteHTTPException(405, exc.detail, headers=headers)
         return await http_exception_handler(request, exc)
 
     @app.exception_handler(Exception)

@@ -139,6 +139,9 @@ def test_a_405_allows_every_method_of_the_path(client: TestClient) -> None:
     assert response.status_code == 405
     assert response.headers["allow"] == "GET, POST"
     assert response.json() == {"detail": "Method Not Allowed"}
+    # A mounted app matches every method: it names its own.
+    static = client.post("/static/join.js")
+    assert (static.status_code, static.headers["allow"]) == (405, "GET, HEAD")
 
 
 def test_links_lead_from_a_created_session_to_every_session_route(client: TestClient) -> None:
