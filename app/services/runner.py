@@ -29,13 +29,12 @@ import secrets
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from typing import Any, Literal, Protocol
 
-import numpy as np
-
 from app.services.learner import StudyLearner
+from app.services.recorder import SessionRecorder
 from db import Database, records
 from db import learning as store
 from db import mission_state as saved_missions
@@ -45,7 +44,7 @@ from sim.behaviour import Behaviour
 from sim.mission import Mission
 from sim.mission_state import MissionState
 from sim.protocols import GuidanceQuery
-from sim.records import DecisionRecord, MissionConfig, MissionMetrics, SwarmSnapshot
+from sim.records import DecisionRecord, MissionConfig, SwarmSnapshot
 
 logger = logging.getLogger(__name__)
 
@@ -174,7 +173,7 @@ class SessionRunner:
         self._pending: PendingQuery | None = None
         self._pending_lock = threading.Lock()
         self._mission: Mission | None = None
-        self._trajectory: list[dict[str, Any]] = []
+        self._recorder = SessionRecorder(database, session_id)
         self.error: BaseException | None = None
         self._pending_resumed = False
         # The state a mission started again continues from (None: a new mission).
@@ -226,7 +225,7 @@ class SessionRunner:
                 self._loop(mission)
                 if mission.finished:
                     ended = "mission_complete"
-                self._record_metrics(mission.metrics())
+                self._recorder.metrics(mission.metrics())
         except Exception as exc:  # the session ends; the cause is recorded
             logger.exception("session %s mission failed", self.session_id)
             self.error, failed = exc, True
@@ -235,7 +234,7 @@ class SessionRunner:
             )
         finally:
             try:
-                self._flush()
+                self._recorder.flush(self.sim_time_s)
             except Exception as exc:  # the data since the last decision is lost
                 logger.exception("session %s: the last write failed", self.session_id)
                 self.error, failed = self.error or exc, True
@@ -245,7 +244,7 @@ class SessionRunner:
                     "flush_failed",
                     exc,
                     sim_time_s=self.sim_time_s,
-                    samples_lost=len(self._trajectory),
+                    samples_lost=self._recorder.unsaved_samples,
                 )
             if failed:
                 ended = "aborted"
@@ -259,7 +258,7 @@ class SessionRunner:
             self._on_end(self.session_id, ended)
         except Exception as exc:
             logger.exception("session %s: ending it failed", self.session_id)
-            record_failure(self._database, self.session_id, "flush_failed", exc, ended=ended)
+            record_failure(self._database, self.session_id, "mission_failed", exc, ending_as=ended)
 
     def _open_mission(self) -> Mission:
         """The session's mission: continued from its saved state when it has one (a
@@ -336,7 +335,9 @@ class SessionRunner:
                 self.view.update(snapshot)
                 last_view = now
             if mission.sim_time_s >= next_k * period - 1e-9:
-                self._sample(mission.snapshot())
+                snapshot = mission.snapshot()
+                self.scene = snapshot.scene
+                self._recorder.sample(snapshot)
                 next_k = math.floor(mission.sim_time_s / period + 1e-9) + 1
             target = wall_start + (mission.sim_time_s - sim_start) / self._config.speed
             delay = target - time.monotonic()
@@ -347,83 +348,15 @@ class SessionRunner:
 
     # --- recording -----------------------------------------------------------------------
 
-    def _sample(self, snapshot: SwarmSnapshot) -> None:
-        self.scene = snapshot.scene
-        for i, (p, v) in enumerate(zip(snapshot.positions_m, snapshot.velocities_mps, strict=True)):
-            self._trajectory.append(
-                {
-                    "sim_time_s": float(snapshot.sim_time_s),
-                    "drone": i,
-                    "x_m": float(p[0]),
-                    "y_m": float(p[1]),
-                    "z_m": float(p[2]),
-                    "vx_mps": float(v[0]),
-                    "vy_mps": float(v[1]),
-                    "vz_mps": float(v[2]),
-                }
-            )
-
-    def _flush(self) -> None:
-        samples, self._trajectory = self._trajectory, []
-        store.add_trajectory(self._database, self.session_id, samples)
-        records.update_sim_time(self._database, self.session_id, self.sim_time_s)
-
-    def _record_metrics(self, metrics: MissionMetrics) -> None:
-        """The mission's objective measures, as an event (None where nothing was observed)."""
-        payload = {
-            name: (None if isinstance(v, float) and not math.isfinite(v) else v)
-            for name, v in asdict(metrics).items()
-        }
-        records.add_session_event(self._database, self.session_id, "mission_metrics", payload)
-
     def _record_decision(self, record: DecisionRecord) -> None:
-        """Store the decision with the trajectory flown up to it, the simulated time and
-        the mission's state, in one transaction (the state and the stored rows agree)."""
         if self._abandoned_decision:
             return  # stopped while asking; the saved state stays before this decision
         mission = self._mission
-        state = None if mission is None else mission.export_state()
-        samples, self._trajectory = self._trajectory, []
-        try:
-            with self._database.transaction():
-                self._add_decision(record)
-                store.add_trajectory(self._database, self.session_id, samples)
-                records.update_sim_time(self._database, self.session_id, record.sim_time_s)
-                if mission is not None and state is not None:
-                    saved_missions.save(
-                        self._database,
-                        self.session_id,
-                        decisions=state.decisions,
-                        sim_time_s=state.time_s,
-                        progress=mission.progress,
-                        state=state.to_bytes(),
-                    )
-        except BaseException:
-            self._trajectory = samples + self._trajectory  # the last write tries them again
-            raise
-
-    def _add_decision(self, record: DecisionRecord) -> None:
-        estimate = record.estimate
-        store.add_decision(
-            self._database,
-            self.session_id,
-            {
-                "idx": self._decision_offset + record.index,
-                "sim_time_s": record.sim_time_s,
-                "scene": record.scene,
-                "descriptors": record.descriptors.tolist(),
-                "features": record.features.tolist(),
-                "held": record.held,
-                "segment_idx": record.segment_index,
-                "pred": estimate.mean.as_tuple(),
-                "var": estimate.var_f.tolist(),
-                "var_norm_max": float(np.max(estimate.var_norm)),
-                "asked": record.asked,
-                "adj": record.adjusted.as_tuple(),
-                "formation": record.formation,
-                "loss": record.loss,
-                "region_area_m2": record.region_area_m2,
-            },
+        self._recorder.decision(
+            record,
+            idx=self._decision_offset + record.index,
+            state=None if mission is None else mission.export_state(),
+            progress=self.progress if mission is None else mission.progress,
         )
 
     # --- Guidance ------------------------------------------------------------------------
