@@ -232,9 +232,18 @@ def _error_response(status: int, existing: dict[str, Any] | None) -> dict[str, A
     return response
 
 
+BEARER = (
+    "`Authorization: Bearer <token>`: the admin token (experimenter routes, and the session "
+    "routes of any session) or a session's own token (the routes of that session only)."
+)
+
+
 def _add_components(schema: dict[str, Any]) -> None:
-    schemas = schema.setdefault("components", {}).setdefault("schemas", {})
-    for model in {*_BODIES.values()}:
+    components = schema.setdefault("components", {})
+    for scheme in components.get("securitySchemes", {}).values():
+        scheme.setdefault("description", BEARER)
+    schemas = components.setdefault("schemas", {})
+    for model in dict.fromkeys(_BODIES.values()):
         generated = model.model_json_schema(ref_template="#/components/schemas/{model}")
         schemas.update(generated.pop("$defs", {}))
         schemas[model.__name__] = generated
