@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import json
+import socket
+import threading
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import httpx
 import pytest
+import uvicorn
+from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
 from app.core.config import Settings
@@ -37,6 +43,40 @@ def make_client(tmp_path: Path, *, with_viewer: bool = False, **settings: Any) -
     """The app on a database in ``tmp_path``; ``settings`` override the test settings."""
     configured = settings_for(tmp_path).model_copy(update=settings)
     return TestClient(create_app(configured, with_viewer=with_viewer))
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+@contextmanager
+def serving(
+    tmp_path: Path, *, with_viewer: bool = False, **settings: Any
+) -> Iterator[tuple[str, FastAPI]]:
+    """The console under uvicorn in a thread on a free loopback port: its base URL and
+    app (``settings`` override the test settings)."""
+    port = free_port()
+    configured = settings_for(tmp_path, port=port).model_copy(update=settings)
+    app = create_app(configured, with_viewer=with_viewer)
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    base = f"http://127.0.0.1:{port}"
+
+    def up() -> bool:
+        try:
+            return httpx.get(f"{base}/api/health", timeout=2).status_code == 200
+        except httpx.HTTPError:
+            return False
+
+    try:
+        wait_for(up, 60.0, what="the console to start")
+        yield base, app
+    finally:
+        server.should_exit = True
+        thread.join(timeout=120)
 
 
 @pytest.fixture

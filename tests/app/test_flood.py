@@ -1,0 +1,95 @@
+"""A flood from one client: 200 consents and page opens leave the running sessions at
+the cap, and a real participant's mission keeps flying meanwhile (issue #11)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from tests.app.conftest import ADMIN_HEADERS, serving
+
+CAP = 4
+FLOOD = 200
+SPEED = 2.0
+
+
+def _sim_time(base: str, session_id: str, auth: dict[str, str]) -> float:
+    response = httpx.get(f"{base}/api/sessions/{session_id}", headers=auth, timeout=30)
+    assert response.status_code == 200, response.text
+    return float(response.json()["sim_time_s"])
+
+
+@pytest.mark.slow
+def test_a_flood_of_consents_and_page_opens_stays_at_the_cap(tmp_path: Path) -> None:
+    with serving(tmp_path, with_viewer=True, max_running_sessions=CAP) as (base, app):
+        manager: Any = app.state.plba.manager
+        study = httpx.post(
+            f"{base}/api/studies",
+            json={
+                "name": "flood",
+                "config": {"mission_duration_s": 3600.0, "speed": SPEED, "query_budget": 0},
+            },
+            headers=ADMIN_HEADERS,
+        )
+        assert study.status_code == 201, study.text
+        study_id = study.json()["id"]
+        # The real participant arrives first and watches.
+        joined = httpx.post(f"{base}/api/join/{study_id}/consent", json={"agree": True}).json()
+        real, auth = joined["session_id"], {"Authorization": f"Bearer {joined['token']}"}
+        assert httpx.get(f"{base}{joined['session_url']}").status_code == 200
+
+        highest = 0
+        flooding = threading.Event()
+        flooding.set()
+
+        def watch_count() -> None:
+            nonlocal highest
+            while flooding.is_set():
+                highest = max(highest, manager.running_count)
+                time.sleep(0.005)
+
+        def visit(i: int) -> tuple[int, int | None]:
+            # httpx's module functions keep no cookies: every visit is a new browser,
+            # all from the same address.
+            consent = httpx.post(
+                f"{base}/api/join/{study_id}/consent",
+                json={"agree": True, "PROLIFIC_PID": f"flood{i}"},
+                timeout=60,
+            )
+            if consent.status_code != 200:
+                return consent.status_code, None
+            page = httpx.get(f"{base}{consent.json()['session_url']}", timeout=60)
+            return consent.status_code, page.status_code
+
+        watcher = threading.Thread(target=watch_count, daemon=True)
+        watcher.start()
+        wall_start, sim_start = time.monotonic(), _sim_time(base, real, auth)
+        with ThreadPoolExecutor(max_workers=8) as pool:
+            outcomes = list(pool.map(visit, range(FLOOD)))
+        sim_end, wall_end = _sim_time(base, real, auth), time.monotonic()
+        flooding.clear()
+        watcher.join()
+
+        consents = Counter(c for c, _ in outcomes)
+        pages = Counter(p for _, p in outcomes if p is not None)
+        assert set(consents) <= {200, 429, 503}, consents
+        assert consents[429] > 0, "the client's consents were limited"
+        assert set(pages) <= {200, 503}, pages
+        assert pages[200] == CAP - 1 and pages[503] > 0, pages
+        assert highest <= CAP and manager.running_count == CAP
+        health = httpx.get(f"{base}/api/health").json()
+        assert health["sessions_running"] == CAP
+        # The real participant's mission kept flying at about its speed (loosely: a
+        # loaded machine may run it slower, but it must not stall).
+        assert sim_end - sim_start > 0.2 * SPEED * (wall_end - wall_start), (
+            sim_start,
+            sim_end,
+            wall_end - wall_start,
+        )

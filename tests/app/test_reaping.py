@@ -1,0 +1,155 @@
+"""Releasing what a session holds: an idle session is paused and resumes on return, and
+a mission that ends or dies gives back its thread and viser server (issue #11)."""
+
+from __future__ import annotations
+
+import socket
+from pathlib import Path
+from typing import Any
+
+import pytest
+import viser
+from fastapi.testclient import TestClient
+
+from sim.mission import Mission
+from tests.app.conftest import (
+    ADMIN_HEADERS,
+    create_session,
+    create_study,
+    events_of,
+    make_client,
+    wait_for,
+)
+
+LONG = {"mission_duration_s": 3600.0, "speed": 1.0}
+IDLE_S = 0.5
+"""How long a participant may be away in these tests before their session pauses."""
+PROTOCOL = f"viser-v{viser.__version__}"
+
+
+def _manager(client: TestClient) -> Any:
+    return client.app.state.plba.manager  # type: ignore[attr-defined]
+
+
+def _token(auth: dict[str, str]) -> str:
+    return auth["Authorization"].removeprefix("Bearer ")
+
+
+def _closed(port: int) -> bool:
+    """Whether nothing listens on ``port`` any more (a viser server was stopped)."""
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=1.0):
+            return False
+    except OSError:
+        return True
+
+
+def _state(client: TestClient, session_id: str) -> str:
+    return str(client.get(f"/api/sessions/{session_id}", headers=ADMIN_HEADERS).json()["state"])
+
+
+def test_an_idle_session_is_paused_and_resumes_when_its_participant_returns(
+    tmp_path: Path,
+) -> None:
+    with make_client(tmp_path, with_viewer=True, idle_pause_s=IDLE_S) as client:
+        manager = _manager(client)
+        study_id = create_study(client, **LONG)
+        session_id, auth = create_session(client, study_id)
+        assert client.get(f"/s/{_token(auth)}").status_code == 200
+        runner = manager._runners[session_id]
+        port = manager.viewer_port(session_id)
+        assert port is not None and runner.alive
+        # Nobody polls and no view is connected: the reaper pauses it.
+        (paused,) = wait_for(lambda: events_of(client, session_id, "session_paused"), 60.0)
+        assert paused["idle_s"] == IDLE_S
+        wait_for(lambda: not runner.alive, what="the paused mission's thread to end")
+        assert session_id not in manager._runners and manager.viewer_port(session_id) is None
+        wait_for(lambda: _closed(port), what="the paused viser server to stop")
+        assert _state(client, session_id) == "running", "a paused session stays resumable"
+        assert manager.running_count == 0
+        # The participant's page polls again: the mission starts again.
+        status = client.get(f"/api/sessions/{session_id}", headers=auth)
+        assert status.status_code == 200 and status.json()["state"] == "running"
+        assert events_of(client, session_id, "session_resumed")[0] == {"after": "pause"}
+
+
+def test_a_connected_view_keeps_its_session_from_pausing(tmp_path: Path) -> None:
+    with make_client(tmp_path, with_viewer=True, idle_pause_s=IDLE_S) as client:
+        manager = _manager(client)
+        study_id = create_study(client, **LONG)
+        watched, watched_auth = create_session(client, study_id)
+        away, away_auth = create_session(client, study_id)
+        assert client.get(f"/s/{_token(watched_auth)}").status_code == 200
+        assert client.get(f"/s/{_token(away_auth)}").status_code == 200
+        with client.websocket_connect(
+            f"/s/{_token(watched_auth)}/view", subprotocols=[PROTOCOL]
+        ) as ws:
+            assert len(ws.receive_bytes()) > 0
+            # Seen after the view connected: when the reaper pauses this one, the
+            # watched one has been away longer, had its view not counted.
+            assert client.get(f"/api/sessions/{away}", headers=away_auth).status_code == 200
+            wait_for(lambda: events_of(client, away, "session_paused"), 60.0)
+            assert manager._runners[watched].alive
+            assert events_of(client, watched, "session_paused") == []
+        # The view closed: now it is away too.
+        wait_for(lambda: events_of(client, watched, "session_paused"), 60.0)
+
+
+def test_a_mission_that_ends_releases_its_thread_and_viewer(tmp_path: Path) -> None:
+    with make_client(tmp_path, with_viewer=True) as client:
+        manager = _manager(client)
+        study_id = create_study(client, mission_duration_s=10.0, speed=50.0, query_budget=0)
+        session_id, auth = create_session(client, study_id)
+        assert client.get(f"/s/{_token(auth)}").status_code == 200
+        port = manager.viewer_port(session_id)
+        assert port is not None
+        wait_for(lambda: _state(client, session_id) == "mission_complete", what="the end")
+        wait_for(lambda: session_id not in manager._runners, what="the runner's release")
+        assert manager.viewer_port(session_id) is None and session_id not in manager._viewers
+        wait_for(lambda: _closed(port), what="the viser server to stop")
+        # What the participant's page shows is kept.
+        status = client.get(f"/api/sessions/{session_id}", headers=auth).json()
+        assert status["state"] == "mission_complete" and status["sim_time_s"] > 0.0
+        assert status["progress"] > 0.0
+        finished = client.post(f"/api/sessions/{session_id}/finish", headers=auth)
+        assert finished.status_code == 200 and finished.json()["completion_code"]
+
+
+def test_a_mission_that_fails_releases_its_thread_and_viewer(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def broken(self: Mission) -> None:
+        raise RuntimeError("the simulator broke")
+
+    monkeypatch.setattr(Mission, "step", broken)
+    with make_client(tmp_path, with_viewer=True) as client:
+        manager = _manager(client)
+        study_id = create_study(client)
+        session_id, auth = create_session(client, study_id)
+        assert client.get(f"/s/{_token(auth)}").status_code == 200
+        port = manager.viewer_port(session_id)
+        assert port is not None
+        wait_for(lambda: _state(client, session_id) == "aborted", what="the failure")
+        wait_for(lambda: session_id not in manager._runners, what="the runner's release")
+        assert manager.viewer_port(session_id) is None
+        wait_for(lambda: _closed(port), what="the viser server to stop")
+
+
+def test_starting_again_after_a_mission_died_closes_its_old_viewer(tmp_path: Path) -> None:
+    with make_client(tmp_path, with_viewer=True) as client:
+        manager = _manager(client)
+        study_id = create_study(client, **LONG)
+        session_id, auth = create_session(client, study_id)
+        assert client.get(f"/s/{_token(auth)}").status_code == 200
+        runner = manager._runners[session_id]
+        old_port = manager.viewer_port(session_id)
+        # The mission's thread ends without ending the session (as a crash between
+        # the mission and the manager would leave it).
+        runner.stop()
+        assert not runner.alive and _state(client, session_id) == "running"
+        assert client.get(f"/api/sessions/{session_id}", headers=auth).status_code == 200
+        new_port = wait_for(lambda: manager.viewer_port(session_id), what="the new viewer")
+        assert manager._runners[session_id] is not runner and manager._runners[session_id].alive
+        assert new_port != old_port
+        wait_for(lambda: _closed(old_port), 30.0, what="the old viser server to stop")
+        assert manager.running_count == 1
