@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
-from typing import Any
 
 from fastapi import HTTPException, Request, status
 from fastapi.responses import HTMLResponse, JSONResponse
@@ -28,12 +27,6 @@ FULL_MESSAGE = (
     "this page tries again by itself in {seconds} seconds, and nothing you have done so "
     "far is lost."
 )
-FULL_RESPONSES: dict[int | str, dict[str, Any]] = {
-    503: {
-        "model": StudyFullProblem,
-        "description": "the study is full right now: try again after `Retry-After` seconds",
-    }
-}
 
 
 def full_json(exc: StudyFull) -> JSONResponse:

@@ -29,17 +29,15 @@ from typing import Any, Literal
 
 from app.core.config import Settings
 from app.core.security import hash_token, new_token
-from app.schemas import StudyConfig
+from app.services.launch import build_session
+from app.services.launch import study_config as study_config  # where callers import it
 from app.services.learner import StudyLearner
 from app.services.presence import Periodic, Presence
-from app.services.runner import RunnerConfig, SessionRunner, new_id, record_answer
+from app.services.runner import SessionRunner, new_id, record_answer
 from db import Database, NotFound, participation, records
 from db import learning as store
 from db import limits as failures
-from models import QueryPolicy
 from sim.behaviour import Behaviour
-from sim.records import MissionConfig
-from sim.site import generate_site
 
 logger = logging.getLogger(__name__)
 
@@ -95,10 +93,6 @@ class SessionStatus:
 
 def completion_code() -> str:
     return "".join(secrets.choice(_CODE_ALPHABET) for _ in range(10))
-
-
-def study_config(study: dict[str, Any]) -> StudyConfig:
-    return StudyConfig.model_validate(study["config"], strict=False)
 
 
 class SessionManager:
@@ -285,39 +279,23 @@ class SessionManager:
 
     def _start_locked(self, row: dict[str, Any]) -> None:
         session_id = row["id"]
-        study = records.get_study(self._database, row["study_id"])
-        config = study_config(study)
-        scene_types = tuple(config.scene_types) if config.scene_types else None
-        mission_config = MissionConfig(
-            seed=int(row["seed"]),
-            num_drones=config.num_drones,
-            scene_types=scene_types,
-            max_duration_s=config.mission_duration_s,
-        )
         learner = self._learner_locked(row["study_id"], row["condition"])
         old_view = self._viewers.pop(session_id, None)
         if old_view is not None:  # of a mission that died: never left serving
             old_view.close()
-        view = None
-        if self._with_viewer:
-            from app.viewer.scene import SessionViewer
-
-            site = generate_site(mission_config.seed, scene_types=scene_types)
-            view = SessionViewer(
-                site,
-                config.num_drones,
-                lambda qid, ratings, pref: self._answer_from_viewer(session_id, qid, ratings, pref),
-                host=self._settings.viser_host,
-                title=study["name"],
-            )
+        runner, view = build_session(
+            self._database,
+            row,
+            learner=learner,
+            speed=self._speeds.get(session_id),
+            viser_host=self._settings.viser_host if self._with_viewer else None,
+            on_answer=lambda qid, ratings, pref: self._answer_from_viewer(
+                session_id, qid, ratings, pref
+            ),
+            on_end=self._on_mission_end,
+        )
+        if view is not None:
             self._viewers[session_id] = view
-        try:
-            runner = self._new_runner(row, config, mission_config, learner, view)
-        except BaseException:
-            self._viewers.pop(session_id, None)
-            if view is not None:
-                view.close()
-            raise
         self._runners[session_id] = runner
         self._presence.seen(session_id)
         if row["state"] == "running":
@@ -330,46 +308,6 @@ class SessionManager:
         else:
             records.set_session_state(self._database, session_id, "running")
         runner.start()
-
-    def _new_runner(
-        self,
-        row: dict[str, Any],
-        config: StudyConfig,
-        mission_config: MissionConfig,
-        learner: StudyLearner,
-        view: Any,
-    ) -> SessionRunner:
-        session_id = row["id"]
-        return SessionRunner(
-            database=self._database,
-            session_id=session_id,
-            study_id=row["study_id"],
-            mission_config=mission_config,
-            runner_config=RunnerConfig(
-                speed=self._speeds.get(session_id, config.speed),
-                query_timeout_s=config.query_timeout_s,
-                first_query_after_s=config.first_query_after_s,
-                learn=not row["pilot"],
-            ),
-            learner=learner,
-            policy=QueryPolicy(
-                threshold=config.query_threshold,
-                min_interval_s=config.query_interval_s,
-                budget=config.query_budget,
-                entry_window_s=config.query_entry_window_s,
-                schedule=self._yoked_schedule(row, config),
-            ),
-            view=view,
-            on_end=self._on_mission_end,
-        )
-
-    def _yoked_schedule(self, row: dict[str, Any], config: StudyConfig) -> tuple[float, ...] | None:
-        """In a yoked study, when a non-plba session asks: when its plba partner was
-        (``None`` before any plba session has ended: then the uncertainty of a plba model
-        of the condition's own answers decides, :class:`StudyLearner`'s schedule)."""
-        if not config.yoked or row["condition"] == "plba" or "plba" not in config.conditions:
-            return None
-        return store.yoked_schedule(self._database, row["study_id"], row["id"])
 
     def _on_mission_end(
         self, session_id: str, state: Literal["mission_complete", "aborted"]
@@ -610,7 +548,10 @@ class SessionManager:
             runner.stop(timeout_s)
         for view in viewers:
             view.close()
-        alive = [r.session_id for r in runners if r.alive]
+        with self._lock:
+            stopping = dict(self._stopping)  # being paused or finished by another thread
+        alive = [sid for sid, done in stopping.items() if not done.wait(timeout_s)]
+        alive += [r.session_id for r in runners if r.alive]
         if alive:
             logger.warning("missions still running at shutdown: %s", ", ".join(alive))
         return not alive

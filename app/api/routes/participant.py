@@ -21,12 +21,13 @@ from typing import Literal
 from fastapi import APIRouter, HTTPException, Request, Response, status
 from fastapi.responses import HTMLResponse, JSONResponse
 
-from app.api.limits import FULL_RESPONSES, client_limits, client_of, full_json, too_many
+from app.api.limits import client_limits, client_of, full_json, too_many
 from app.api.ui_schemas import ConsentIn, Debrief, JoinIn, JoinOut, PageEventIn, StudyIntro
 from app.core.ratelimit import Limited
 from app.deps import SessionDep, StateDep
 from app.frontend import page, problem_page
-from app.services.manager import StudyFull, study_config
+from app.services.launch import study_config
+from app.services.manager import StudyFull
 from app.services.runner import new_id
 from db import NotFound, participation, records
 
@@ -161,7 +162,7 @@ def resume(
     raise HTTPException(status_code=404, detail=_NO_SESSION)
 
 
-@router.post("/api/join/{study_id}/consent", response_model=JoinOut, responses=FULL_RESPONSES)
+@router.post("/api/join/{study_id}/consent", response_model=JoinOut)
 def consent(
     study_id: str, body: ConsentIn, request: Request, response: Response, state: StateDep
 ) -> JoinOut | JSONResponse:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException, Response, status
 from fastapi.responses import JSONResponse
 
-from app.api.limits import FULL_RESPONSES, full_json
+from app.api.limits import full_json
 from app.deps import AdminDep, SessionAccess, SessionDep, StateDep
 from app.schemas import (
     AnswerCreate,
@@ -63,7 +63,7 @@ def _participant_here(access: SessionAccess, state: StateDep) -> JSONResponse | 
     return None
 
 
-@router.get("/{session_id}", response_model=SessionPublic, responses=FULL_RESPONSES)
+@router.get("/{session_id}", response_model=SessionPublic)
 def get_session(access: SessionDep, state: StateDep) -> SessionPublic | JSONResponse:
     """The session's state; a participant's call starts (or resumes) the mission, or
     gets 503 with ``Retry-After`` while the console runs as many sessions as it allows.
@@ -93,7 +93,7 @@ def get_session(access: SessionDep, state: StateDep) -> SessionPublic | JSONResp
 @router.get(
     "/{session_id}/queries/pending",
     response_model=QueryPublic,
-    responses={204: {"description": "no query is open"}, **FULL_RESPONSES},
+    responses={204: {"description": "no query is open"}},
 )
 def pending_query(access: SessionDep, state: StateDep) -> QueryPublic | Response:
     """The open query, or 204 when there is none (the model's prediction for the
