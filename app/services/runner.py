@@ -261,25 +261,24 @@ class SessionRunner:
             record_failure(self._database, self.session_id, "mission_failed", exc, ending_as=ended)
 
     def _open_mission(self) -> Mission:
-        """The session's mission: continued from its saved state when it has one (a
-        state that cannot be restored is recorded and the mission starts at t = 0), with
-        the query policy's count and the decision numbering carried on."""
-        mission = self._new_mission()
-        saved = self._saved
+        """The session's mission: continued from its saved state when it has one (with
+        the configuration it started with, whatever the study's is now; a state that
+        cannot be restored is recorded and the mission starts at t = 0), with the query
+        policy's count and the decision numbering carried on."""
+        saved, state = self._saved, None
         if saved is not None:
             try:
-                mission.restore(MissionState.from_bytes(saved.state))
+                state = MissionState.from_bytes(saved.state)
             except ValueError as exc:
-                logger.warning("session %s: saved mission state unusable: %s", self.session_id, exc)
+                self._state_unusable(exc, saved.sim_time_s)
+        mission = self._new_mission(self._mission_config if state is None else state.config)
+        if state is not None:
+            try:
+                mission.restore(state)
+            except ValueError as exc:
                 mission.close()
-                record_failure(
-                    self._database,
-                    self.session_id,
-                    "mission_state_unusable",
-                    exc,
-                    sim_time_s=saved.sim_time_s,
-                )
-                mission, saved = self._new_mission(), None
+                self._state_unusable(exc, state.time_s)
+                mission, state = self._new_mission(self._mission_config), None
         try:
             stored = store.next_decision_idx(self._database, self.session_id)
             self._decision_offset = stored - mission.decisions
@@ -290,7 +289,7 @@ class SessionRunner:
                 for q in saved_missions.queries_from(self._database, self.session_id, stored)
             }
             self.sim_time_s, self.progress = mission.sim_time_s, mission.progress
-            if saved is not None:
+            if state is not None:
                 records.add_session_event(
                     self._database,
                     self.session_id,
@@ -302,9 +301,19 @@ class SessionRunner:
             raise
         return mission
 
-    def _new_mission(self) -> Mission:
+    def _state_unusable(self, exc: ValueError, sim_time_s: float) -> None:
+        logger.warning("session %s: saved mission state unusable: %s", self.session_id, exc)
+        record_failure(
+            self._database,
+            self.session_id,
+            "mission_state_unusable",
+            exc,
+            sim_time_s=sim_time_s,
+        )
+
+    def _new_mission(self, config: MissionConfig) -> Mission:
         return Mission(
-            self._mission_config,
+            config,
             self._learner.for_session(self.session_id),
             self,
             on_decision=self._record_decision,

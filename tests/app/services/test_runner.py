@@ -9,6 +9,7 @@ import json
 import sqlite3
 import threading
 from collections.abc import Iterator
+from contextlib import closing
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,7 @@ from app.core.config import Settings
 from app.services import runner as runner_module
 from app.services.learner import StudyLearner
 from app.services.manager import SessionManager
-from db import Database, records
+from db import Database, dashboard, records
 from db import learning as store
 from db import mission_state as saved_missions
 from sim.behaviour import Behaviour
@@ -306,3 +307,52 @@ def test_a_failing_last_write_ends_the_session_aborted(
         "OperationalError",
         "database or disk is full",
     )
+
+
+def _stopped_after_decisions(console: Console, decisions: int) -> str:
+    session_id = _start(console)
+    wait_for(lambda: len(_decisions(console.database, session_id)) >= decisions, what="decisions")
+    console.close()
+    return session_id
+
+
+def test_an_unusable_saved_state_is_recorded_and_the_mission_starts_over(
+    console: Console, path: Path
+) -> None:
+    session_id = _stopped_after_decisions(console, 3)
+    with closing(Database(path)) as stored, stored.transaction() as tx:
+        tx.execute("UPDATE mission_states SET state = ? WHERE session_id = ?", (b"{}", session_id))
+        stored_decisions = len(_decisions(stored, session_id))
+    second = Console(path)
+    try:
+        second.manager.ensure_running(session_id)
+        failure = wait_for(
+            lambda: _events(second.database, session_id, "mission_state_unusable"),
+            what="the failure",
+        )[0]
+        assert failure["error"] == "ValueError" and "mission state" in failure["message"]
+        later = wait_for(
+            lambda: _decisions(second.database, session_id)[stored_decisions:],
+            what="the new mission's decisions",
+        )
+        assert later[0]["idx"] == stored_decisions and later[0]["sim_time_s"] == 0.0
+        assert _state(second.database, session_id) == "running"
+    finally:
+        second.close()
+
+
+def test_a_continued_mission_keeps_the_configuration_it_started_with(
+    console: Console, path: Path
+) -> None:
+    session_id = _stopped_after_decisions(console, 3)
+    with closing(Database(path)) as stored:
+        dashboard.update_study(stored, "st1", "study", {**STUDY, "mission_duration_s": 300.0})
+    second = Console(path)
+    try:
+        second.manager.ensure_running(session_id)
+        wait_for(
+            lambda: _events(second.database, session_id, "mission_restored"), what="the restore"
+        )
+        assert _events(second.database, session_id, "mission_state_unusable") == []
+    finally:
+        second.close()
