@@ -191,8 +191,7 @@ class SessionManager:
             StudyFull: as many sessions run as the console allows (nothing is written).
         """
         config = study_config(records.get_study(self._database, study_id))
-        with self._lock:
-            self._check_room_locked()
+        self.check_room()
         token = new_token()
         row, created = participation.join_with_consent(
             self._database,
@@ -239,6 +238,11 @@ class SessionManager:
             # Its old mission is still writing its data (it is being paused): wait.
             if not stopping.wait(STOP_WAIT_S):
                 return
+
+    def check_room(self) -> None:
+        """Raise :class:`StudyFull` when a participant's new session could not start now."""
+        with self._lock:
+            self._check_room_locked()
 
     def _running_locked(self) -> int:
         return sum(1 for r in self._runners.values() if r.alive) + len(self._stopping)

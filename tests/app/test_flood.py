@@ -79,8 +79,9 @@ def test_a_flood_of_consents_and_page_opens_stays_at_the_cap(tmp_path: Path) -> 
 
         consents = Counter(c for c, _ in outcomes)
         pages = Counter(p for _, p in outcomes if p is not None)
-        assert set(consents) <= {200, 429, 503}, consents
-        assert consents[429] > 0, "the client's consents were limited"
+        # Consents while full are refused (503, nothing written); the others count
+        # against the client's PLBA_CONSENT_PER_HOUR.
+        assert set(consents) <= {200, 429, 503} and consents[503] > 0, consents
         assert set(pages) <= {200, 503}, pages
         assert pages[200] == CAP - 1 and pages[503] > 0, pages
         assert highest <= CAP and manager.running_count == CAP

@@ -99,7 +99,7 @@ def test_simultaneous_arrivals_never_pass_the_cap(tmp_path: Path) -> None:
 
 
 def test_consent_while_full_is_refused_and_writes_nothing(tmp_path: Path) -> None:
-    with make_client(tmp_path, max_running_sessions=1) as client:
+    with make_client(tmp_path, max_running_sessions=1, consent_per_hour=1) as client:
         study_id = create_study(client, **LONG)
         session_id, auth = create_session(client, study_id)
         assert client.get(f"/api/sessions/{session_id}", headers=auth).status_code == 200
@@ -110,6 +110,9 @@ def test_consent_while_full_is_refused_and_writes_nothing(tmp_path: Path) -> Non
         )
         _assert_full_json(response)
         assert database.query("SELECT COUNT(*) AS n FROM participants")[0]["n"] == before
+        # A refusal for fullness costs the client none of its consents.
+        for _ in range(3):
+            _assert_full_json(client.post(f"/api/join/{study_id}/consent", json={"agree": True}))
         # Once a place is free, the same visitor joins.
         client.post(f"/api/sessions/{session_id}/finish", headers=auth)
         joined = client.post(

@@ -4,6 +4,7 @@ a mission that ends or dies gives back its thread and viser server (issue #11)."
 from __future__ import annotations
 
 import socket
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +23,7 @@ from tests.app.conftest import (
 )
 
 LONG = {"mission_duration_s": 3600.0, "speed": 1.0}
-IDLE_S = 0.5
+IDLE_S = 2.0
 """How long a participant may be away in these tests before their session pauses."""
 PROTOCOL = f"viser-v{viser.__version__}"
 
@@ -98,7 +99,8 @@ def test_a_connected_view_keeps_its_session_from_pausing(tmp_path: Path) -> None
 def test_a_mission_that_ends_releases_its_thread_and_viewer(tmp_path: Path) -> None:
     with make_client(tmp_path, with_viewer=True) as client:
         manager = _manager(client)
-        study_id = create_study(client, mission_duration_s=10.0, speed=50.0, query_budget=0)
+        # 3 s of wall time at the least: the viewer is there when the test looks.
+        study_id = create_study(client, mission_duration_s=60.0, speed=20.0, query_budget=0)
         session_id, auth = create_session(client, study_id)
         assert client.get(f"/s/{_token(auth)}").status_code == 200
         port = manager.viewer_port(session_id)
@@ -118,10 +120,15 @@ def test_a_mission_that_ends_releases_its_thread_and_viewer(tmp_path: Path) -> N
 def test_a_mission_that_fails_releases_its_thread_and_viewer(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    def broken(self: Mission) -> None:
-        raise RuntimeError("the simulator broke")
+    fail = threading.Event()
+    step = Mission.step
 
-    monkeypatch.setattr(Mission, "step", broken)
+    def breaks_when_told(self: Mission) -> None:
+        if fail.is_set():
+            raise RuntimeError("the simulator broke")
+        step(self)
+
+    monkeypatch.setattr(Mission, "step", breaks_when_told)
     with make_client(tmp_path, with_viewer=True) as client:
         manager = _manager(client)
         study_id = create_study(client)
@@ -129,6 +136,7 @@ def test_a_mission_that_fails_releases_its_thread_and_viewer(
         assert client.get(f"/s/{_token(auth)}").status_code == 200
         port = manager.viewer_port(session_id)
         assert port is not None
+        fail.set()
         wait_for(lambda: _state(client, session_id) == "aborted", what="the failure")
         wait_for(lambda: session_id not in manager._runners, what="the runner's release")
         assert manager.viewer_port(session_id) is None

@@ -176,16 +176,22 @@ def consent(
 
     Each client may send ``PLBA_CONSENT_PER_HOUR`` consents (429 with ``Retry-After``
     after that); a new session is refused with 503 and ``Retry-After`` while the
-    console runs ``PLBA_MAX_RUNNING_SESSIONS`` sessions.
+    console runs ``PLBA_MAX_RUNNING_SESSIONS`` sessions (such a refusal writes nothing
+    and does not count against the client's consents: the page retries it).
     """
-    _take(request, state, "consent")
     _study(state, study_id)
+    cookie_token = request.cookies.get(_cookie_name(study_id))
+    resumed = _from_cookie(state, study_id, cookie_token)
+    if body.agree and resumed is None:
+        try:
+            state.manager.check_room()
+        except StudyFull as exc:
+            return full_json(exc)
+    _take(request, state, "consent")
     if not body.agree:
         participation.record_decline(state.database, study_id, new_id("p"), body.label)
         response.delete_cookie(_cookie_name(study_id))
         return JoinOut(status="declined")
-    cookie_token = request.cookies.get(_cookie_name(study_id))
-    resumed = _from_cookie(state, study_id, cookie_token)
     if resumed is not None:
         return _joined(state, response, study_id, resumed, str(cookie_token))
     if body.label is not None:
