@@ -8,7 +8,11 @@ a logit link, 300 rows, 20 updates: ``console_predict_one_us_p50``), and the
 live study's prediction for one participant (that model as the population of a
 :class:`~models.hierarchy.HierarchicalPreference` plus a person with 12 answers:
 ``hierarchical_predict_one_us_p50``; its fixed-hyperparameter stage with 39
-population answers: ``hierarchical_fixed_predict_one_us_p50``).
+population answers: ``hierarchical_fixed_predict_one_us_p50``; each beside the
+same prediction computed the straightforward ``(n, D)`` way in the same run,
+``hierarchical_general_predict_one_us_p50`` and
+``hierarchical_fixed_general_predict_one_us_p50``, and their ratio
+``hierarchical_speedup``).
 Progress goes to stderr; the last stdout line is one JSON object.
 """
 
@@ -178,6 +182,12 @@ def run(
         for i in range(12):
             live.add_answer("person", X_test[i], Y_test[i])
         out[key] = _p50_us(partial(live.predict, one, "person"), repeats)
+        # the same prediction computed the straightforward (n, D) way, timed in this run
+        general = partial(live._predict_general, live._inputs(one), "person")
+        out[key.replace("_predict_", "_general_predict_")] = _p50_us(general, repeats)
+    out["hierarchical_speedup"] = (
+        out["hierarchical_general_predict_one_us_p50"] / out["hierarchical_predict_one_us_p50"]
+    )
 
     linear = LinearPreference()
     linear.fit(X, Y)

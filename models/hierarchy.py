@@ -42,9 +42,12 @@ from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.special import expit
 
 from models import _link
+from models._cache import CachedPredictor
 from models._checks import as_matrix
+from models._onepoint import FixedPoint, KernelTerms, PersonPoint, PopulationPoint
 
 Array = NDArray[np.float64]
 _JITTER = 1e-8
@@ -91,6 +94,13 @@ class KernelSpec:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be finite and positive, got {value!r}")
+
+    @property
+    def terms(self) -> KernelTerms:
+        """The numbers the one-point paths use (:mod:`models._onepoint`)."""
+        return KernelTerms(
+            self.constant_var, self.se_var, 1.0 / self.lengthscale**2, self.linear_var
+        )
 
     @property
     def prior_var(self) -> float:
@@ -149,6 +159,7 @@ class FixedGP:
         self._X: Array = np.zeros((0, 0))
         self._alpha: Array = np.zeros((0, self.prior_mean.size))
         self._inv: Array = np.zeros((0, 0))
+        self._point: FixedPoint | None = None
 
     @property
     def num_data(self) -> int:
@@ -156,6 +167,7 @@ class FixedGP:
 
     def fit(self, X: Array, U: Array) -> None:
         """Condition on ``X (n, D)`` and link-space targets ``U (n, d)`` (n may be 0)."""
+        self._point = None
         if X.shape[0] == 0:
             self._X, self._alpha = X, np.zeros((0, self.prior_mean.size))
             self._inv = np.zeros((0, 0))
@@ -180,6 +192,23 @@ class FixedGP:
             var = np.tile(np.maximum(prior - reduce, 1e-12)[:, None], (1, d))
         return mean, var, var + self.kernel.noise_var
 
+    def predict_one(self, x: Array) -> tuple[Array, Array, Array]:
+        """:meth:`predict_link` at one point ``x (D,)``: mean, var_f, var_y ``(d,)``."""
+        if self.num_data == 0:
+            var = np.full(self.prior_mean.size, self.kernel.diag(x[None, :])[0])
+            return self.prior_mean.copy(), var, var + self.kernel.noise_var
+        point = self._point
+        if point is None:
+            point = self._point = FixedPoint(
+                X=self._X,
+                x_sq=(self._X * self._X).sum(1),
+                kernel=self.kernel.terms,
+                inv_alpha=np.ascontiguousarray(np.c_[self._inv, self._alpha]),
+                prior_mean=self.prior_mean,
+                noise_var=self.kernel.noise_var,
+            )
+        return point(x)
+
 
 class PersonEffect:
     """One participant's posterior: the population's posterior plus their deviation
@@ -202,6 +231,7 @@ class PersonEffect:
         self._alpha: Array = np.zeros((num_outputs, 0))
         self._inv: Array = np.zeros((num_outputs, 0, 0))
         self._sd: Array = np.zeros((0, num_outputs))
+        self._point: PersonPoint | None = None
 
     @property
     def num_data(self) -> int:
@@ -235,6 +265,7 @@ class PersonEffect:
             inv[i] = np.linalg.inv(gram)
             alpha[i] = inv[i] @ resid[:, i]
         self._inv, self._alpha, self._sd = inv, alpha, sd
+        self._point = None
 
     def predict(self, X: Array, pop_var: Array) -> tuple[Array, Array]:
         """Shift of the mean from the population's, and the total epistemic variance
@@ -251,6 +282,25 @@ class PersonEffect:
         mean = np.einsum("inm,im->ni", cross, self._alpha)
         reduce = np.einsum("inm,imk,ink->ni", cross, self._inv, cross)
         return mean, np.maximum(prior - reduce, 1e-12)
+
+    def predict_one(self, x: Array, pop_var: Array) -> tuple[Array, Array]:
+        """:meth:`predict` at one point ``x (D,)`` with the population's epistemic
+        variance ``pop_var (d,)`` there: mean shift and variance ``(d,)``."""
+        if self.num_data == 0 or self._alpha.shape[1] != self.num_data:
+            mean, var = self.predict(x[None, :], pop_var[None, :])
+            return mean[0], var[0]
+        point = self._point
+        if point is None:
+            point = self._point = PersonPoint.of(
+                self.X,
+                self.kernel.terms,
+                self.correlation.terms,
+                self.correlation.diag(self.X),
+                self._sd,
+                self._inv,
+                self._alpha,
+            )
+        return point(x, pop_var)
 
 
 def uncertainty(var: Array) -> Array:
@@ -333,6 +383,9 @@ class HierarchicalPreference:
         self._fixed = FixedGP(population_prior, self._prior_link)
         self._learned: LinkModel | None = None
         self._persons: dict[str, PersonEffect] = {}
+        self._pop_point: PopulationPoint | None = None
+        self._low = self.bounds[:, 0].copy()
+        self._span = self.bounds[:, 1] - self.bounds[:, 0]
 
     # -------------------------------------------------------------- state
     @property
@@ -448,28 +501,78 @@ class HierarchicalPreference:
 
     # --------------------------------------------------------- prediction
     def predict(self, X: ArrayLike, person: str | None = None) -> PersonalPrediction:
-        """Predictions at ``X (n, D)`` for ``person`` (``None``: a new participant)."""
+        """Predictions at ``X (n, D)`` for ``person`` (``None``: a new participant).
+
+        One point (the console's call, once per decision) takes the lean path of
+        :mod:`models._onepoint`, which gives the same numbers to rounding.
+        """
         Xa = self._inputs(as_matrix(X, "X"))
+        if Xa.shape[0] == 1:
+            return self._predict_one(Xa[0], person)
+        return self._predict_general(Xa, person)
+
+    def _predict_general(self, Xa: Array, person: str | None) -> PersonalPrediction:
+        """:meth:`predict` at weighted inputs ``Xa (n, D)``, the straightforward way."""
         with self._lock:
-            mean, var_f, var_y = self._population_link(Xa)
             effect = self._persons.get(person) if person is not None else None
-            if effect is None:
-                effect = self._new_effect()
-            d_mean, epistemic = effect.predict(Xa, var_f)
+            mean, var_f, var_y = self._population_link(Xa)
+            d_mean, epistemic = (effect or self._new_effect()).predict(Xa, var_f)
+            learned = self._learned is not None
         mu = mean + d_mean
         noise = np.maximum(var_y - var_f, 0.0)
-        if self._learned is not None:
+        if learned:
             # a learned population's noise pools everyone's deviations; a known
             # person's answers scatter by their own answer noise only
             noise = np.minimum(noise, self.person_prior.noise_var)
         else:
             noise = np.full_like(noise, self.person_prior.noise_var)
-        low, span = self.bounds[:, 0], self.bounds[:, 1] - self.bounds[:, 0]
         p = _sigmoid(mu)
-        slope_sq = (span * p * (1.0 - p)) ** 2  # the delta method, for reporting only
+        slope_sq = (self._span * p * (1.0 - p)) ** 2  # the delta method, for reporting only
         return PersonalPrediction(
-            mean=low + span * p,
+            mean=self._low + self._span * p,
             var_f=slope_sq * epistemic,
             uncertainty=uncertainty(epistemic),
             var_y=slope_sq * (epistemic + noise),
         )
+
+    def _predict_one(self, x: Array, person: str | None) -> PersonalPrediction:
+        """:meth:`predict` at one (weighted) point ``x (D,)``, the same steps on ``(d,)``
+        arrays through :mod:`models._onepoint`."""
+        with self._lock:
+            effect = self._persons.get(person) if person is not None else None
+            mean, var_f, var_y = self._population_one(x)
+            if effect is None:
+                mu = mean
+                epistemic = self.person_prior.diag(x[None, :])[0] + var_f
+            else:
+                d_mean, epistemic = effect.predict_one(x, var_f)
+                mu = mean + d_mean
+            learned = self._learned is not None
+        noise: Array | float = self.person_prior.noise_var
+        if learned:
+            noise = np.minimum(np.maximum(var_y - var_f, 0.0), noise)
+        p = expit(mu)  # _sigmoid's values without its clip (|u| > 50 is 0 or 1 either way)
+        slope = self._span * p * (1.0 - p)
+        slope_sq = slope * slope
+        return PersonalPrediction(
+            mean=(self._low + self._span * p)[None, :],
+            var_f=(slope_sq * epistemic)[None, :],
+            uncertainty=uncertainty(epistemic)[None, :],
+            var_y=(slope_sq * (epistemic + noise))[None, :],
+        )
+
+    def _population_one(self, x: Array) -> tuple[Array, Array, Array]:
+        """The population's link-space mean, var_f, var_y ``(d,)`` at one point ``x (D,)``."""
+        learned = self._learned
+        if learned is None:
+            return self._fixed.predict_one(x)
+        cache = getattr(learned, "_cache", None)  # PreferenceGP's cached predictor
+        if not isinstance(cache, CachedPredictor):
+            mean, var_f, var_y = learned.predict_link(x[None, :])
+            return mean[0], var_f[0], var_y[0]
+        point = self._pop_point
+        if point is None or point.source is not cache:
+            point = self._pop_point = PopulationPoint.of(cache)
+        if x.shape[0] != cache.x_mean.shape[0]:
+            raise ValueError(f"X must have {cache.x_mean.shape[0]} columns, got {x.shape[0]}")
+        return point(x)
