@@ -9,6 +9,7 @@ state neither loses a stretch of trajectory nor stores one twice.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict
 from typing import Any
 
@@ -22,11 +23,25 @@ from sim.records import DecisionRecord, MissionMetrics, SwarmSnapshot
 
 
 class SessionRecorder:
-    """Buffers a session's trajectory samples and writes them with each decision."""
+    """Buffers a session's trajectory samples and writes them with each decision.
 
-    def __init__(self, database: Database, session_id: str) -> None:
+    Args:
+        database: where the mission's rows go.
+        session_id: the session.
+        model_version: the ``model_versions.id`` serving the session's predictions now
+            (``None``: the prior, or a condition with no learned model), stored with
+            each decision.
+    """
+
+    def __init__(
+        self,
+        database: Database,
+        session_id: str,
+        model_version: Callable[[], int | None] = lambda: None,
+    ) -> None:
         self._database = database
         self.session_id = session_id
+        self._model_version = model_version
         self._trajectory: list[dict[str, Any]] = []
 
     @property
@@ -116,4 +131,5 @@ class SessionRecorder:
                 "loss": record.loss,
                 "region_area_m2": record.region_area_m2,
             },
+            model_version=self._model_version(),
         )

@@ -173,7 +173,7 @@ class SessionRunner:
         self._pending: PendingQuery | None = None
         self._pending_lock = threading.Lock()
         self._mission: Mission | None = None
-        self._recorder = SessionRecorder(database, session_id)
+        self._recorder = SessionRecorder(database, session_id, lambda: learner.version)
         self.error: BaseException | None = None
         self._pending_resumed = False
         # The state a mission started again continues from (None: a new mission).
@@ -401,6 +401,7 @@ class SessionRunner:
             predicted=query.estimate.mean.as_tuple(),
             variance=query.estimate.var_f.tolist(),
             deadline_at=deadline.isoformat(timespec="microseconds"),
+            model_version=self._learner.version,
         )
         pending = PendingQuery(
             query_id=query_id,

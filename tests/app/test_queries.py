@@ -183,7 +183,8 @@ def test_finish_returns_a_code_once_and_for_all(client: TestClient) -> None:
 
 
 def test_restart_expires_the_open_query_and_resumes_the_session(tmp_path: Path) -> None:
-    """A process restart under a running session: same link, fresh mission, old query expired."""
+    """A process restart under a running session: same link; the mission continues from its
+    saved state, the old query is expired and its question asked again."""
     with make_client(tmp_path) as first:
         study_id = create_study(first)
         session_id, auth = create_session(first, study_id)
@@ -201,7 +202,10 @@ def test_restart_expires_the_open_query_and_resumes_the_session(tmp_path: Path) 
         fresh = wait_pending(second, session_id, auth)
         assert fresh["query_id"] != old["query_id"]
         # The new mission's decisions are numbered after the old one's, and it runs on.
-        assert fresh["decision_idx"] > old["decision_idx"]
+        assert (fresh["decision_idx"], fresh["sim_time_s"]) == (
+            old["decision_idx"],
+            old["sim_time_s"],
+        )
         assert second.get(f"/api/sessions/{session_id}", headers=auth).json()["state"] == "running"
 
 

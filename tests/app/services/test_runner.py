@@ -356,3 +356,30 @@ def test_a_continued_mission_keeps_the_configuration_it_started_with(
         assert _events(second.database, session_id, "mission_state_unusable") == []
     finally:
         second.close()
+
+
+def test_decisions_and_queries_name_the_model_version_that_served_them(
+    console: Console, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Which checkpoint serves is the learner's (tests/app/services/test_learner_checkpoints.py);
+    # here: the runner stores whatever version serves at the moment it writes.
+    version = store.add_model_version(
+        console.database,
+        study_id="st1",
+        kind="fit",
+        num_data=0,
+        metrics={},
+        params=None,
+        condition="plba",
+    )
+    monkeypatch.setattr(StudyLearner, "version", property(lambda self: version))
+    session_id = _start(console)
+    query = _pending(console, session_id)
+    console.manager.answer(session_id, query["id"], RATINGS, ANSWER, "rest")
+    wait_for(lambda: len(_decisions(console.database, session_id)) > 2, what="decisions")
+    rows = console.database.query(
+        "SELECT model_version FROM decisions WHERE session_id = ? ORDER BY idx", (session_id,)
+    )
+    assert {r["model_version"] for r in rows} == {version}
+    asked = console.database.query("SELECT model_version FROM queries WHERE id = ?", (query["id"],))
+    assert asked[0]["model_version"] == version
