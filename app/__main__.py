@@ -60,6 +60,9 @@ def main() -> None:
         host=settings.host,
         port=settings.port,
         workers=1,
+        # The client address is the connection's; X-Forwarded-For counts only when
+        # PLBA_TRUST_FORWARDED_FOR says so (app.core.ratelimit.client_key).
+        proxy_headers=False,
         log_level=args.log_level.lower(),
     )
 

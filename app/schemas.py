@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import Annotated, Literal
 from urllib.parse import urlsplit
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator
 
 from app.calibration import calibrated_threshold
 from sim.behaviour import BEHAVIOUR_RANGES
@@ -19,6 +19,18 @@ SceneType = Literal[
 ]
 Condition = Literal["plba", "fixed", "linear", "last_answer"]
 _DEFAULT_CONDITIONS: tuple[Condition, ...] = ("plba",)
+
+
+def _whole(value: object) -> object:
+    """JSON (and JSON Schema's ``integer``) counts ``3.0`` as the integer 3, which strict
+    pydantic refuses; strings and booleans stay refused."""
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+Whole = Annotated[int, BeforeValidator(_whole)]
+"""An integer field of a request: 3 or 3.0, never "3" or true."""
 
 
 class _Request(BaseModel):
@@ -48,7 +60,7 @@ class BehaviourOut(BaseModel):
     formation: float
 
 
-Rating = Annotated[int, Field(ge=1, le=7)]
+Rating = Annotated[int, Field(ge=1, le=7), BeforeValidator(_whole)]
 
 
 class Ratings(_Request):
@@ -73,8 +85,8 @@ class StudyConfig(_Request):
     """A study's configuration. Times of the query policy are simulated seconds,
     except ``query_timeout_s``, which is wall-clock time a person has to answer."""
 
-    site_seed: int = Field(default=0, ge=0, le=2**31 - 1)
-    num_drones: int = Field(default=5, ge=1, le=50)
+    site_seed: Whole = Field(default=0, ge=0, le=2**31 - 1)
+    num_drones: Whole = Field(default=5, ge=1, le=50)
     scene_types: list[SceneType] | None = None
     conditions: list[Condition] = Field(
         default_factory=lambda: list(_DEFAULT_CONDITIONS), min_length=1
@@ -88,7 +100,7 @@ class StudyConfig(_Request):
         "above which the swarm asks; the default is calibrated by "
         "`python -m app.closed_loop --calibrate`",
     )
-    query_budget: int = Field(default=12, ge=0, le=1000)
+    query_budget: Whole = Field(default=12, ge=0, le=1000)
     query_interval_s: float = Field(default=10.0, ge=0.0, le=3600.0)
     query_entry_window_s: float = Field(
         default=5.0,
@@ -120,6 +132,7 @@ class StudyConfig(_Request):
     prolific_return_url: str | None = Field(
         default=None,
         max_length=2000,
+        pattern=r"^[Hh][Tt][Tt][Pp][Ss]?://[^/?#\t\r\n]",
         description="where the debrief sends the participant (http or https; {code} is "
         "replaced by the completion code)",
     )

@@ -19,6 +19,7 @@ SESSION_TABLES = (
     "decisions",
     "trajectories",
     "events",
+    "mission_states",
 )
 """Tables whose rows belong to one session, deleted when its participant withdraws
 (children first, so that foreign keys hold at every step)."""

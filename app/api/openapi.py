@@ -38,7 +38,7 @@ ROUTE_ERRORS: dict[str, tuple[int, ...]] = {
     "GET /api/sessions/{session_id}": (404, 503),
     "GET /api/sessions/{session_id}/queries/pending": (404, 503),
     "POST /api/sessions/{session_id}/queries/{query_id}/answer": (404, 409),
-    "POST /api/sessions/{session_id}/finish": (404, 409),
+    "POST /api/sessions/{session_id}/finish": (404,),
     "POST /api/sessions/{session_id}/events": (404, 429),
     "GET /api/sessions/{session_id}/debrief": (404,),
     "GET /api/join/{study_id}": (404,),

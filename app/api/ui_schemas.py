@@ -6,7 +6,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, Field, JsonValue
 
-from app.schemas import BehaviourOut, StudyConfig, _Request
+from app.schemas import BehaviourOut, StudyConfig, Whole, _Request
 
 ProlificId = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
 
@@ -62,6 +62,18 @@ class Debrief(BaseModel):
     return_url: str | None
 
 
+class FailureOut(BaseModel):
+    """One recorded failure of a session (:mod:`db.failures`)."""
+
+    at: str
+    """When it was recorded (ISO 8601, UTC)."""
+    kind: str
+    """``mission_failed``, ``learner_failed``, ``flush_failed`` or ``mission_state_unusable``."""
+    error: str
+    """The exception's type."""
+    message: str
+
+
 class SessionRow(BaseModel):
     session_id: str
     participant_id: str
@@ -79,6 +91,10 @@ class SessionRow(BaseModel):
     pending: int
     created_at: str
     watch_url: str
+    failures: int = 0
+    """Failures recorded for the session."""
+    latest_failures: list[FailureOut] = Field(default_factory=list)
+    """The newest (up to three), newest first."""
 
 
 class ModelVersion(BaseModel):
@@ -121,9 +137,9 @@ class WithdrawOut(BaseModel):
 
 
 class PilotIn(_Request):
-    sessions: int = Field(default=2, ge=1, le=20)
+    sessions: Whole = Field(default=2, ge=1, le=20)
     speed: float = Field(default=20.0, gt=0.0, le=500.0)
-    max_queries: int = Field(default=3, ge=0, le=100)
+    max_queries: Whole = Field(default=3, ge=0, le=100)
 
 
 class PilotOut(BaseModel):

@@ -57,11 +57,8 @@ def _joined_condition(client: TestClient, study_id: str, pid: str) -> str:
     client.cookies.clear()
     joined = client.post(f"/api/join/{study_id}/consent", json={"agree": True, "PROLIFIC_PID": pid})
     assert joined.status_code == 200, joined.text
-    body = joined.json()
-    status = client.get(
-        f"/api/sessions/{body['session_id']}", headers={"Authorization": f"Bearer {body['token']}"}
-    )
-    return str(status.json()["condition"])
+    # A participant never sees their condition: the experimenter reads it.
+    return _condition(client, joined.json()["session_id"])
 
 
 def _condition(client: TestClient, session_id: str) -> str:

@@ -22,14 +22,16 @@ from typing import Any
 from fastapi import APIRouter, HTTPException, Request, WebSocket, status
 from fastapi.responses import HTMLResponse
 
-from app.api.overview_schemas import FailureOut, OverviewOut, SessionRowOut
 from app.api.routes.studies import _public
 from app.api.ui_schemas import (
+    FailureOut,
     Learning,
     ModelVersion,
+    Overview,
     PilotIn,
     PilotOut,
     PreferenceRow,
+    SessionRow,
     WithdrawOut,
 )
 from app.deps import AdminDep, AppState, StateDep
@@ -117,16 +119,14 @@ def edit_study(study_id: str, body: StudyCreate, state: StateDep, _: AdminDep) -
     return _public(records.get_study(state.database, study_id))
 
 
-def _session_row(
-    state: AppState, row: dict[str, object], failures: dict[str, Any]
-) -> SessionRowOut:
+def _session_row(state: AppState, row: dict[str, object], failures: dict[str, Any]) -> SessionRow:
     session_id = str(row["id"])
     label = row["participant_label"]
     live = state.manager.status(session_id)
     behaviour = None
     if live.behaviour is not None:
         behaviour = BehaviourOut(**live.behaviour.to_dict())
-    return SessionRowOut(
+    return SessionRow(
         session_id=session_id,
         participant_id=str(row["participant_id"]),
         participant_label=None if label is None else str(label),
@@ -148,13 +148,13 @@ def _session_row(
 
 
 @router.get("/api/admin/studies/{study_id}/overview")
-def overview(study_id: str, state: StateDep, _: AdminDep) -> OverviewOut:
+def overview(study_id: str, state: StateDep, _: AdminDep) -> Overview:
     """The study's configuration, participant counts and every session, live, with the
     failures recorded for each (how many, and the latest causes)."""
     study = _study_or_404(state, study_id)
     counts = dashboard.participant_counts(state.database, study_id)
     failures = session_failures(state.database, study_id)
-    return OverviewOut(
+    return Overview(
         study_id=study_id,
         name=str(study["name"]),
         config=study_config(study),
