@@ -37,37 +37,46 @@ class PopulationPoint:
     """
 
     source: CachedPredictor
-    proj: Array  # (D, L·W + 2d): every latent's cross terms, then out_proj
+    proj: Array  # (D, L·M [+ L·M] + 2d): SE cross terms, linear ones, then out_proj
+    bias: Array  # added to ``xc @ proj``: −½‖z‖² (SE), 0 (linear), out_bias, log_noise0
     half_sq_proj: Array  # (D, L + 1): −½ of sq_proj's SE columns, then its linear one
-    half_z_sq: Array  # (L, M): −½‖z‖²
+    noise_lo: Array  # (d,) the noise clamp, shifted by log_noise0
+    noise_hi: Array
     lin_ratio: Array  # (L, 1): linear-kernel variance over the outputscale
     ba: Array  # (L, M, M + 1): [s² B | s a]
     num_inducing: int
-    width: int
     linear: bool
 
     @classmethod
     def of(cls, c: CachedPredictor) -> PopulationPoint:
         num_latents, num_inducing = c.b.shape[0], c.b.shape[1]
         width = c.proj.shape[2]
-        proj = np.concatenate(
-            [c.proj.transpose(1, 0, 2).reshape(c.proj.shape[1], num_latents * width), c.out_proj],
-            axis=1,
-        )
+        num_features = c.proj.shape[1]
+        # columns: every latent's SE cross terms, then every latent's linear ones (each
+        # block contiguous), then out_proj
+        blocks = [c.proj[:, :, :num_inducing].transpose(1, 0, 2)]
+        if width > num_inducing:
+            blocks.append(c.proj[:, :, num_inducing:].transpose(1, 0, 2))
+        proj = np.concatenate([b.reshape(num_features, -1) for b in blocks] + [c.out_proj], axis=1)
         scale = c.outputscale[:, :, 0]  # (L, 1)
         half = c.sq_proj.copy()
         half[:, :num_latents] *= -0.5
+        bias = np.zeros(proj.shape[1])
+        bias[: num_latents * num_inducing] = -0.5 * c.z_sq[:, 0, :].ravel()
+        d = c.out_bias.shape[0]
+        bias[-2 * d :] = np.concatenate([c.out_bias, c.log_noise0])
         return cls(
             source=c,
             proj=np.ascontiguousarray(proj),
+            bias=bias,
             half_sq_proj=half,
-            half_z_sq=-0.5 * c.z_sq[:, 0, :],
+            noise_lo=c.noise_lo + c.log_noise0,
+            noise_hi=c.noise_hi + c.log_noise0,
             lin_ratio=c.lin_var[:, None] / scale,
             ba=np.ascontiguousarray(
                 np.concatenate([c.b * scale[:, :, None] ** 2, c.a * scale[:, :, None]], axis=2)
             ),
             num_inducing=num_inducing,
-            width=width,
             linear=width > num_inducing,
         )
 
@@ -75,26 +84,27 @@ class PopulationPoint:
         """Mean, var_f, var_y ``(d,)`` at raw inputs ``x (D,)``."""
         c = self.source
         m, d = self.num_inducing, c.out_bias.shape[0]
+        num_latents = c.k_xx0.shape[0]
+        size = num_latents * m
         xc = x - c.x_mean
         t = xc @ self.proj
-        split = t.shape[0] - 2 * d
-        cross = t[:split].reshape(-1, self.width)
+        t += self.bias
         half_norms = (xc * xc) @ self.half_sq_proj  # −½‖x_l‖² per latent, then ‖x_std‖²
-        num_latents = cross.shape[0]
-        e = cross[:, :m] + half_norms[:num_latents, None]
-        e += self.half_z_sq
+        e = t[:size].reshape(num_latents, m)
+        e += half_norms[:num_latents, None]
         np.minimum(e, 0.0, out=e)
         k = np.exp(e, out=e)  # the kernel row over the outputscale
-        k_xx = c.k_xx0
+        g_var = c.k_xx0
         if self.linear:
-            k += self.lin_ratio * cross[:, m:]
-            k_xx = k_xx + half_norms[num_latents] * c.lin_var
+            k += self.lin_ratio * t[size : 2 * size].reshape(num_latents, m)
+            g_var = g_var + half_norms[num_latents] * c.lin_var
         kb = np.matmul(k[:, None, :], self.ba)  # (L, 1, M + 1)
-        quad = np.matmul(kb[:, :, :m], k[:, :, None])[:, 0, 0]
-        mean = c.out_bias + t[split : split + d] + kb[:, 0, m] @ c.mix_mean
-        var_f = np.maximum(k_xx + quad, 0.0) @ c.mix_var
-        beta_x = np.minimum(np.maximum(t[split + d :], c.noise_lo), c.noise_hi)
-        return mean, var_f, var_f + np.exp(c.log_noise0 + beta_x)
+        g_var = g_var + np.matmul(kb[:, :, :m], k[:, :, None])[:, 0, 0]
+        out = t[-2 * d :]
+        mean = out[:d] + kb[:, 0, m] @ c.mix_mean
+        var_f = np.maximum(g_var, 0.0, out=g_var) @ c.mix_var
+        log_noise = np.minimum(np.maximum(out[d:], self.noise_lo), self.noise_hi)
+        return mean, var_f, var_f + np.exp(log_noise, out=log_noise)
 
 
 @dataclass(frozen=True)
