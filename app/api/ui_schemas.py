@@ -4,14 +4,22 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, Field, JsonValue
+from pydantic import BaseModel, ConfigDict, Field, JsonValue
 
-from app.schemas import BehaviourOut, StudyConfig, Whole, _Request
+from app.schemas import BehaviourOut, StudyConfig, Whole
+
+
+class PageRequest(BaseModel):
+    """A request body of the pages: strict as every request body of the console
+    (unknown fields, NaN and coerced types are refused)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+
 
 ProlificId = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
 
 
-class JoinIn(_Request):
+class JoinIn(PageRequest):
     """Who is joining: the Prolific-style parameters of the study link, when present."""
 
     PROLIFIC_PID: ProlificId | None = None
@@ -51,7 +59,7 @@ PageEventKind = Literal[
 ]
 
 
-class PageEventIn(_Request):
+class PageEventIn(PageRequest):
     kind: PageEventKind
     elapsed_s: float | None = Field(default=None, ge=0.0, le=86400.0)
 
@@ -136,7 +144,7 @@ class WithdrawOut(BaseModel):
     deleted: dict[str, int]
 
 
-class PilotIn(_Request):
+class PilotIn(PageRequest):
     sessions: Whole = Field(default=2, ge=1, le=20)
     speed: float = Field(default=20.0, gt=0.0, le=500.0)
     max_queries: Whole = Field(default=3, ge=0, le=100)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import logging
 
+from app.core.ids import new_id
 from app.schemas import StudyConfig
-from app.services.runner import new_id
 from db import Database
 from db.records import create_study, find_study_by_name
 

@@ -2,22 +2,17 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any, Literal
+from typing import Any
 
 from app.schemas import StudyConfig
 from app.services.learner import StudyLearner
 from app.services.runner import RunnerConfig, SessionRunner
+from app.services.types import MissionEnd, ViewAnswer
 from db import Database, records
 from db import learning as store
 from models import QueryPolicy
-from sim.behaviour import Behaviour
 from sim.records import MissionConfig
 from sim.site import generate_site
-
-ViewAnswer = Callable[[str, dict[str, int], Behaviour], str | None]
-"""What the view's Submit calls: ``(query_id, ratings, preferred)`` → a refusal or None."""
-MissionEnd = Callable[[str, Literal["mission_complete", "aborted"]], None]
 
 
 def study_config(study: dict[str, Any]) -> StudyConfig:

@@ -28,12 +28,13 @@ from datetime import UTC, datetime
 from typing import Any, Literal
 
 from app.core.config import Settings
+from app.core.ids import new_id
 from app.core.security import hash_token, new_token
 from app.services.launch import build_session
 from app.services.launch import study_config as study_config  # where callers import it
 from app.services.learner import StudyLearner
 from app.services.presence import Periodic, Presence
-from app.services.runner import SessionRunner, new_id, record_answer
+from app.services.runner import SessionRunner, record_answer
 from db import Database, NotFound, participation, records
 from db import learning as store
 from db import limits as failures

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import httpx
 
 from app.bot import BotConfig, BotResult, run_bot
-from app.services.runner import new_id
+from app.core.ids import new_id
 
 logger = logging.getLogger(__name__)
 

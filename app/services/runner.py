@@ -25,16 +25,16 @@ from __future__ import annotations
 
 import logging
 import math
-import secrets
 import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
-from typing import Any, Literal, Protocol
+from typing import Any, Literal
 
+from app.core.ids import new_id
 from app.services.learner import StudyLearner
 from app.services.recorder import SessionRecorder
+from app.services.types import MissionEnd, PendingQuery, SessionView
 from db import Database, records
 from db import learning as store
 from db import mission_state as saved_missions
@@ -44,7 +44,7 @@ from sim.behaviour import Behaviour
 from sim.mission import Mission
 from sim.mission_state import MissionState
 from sim.protocols import GuidanceQuery
-from sim.records import DecisionRecord, MissionConfig, SwarmSnapshot
+from sim.records import DecisionRecord, MissionConfig
 
 logger = logging.getLogger(__name__)
 
@@ -53,27 +53,6 @@ TRAJECTORY_PERIOD_S = 1.0
 or after each multiple, so a continued mission samples the same times)."""
 VIEW_PERIOD_WALL_S = 1.0 / 20.0
 """Wall seconds between pose updates pushed to the 3D view (20 Hz)."""
-
-
-class SessionView(Protocol):
-    """What the runner needs of the session's 3D view."""
-
-    def update(self, snapshot: SwarmSnapshot) -> None: ...
-    def show_prompt(self, query: PendingQuery) -> None: ...
-    def clear_prompt(self) -> None: ...
-    def notify(self, title: str, body: str) -> None: ...
-
-
-@dataclass
-class PendingQuery:
-    """A raised query waiting for its answer."""
-
-    query_id: str
-    query: GuidanceQuery
-    deadline_monotonic: float
-    asked_monotonic: float
-    answered: threading.Event = field(default_factory=threading.Event)
-    preferred: Behaviour | None = None
 
 
 @dataclass(frozen=True)
@@ -139,10 +118,6 @@ def _place(query: GuidanceQuery) -> str:
     return query.scene.replace("_", " ")
 
 
-def new_id(prefix: str) -> str:
-    return f"{prefix}_{secrets.token_hex(8)}"
-
-
 class SessionRunner:
     """Drives one session's :class:`sim.mission.Mission` in a thread."""
 
@@ -157,7 +132,7 @@ class SessionRunner:
         learner: StudyLearner,
         policy: QueryPolicy,
         view: SessionView | None,
-        on_end: Callable[[str, Literal["mission_complete", "aborted"]], None],
+        on_end: MissionEnd,
     ) -> None:
         self._database = database
         self.session_id = session_id

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from pydantic import ValidationError
 
 from app.schemas import AnswerCreate
-from app.services.runner import PendingQuery
+from app.services.types import PendingQuery
 from app.viewer.overlays import SwarmOverlays
 from sim.behaviour import BEHAVIOUR_NAMES, BEHAVIOUR_RANGES, BEHAVIOUR_UNITS, Behaviour
 from sim.records import SwarmSnapshot

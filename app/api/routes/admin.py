@@ -22,7 +22,7 @@ from typing import Any
 from fastapi import APIRouter, HTTPException, Request, WebSocket, status
 from fastapi.responses import HTMLResponse
 
-from app.api.routes.studies import _public
+from app.api.routes.studies import study_public
 from app.api.ui_schemas import (
     FailureOut,
     Learning,
@@ -116,7 +116,7 @@ def edit_study(study_id: str, body: StudyCreate, state: StateDep, _: AdminDep) -
         dashboard.update_study(state.database, study_id, body.name, body.config.model_dump())
     except NotFound as exc:
         raise HTTPException(status_code=404, detail=str(exc)) from exc
-    return _public(records.get_study(state.database, study_id))
+    return study_public(records.get_study(state.database, study_id))
 
 
 def _session_row(state: AppState, row: dict[str, object], failures: dict[str, Any]) -> SessionRow:

@@ -23,12 +23,12 @@ from fastapi.responses import HTMLResponse, JSONResponse
 
 from app.api.limits import client_limits, client_of, full_json, too_many
 from app.api.ui_schemas import ConsentIn, Debrief, JoinIn, JoinOut, PageEventIn, StudyIntro
+from app.core.ids import new_id
 from app.core.ratelimit import Limited
 from app.deps import SessionDep, StateDep
 from app.frontend import page, problem_page
 from app.services.launch import study_config
 from app.services.manager import StudyFull
-from app.services.runner import new_id
 from db import NotFound, participation, records
 
 logger = logging.getLogger(__name__)

@@ -6,16 +6,16 @@ from typing import Literal
 
 from fastapi import APIRouter, HTTPException, Query, Response, status
 
+from app.core.ids import new_id
 from app.deps import AdminDep, StateDep
 from app.schemas import StudyCreate, StudyPublic
-from app.services.runner import new_id
 from db import NotFound, records
 from db.export import export_study
 
 router = APIRouter(prefix="/api/studies", tags=["studies"])
 
 
-def _public(row: dict[str, object]) -> StudyPublic:
+def study_public(row: dict[str, object]) -> StudyPublic:
     return StudyPublic.model_validate(row, strict=False)
 
 
@@ -24,19 +24,19 @@ def create_study(body: StudyCreate, state: StateDep, _: AdminDep) -> StudyPublic
     """Create a study from its configuration."""
     study_id = new_id("st")
     records.create_study(state.database, study_id, body.name, body.config.model_dump())
-    return _public(records.get_study(state.database, study_id))
+    return study_public(records.get_study(state.database, study_id))
 
 
 @router.get("")
 def list_studies(state: StateDep, _: AdminDep) -> list[StudyPublic]:
     """Every study, oldest first."""
-    return [_public(r) for r in records.list_studies(state.database)]
+    return [study_public(r) for r in records.list_studies(state.database)]
 
 
 @router.get("/{study_id}")
 def get_study(study_id: str, state: StateDep, _: AdminDep) -> StudyPublic:
     try:
-        return _public(records.get_study(state.database, study_id))
+        return study_public(records.get_study(state.database, study_id))
     except NotFound as exc:
         raise HTTPException(status_code=404, detail=str(exc)) from exc
 

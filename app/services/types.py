@@ -1,0 +1,47 @@
+"""The types shared by the session services, the mission runner and the 3D view.
+
+The runner raises a :class:`PendingQuery` and shows it in a :class:`SessionView`; the
+view's Submit calls a :data:`ViewAnswer`; a mission that ends by itself calls its
+:data:`MissionEnd`. None of these modules imports another for them.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+from sim.behaviour import Behaviour
+from sim.protocols import GuidanceQuery
+from sim.records import SwarmSnapshot
+
+MissionEnded = Literal["mission_complete", "aborted"]
+"""How a mission that ended by itself left its session."""
+
+ViewAnswer = Callable[[str, dict[str, int], Behaviour], str | None]
+"""What the view's Submit calls: ``(query_id, ratings, preferred)`` → a refusal or None."""
+
+MissionEnd = Callable[[str, MissionEnded], None]
+"""What a runner calls with ``(session_id, state)`` when its mission ends by itself."""
+
+
+@dataclass
+class PendingQuery:
+    """A raised query waiting for its answer (monotonic seconds)."""
+
+    query_id: str
+    query: GuidanceQuery
+    deadline_monotonic: float
+    asked_monotonic: float
+    answered: threading.Event = field(default_factory=threading.Event)
+    preferred: Behaviour | None = None
+
+
+class SessionView(Protocol):
+    """What the runner needs of the session's 3D view."""
+
+    def update(self, snapshot: SwarmSnapshot) -> None: ...
+    def show_prompt(self, query: PendingQuery) -> None: ...
+    def clear_prompt(self) -> None: ...
+    def notify(self, title: str, body: str) -> None: ...

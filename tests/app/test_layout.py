@@ -1,0 +1,32 @@
+"""The shape of ``app``: no module imports another's private names and the mission runner
+and the 3D view share their types through :mod:`app.services.types` (issue #12)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+APP = Path(__file__).resolve().parents[2] / "app"
+
+
+def _imports(path: Path) -> list[ast.ImportFrom]:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    return [node for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)]
+
+
+def test_no_module_imports_a_private_name_of_another() -> None:
+    private = [
+        f"{path.relative_to(APP.parent)}: from {node.module} import {alias.name}"
+        for path in APP.rglob("*.py")
+        for node in _imports(path)
+        for alias in node.names
+        if alias.name.startswith("_") and not alias.name.startswith("__")
+    ]
+    assert private == []
+
+
+def test_the_runner_and_the_view_do_not_import_each_other() -> None:
+    runner = {node.module for node in _imports(APP / "services" / "runner.py")}
+    scene = {node.module for node in _imports(APP / "viewer" / "scene.py")}
+    assert not any(m and m.startswith("app.viewer") for m in runner)
+    assert "app.services.runner" not in scene
