@@ -11,7 +11,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from app.core.config import Settings
 from app.core.security import tokens_equal
 from app.services.manager import SessionManager
-from db import Database
+from db import Database, records
 
 
 @dataclass
@@ -57,16 +57,14 @@ class SessionAccess:
 def require_session(session_id: str, state: StateDep, credentials: BearerDep) -> SessionAccess:
     """The session named in the path, if the bearer token opens it.
 
-    A session that does not exist and one whose token is wrong answer alike (401).
+    A session that does not exist and one whose token is wrong answer alike (401) to
+    a participant; the experimenter naming an unknown session gets 404.
     """
     if credentials is None:
         raise _UNAUTHORISED
     token = credentials.credentials
     if tokens_equal(token, state.admin_token):
-        rows = state.database.query("SELECT * FROM sessions WHERE id = ?", (session_id,))
-        if not rows:
-            raise HTTPException(status_code=404, detail=f"session {session_id!r} not found")
-        return SessionAccess(session=rows[0], is_admin=True)
+        return SessionAccess(session=records.get_session(state.database, session_id), is_admin=True)
     row = state.manager.session_for_token(token)
     if row is None or row["id"] != session_id:
         raise _UNAUTHORISED

@@ -1,12 +1,17 @@
-"""What the experimenter's dashboard reads: sessions, model versions, preferences."""
+"""What the experimenter's dashboard reads: sessions, model versions, preferences, and
+the revocation of a session's watch links."""
 
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from typing import Any
 
 from db.database import Database
-from db.records import BEHAVIOUR_COLUMNS, NotFound, add_event
+from db.records import BEHAVIOUR_COLUMNS, NotFound, add_event, add_session_event
+
+WATCH_REVOKED = "watch_links_revoked"
+"""The event that ends every watch link of a session issued until then."""
 
 
 def update_study(database: Database, study_id: str, name: str, config: dict[str, Any]) -> None:
@@ -25,9 +30,28 @@ def update_study(database: Database, study_id: str, name: str, config: dict[str,
         add_event(tx, "study_updated", {"name": name}, study_id=study_id)
 
 
-def session_rows(database: Database, study_id: str) -> list[dict[str, Any]]:
+@dataclass(frozen=True)
+class SessionSummary:
+    """A session as the dashboard lists it: its participant and its queries by state."""
+
+    id: str
+    participant_id: str
+    participant_label: str | None
+    condition: str
+    pilot: bool
+    state: str
+    sim_time_s: float
+    created_at: str
+    started_at: str | None
+    finished_at: str | None
+    answered: int
+    expired: int
+    pending: int
+
+
+def session_rows(database: Database, study_id: str) -> list[SessionSummary]:
     """Every session of a study with its participant and query counts, newest first."""
-    return database.query(
+    rows = database.query(
         "SELECT s.id, s.participant_id, p.label AS participant_label, s.condition, s.pilot, "
         "s.state, s.sim_time_s, s.created_at, s.started_at, s.finished_at, "
         "COALESCE(SUM(q.state = 'answered'), 0) AS answered, "
@@ -38,6 +62,24 @@ def session_rows(database: Database, study_id: str) -> list[dict[str, Any]]:
         "WHERE s.study_id = ? GROUP BY s.id ORDER BY s.created_at DESC",
         (study_id,),
     )
+    return [
+        SessionSummary(
+            id=str(r["id"]),
+            participant_id=str(r["participant_id"]),
+            participant_label=r["participant_label"],
+            condition=str(r["condition"]),
+            pilot=bool(r["pilot"]),
+            state=str(r["state"]),
+            sim_time_s=float(r["sim_time_s"]),
+            created_at=str(r["created_at"]),
+            started_at=r["started_at"],
+            finished_at=r["finished_at"],
+            answered=int(r["answered"]),
+            expired=int(r["expired"]),
+            pending=int(r["pending"]),
+        )
+        for r in rows
+    ]
 
 
 def participant_counts(database: Database, study_id: str) -> dict[str, int]:
@@ -110,3 +152,21 @@ def recent_events(database: Database, study_id: str, limit: int = 50) -> list[di
         (study_id, limit),
     )
     return [{**r, "payload": json.loads(r["payload"])} for r in rows]
+
+
+def revoke_watch_links(database: Database, session_id: str, revoked_at: int) -> None:
+    """End every watch link of the session issued at or before ``revoked_at`` (Unix s).
+
+    Raises:
+        NotFound: no such session.
+    """
+    add_session_event(database, session_id, WATCH_REVOKED, {"revoked_at": revoked_at})
+
+
+def watch_links_revoked_at(database: Database, session_id: str) -> int | None:
+    """When the session's watch links were last revoked (Unix s), None if never."""
+    rows = database.query(
+        "SELECT payload FROM events WHERE session_id = ? AND kind = ? ORDER BY id DESC LIMIT 1",
+        (session_id, WATCH_REVOKED),
+    )
+    return int(json.loads(rows[0]["payload"])["revoked_at"]) if rows else None

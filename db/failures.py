@@ -13,6 +13,7 @@ import json
 import logging
 import os
 import traceback
+from dataclasses import dataclass, field
 from typing import Any, Final
 
 from db.database import Database
@@ -68,11 +69,29 @@ def record_failure(
     return True
 
 
+@dataclass(frozen=True)
+class Failure:
+    """One recorded failure: when, its kind, the exception's type and message."""
+
+    at: str
+    kind: str
+    error: str
+    message: str
+
+
+@dataclass
+class SessionFailures:
+    """A session's failures: how many, and the newest few, newest first."""
+
+    count: int = 0
+    latest: list[Failure] = field(default_factory=list)
+
+
 def session_failures(
     database: Database, study_id: str, *, latest: int = 3
-) -> dict[str, dict[str, Any]]:
-    """Per session of the study that had failures: ``count`` and the ``latest`` newest
-    (``at``, ``kind``, ``error``, ``message``), newest first."""
+) -> dict[str, SessionFailures]:
+    """Per session of the study that had failures (by id): the ``count`` and the
+    ``latest`` newest, newest first."""
     marks = ",".join("?" for _ in FAILURE_KINDS)
     rows = database.query(
         "SELECT e.session_id, e.at, e.kind, e.payload FROM events e "
@@ -80,18 +99,18 @@ def session_failures(
         f"WHERE s.study_id = ? AND e.kind IN ({marks}) ORDER BY e.id DESC",
         (study_id, *FAILURE_KINDS),
     )
-    out: dict[str, dict[str, Any]] = {}
+    out: dict[str, SessionFailures] = {}
     for r in rows:
-        entry = out.setdefault(str(r["session_id"]), {"count": 0, "latest": []})
-        entry["count"] += 1
-        if len(entry["latest"]) < latest:
+        entry = out.setdefault(str(r["session_id"]), SessionFailures())
+        entry.count += 1
+        if len(entry.latest) < latest:
             payload = json.loads(r["payload"])
-            entry["latest"].append(
-                {
-                    "at": r["at"],
-                    "kind": r["kind"],
-                    "error": str(payload.get("error", "")),
-                    "message": str(payload.get("message", "")),
-                }
+            entry.latest.append(
+                Failure(
+                    at=str(r["at"]),
+                    kind=str(r["kind"]),
+                    error=str(payload.get("error", "")),
+                    message=str(payload.get("message", "")),
+                )
             )
     return out

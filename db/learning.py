@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, Literal
 
 from db.database import Database, utc_now
@@ -112,6 +113,29 @@ def get_query(database: Database, query_id: str) -> dict[str, Any]:
     if not rows:
         raise NotFound(f"query {query_id!r} not found")
     return {**rows[0], "features": json.loads(rows[0]["features"])}
+
+
+@dataclass(frozen=True)
+class QueryCounts:
+    """A session's queries by state."""
+
+    answered: int = 0
+    expired: int = 0
+    pending: int = 0
+
+
+def query_counts(database: Database, session_id: str) -> QueryCounts:
+    """How many of the session's queries are answered, expired and pending."""
+    rows = database.query(
+        "SELECT state, COUNT(*) AS n FROM queries WHERE session_id = ? GROUP BY state",
+        (session_id,),
+    )
+    by_state = {str(r["state"]): int(r["n"]) for r in rows}
+    return QueryCounts(
+        answered=by_state.get("answered", 0),
+        expired=by_state.get("expired", 0),
+        pending=by_state.get("pending", 0),
+    )
 
 
 def pending_query(database: Database, session_id: str) -> dict[str, Any] | None:

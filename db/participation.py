@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from db.database import Database, utc_now
@@ -23,6 +24,23 @@ SESSION_TABLES = (
 )
 """Tables whose rows belong to one session, deleted when its participant withdraws
 (children first, so that foreign keys hold at every step)."""
+
+
+@dataclass(frozen=True)
+class ParticipantSession:
+    """One session of a participant."""
+
+    session_id: str
+    study_id: str
+
+
+def participant_sessions(database: Database, participant_id: str) -> list[ParticipantSession]:
+    """The participant's sessions (none for an unknown participant), oldest first."""
+    rows = database.query(
+        "SELECT id, study_id FROM sessions WHERE participant_id = ? ORDER BY created_at, id",
+        (participant_id,),
+    )
+    return [ParticipantSession(str(r["id"]), str(r["study_id"])) for r in rows]
 
 
 def find_session_by_label(database: Database, study_id: str, label: str) -> dict[str, Any] | None:

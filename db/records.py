@@ -81,6 +81,10 @@ def get_study(database: Database, study_id: str) -> dict[str, Any]:
     return _study_row(rows[0])
 
 
+def study_exists(database: Database, study_id: str) -> bool:
+    return bool(database.query("SELECT 1 FROM studies WHERE id = ?", (study_id,)))
+
+
 def list_studies(database: Database) -> list[dict[str, Any]]:
     return [_study_row(r) for r in database.query("SELECT * FROM studies ORDER BY created_at")]
 

@@ -5,7 +5,8 @@ lists each offending field (:class:`ValidationProblem`). A 405 names in ``Allow`
 every method of the path (Starlette names only those of the first route that matched
 the path, so ``OPTIONS /api/studies`` said ``Allow: POST`` where GET works too). A
 failure the console did not expect is logged with its traceback and answered with a
-readable 500 that echoes nothing of it.
+readable 500 that echoes nothing of it. A :class:`db.NotFound` (an unknown study,
+session, query or participant) is a 404 whose ``detail`` names what was not found.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from starlette.types import Scope
 
 from app.core.logs import redact
 from app.schemas import Problem
+from db import NotFound
 
 logger = logging.getLogger(__name__)
 
@@ -72,7 +74,11 @@ def allowed_methods(app: FastAPI, scope: Scope) -> list[str]:
 
 
 def install_error_handlers(app: FastAPI) -> None:
-    """Answer 422, 405 and unexpected failures as the module docstring says."""
+    """Answer 422, 405, 404 and unexpected failures as the module docstring says."""
+
+    @app.exception_handler(NotFound)
+    async def not_found(request: Request, exc: NotFound) -> JSONResponse:
+        return JSONResponse(status_code=404, content=Problem(detail=str(exc)).model_dump())
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:

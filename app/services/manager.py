@@ -353,11 +353,7 @@ class SessionManager:
         runner: SessionRunner | _Figures | None = self._runners.get(session_id)
         if runner is None:
             runner = self._figures.get(session_id)
-        counts = self._database.query(
-            "SELECT state, COUNT(*) AS n FROM queries WHERE session_id = ? GROUP BY state",
-            (session_id,),
-        )
-        by_state = {r["state"]: int(r["n"]) for r in counts}
+        counts = store.query_counts(self._database, session_id)
         pending = store.pending_query(self._database, session_id)
         return SessionStatus(
             row=row,
@@ -366,8 +362,8 @@ class SessionManager:
             scene=runner.scene if runner is not None else None,
             behaviour=runner.behaviour if runner is not None else None,
             pending_query_id=None if pending is None else pending["id"],
-            answered=by_state.get("answered", 0),
-            expired=by_state.get("expired", 0),
+            answered=counts.answered,
+            expired=counts.expired,
         )
 
     # --- answers -------------------------------------------------------------------------

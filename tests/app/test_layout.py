@@ -4,6 +4,7 @@ and the 3D view share their types through :mod:`app.services.types` (issue #12).
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 APP = Path(__file__).resolve().parents[2] / "app"
@@ -30,3 +31,17 @@ def test_the_runner_and_the_view_do_not_import_each_other() -> None:
     scene = {node.module for node in _imports(APP / "viewer" / "scene.py")}
     assert not any(m and m.startswith("app.viewer") for m in runner)
     assert "app.services.runner" not in scene
+
+
+_SQL = re.compile(r"\.query\(|\bSELECT\b|\bINSERT\b|\bUPDATE\b .* SET\b|\bDELETE FROM\b")
+
+
+def test_no_sql_above_db() -> None:
+    """Every query is a function of ``db`` (``closed_loop`` keeps no database)."""
+    found = [
+        f"{path.relative_to(APP.parent)}:{number}"
+        for path in APP.rglob("*.py")
+        for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)
+        if _SQL.search(line)
+    ]
+    assert found == []

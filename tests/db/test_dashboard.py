@@ -47,9 +47,9 @@ def test_preference_table_is_mean_and_variance_per_scene(database: Database) -> 
 
 
 def test_session_rows_count_queries(database: Database) -> None:
-    rows = {r["id"]: r for r in dashboard.session_rows(database, "st1")}
-    assert (rows["s1"]["answered"], rows["s2"]["answered"]) == (1, 2)
-    assert rows["s2"]["participant_label"] == "P-2"
+    rows = {r.id: r for r in dashboard.session_rows(database, "st1")}
+    assert (rows["s1"].answered, rows["s2"].answered) == (1, 2)
+    assert rows["s2"].participant_label == "P-2"
 
 
 def test_learning_curve_keeps_versions_with_an_error(database: Database) -> None:

@@ -66,11 +66,11 @@ def test_the_dashboard_counts_failures_and_lists_the_latest(database: Database) 
     records.add_session_event(database, "s2", "focus")
     failures = session_failures(database, "st1", latest=3)
     assert set(failures) == {"s1"}
-    assert failures["s1"]["count"] == 5
-    latest = failures["s1"]["latest"]
-    assert [(f["kind"], f["error"]) for f in latest] == [
+    assert failures["s1"].count == 5
+    latest = failures["s1"].latest
+    assert [(f.kind, f.error) for f in latest] == [
         ("mission_failed", "KeyError"),
         ("learner_failed", "ValueError"),
         ("learner_failed", "ValueError"),
     ]
-    assert latest[1]["message"] == "bad answer 3"
+    assert latest[1].message == "bad answer 3"

@@ -146,8 +146,8 @@ def test_a_visitor_never_resumes_a_pilot_session(database: Database) -> None:
 def test_dashboard_lists_the_flag_and_leaves_pilots_out_of_the_preferences(
     database: Database,
 ) -> None:
-    rows = {r["id"]: r["pilot"] for r in dashboard.session_rows(database, "st1")}
-    assert rows == {"real": 0, "bot": 1}
+    rows = {r.id: r.pilot for r in dashboard.session_rows(database, "st1")}
+    assert rows == {"real": False, "bot": True}
     (park,) = dashboard.preference_table(database, "st1")
     assert park["n"] == 1 and park["mean"]["height"] == 30.0
 

@@ -13,13 +13,12 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import hmac
-import json
 import logging
 import re
 import time
-from typing import Any
+from dataclasses import asdict
 
-from fastapi import APIRouter, HTTPException, Request, WebSocket, status
+from fastapi import APIRouter, Request, WebSocket, status
 from fastapi.responses import HTMLResponse
 
 from app.api.routes.studies import study_public
@@ -40,8 +39,8 @@ from app.schemas import BehaviourOut, StudyCreate, StudyPublic
 from app.services.manager import study_config
 from app.services.pilot import PilotRun, PilotRunner
 from app.viewer.proxy import relay, watcher_may_send
-from db import NotFound, dashboard, participation, records
-from db.failures import session_failures
+from db import dashboard, participation, records
+from db.failures import SessionFailures, session_failures
 
 logger = logging.getLogger(__name__)
 
@@ -49,8 +48,6 @@ router = APIRouter(tags=["admin"])
 
 
 _WATCH_KEY = re.compile(r"([A-Za-z0-9_-]{1,64})\.([0-9]{1,12})\.([0-9a-f]{32})")
-WATCH_REVOKED = "watch_links_revoked"
-"""The event that ends every watch link of a session issued until then."""
 
 
 def watch_key(admin_token: str, session_id: str, issued: int | None = None) -> str:
@@ -60,14 +57,6 @@ def watch_key(admin_token: str, session_id: str, issued: int | None = None) -> s
     message = f"watch:{session_id}:{issued}".encode()
     mac = hmac.new(admin_token.encode(), message, hashlib.sha256).hexdigest()[:32]
     return f"{session_id}.{issued}.{mac}"
-
-
-def _revoked_at(state: AppState, session_id: str) -> int:
-    rows = state.database.query(
-        "SELECT payload FROM events WHERE session_id = ? AND kind = ? ORDER BY id DESC LIMIT 1",
-        (session_id, WATCH_REVOKED),
-    )
-    return int(json.loads(rows[0]["payload"])["revoked_at"]) if rows else -1
 
 
 def _watched_session(state: AppState, key: str) -> tuple[str, float] | None:
@@ -82,7 +71,10 @@ def _watched_session(state: AppState, key: str) -> tuple[str, float] | None:
         return None
     now = time.time()
     expires = issued + state.settings.watch_link_ttl_s
-    if not issued - 60 <= now < expires or issued <= _revoked_at(state, session_id):
+    if not issued - 60 <= now < expires:
+        return None
+    revoked_at = dashboard.watch_links_revoked_at(state.database, session_id)
+    if revoked_at is not None and issued <= revoked_at:
         return None
     return session_id, expires
 
@@ -97,13 +89,6 @@ def _pilots(request: Request, state: AppState) -> PilotRunner:
     return runner
 
 
-def _study_or_404(state: AppState, study_id: str) -> dict[str, object]:
-    try:
-        return records.get_study(state.database, study_id)
-    except NotFound as exc:
-        raise HTTPException(status_code=404, detail=str(exc)) from exc
-
-
 @router.get("/admin", response_class=HTMLResponse, include_in_schema=False)
 def dashboard_page() -> HTMLResponse:
     return page("admin.html")
@@ -112,38 +97,36 @@ def dashboard_page() -> HTMLResponse:
 @router.put("/api/admin/studies/{study_id}")
 def edit_study(study_id: str, body: StudyCreate, state: StateDep, _: AdminDep) -> StudyPublic:
     """Replace a study's name and configuration (running sessions keep theirs)."""
-    try:
-        dashboard.update_study(state.database, study_id, body.name, body.config.model_dump())
-    except NotFound as exc:
-        raise HTTPException(status_code=404, detail=str(exc)) from exc
+    dashboard.update_study(state.database, study_id, body.name, body.config.model_dump())
     return study_public(records.get_study(state.database, study_id))
 
 
-def _session_row(state: AppState, row: dict[str, object], failures: dict[str, Any]) -> SessionRow:
-    session_id = str(row["id"])
-    label = row["participant_label"]
+def _session_row(
+    state: AppState, row: dashboard.SessionSummary, failures: SessionFailures
+) -> SessionRow:
+    session_id = row.id
     live = state.manager.status(session_id)
     behaviour = None
     if live.behaviour is not None:
         behaviour = BehaviourOut(**live.behaviour.to_dict())
     return SessionRow(
         session_id=session_id,
-        participant_id=str(row["participant_id"]),
-        participant_label=None if label is None else str(label),
-        condition=str(row["condition"]),
-        pilot=bool(row["pilot"]),
-        state=str(row["state"]),
+        participant_id=row.participant_id,
+        participant_label=row.participant_label,
+        condition=row.condition,
+        pilot=row.pilot,
+        state=row.state,
         progress=live.progress,
         sim_time_s=live.sim_time_s,
         scene=live.scene,
         behaviour=behaviour,
-        answered=int(str(row["answered"])),
-        expired=int(str(row["expired"])),
-        pending=int(str(row["pending"])),
-        created_at=str(row["created_at"]),
+        answered=row.answered,
+        expired=row.expired,
+        pending=row.pending,
+        created_at=row.created_at,
         watch_url=f"/w/{watch_key(state.admin_token, session_id)}/view/",
-        failures=int(failures.get("count", 0)),
-        latest_failures=[FailureOut(**f) for f in failures.get("latest", [])],
+        failures=failures.count,
+        latest_failures=[FailureOut(**asdict(f)) for f in failures.latest],
     )
 
 
@@ -151,7 +134,7 @@ def _session_row(state: AppState, row: dict[str, object], failures: dict[str, An
 def overview(study_id: str, state: StateDep, _: AdminDep) -> Overview:
     """The study's configuration, participant counts and every session, live, with the
     failures recorded for each (how many, and the latest causes)."""
-    study = _study_or_404(state, study_id)
+    study = records.get_study(state.database, study_id)
     counts = dashboard.participant_counts(state.database, study_id)
     failures = session_failures(state.database, study_id)
     return Overview(
@@ -163,7 +146,7 @@ def overview(study_id: str, state: StateDep, _: AdminDep) -> Overview:
         declined=counts["declined"],
         withdrawn=counts["withdrawn"],
         sessions=[
-            _session_row(state, r, failures.get(str(r["id"]), {}))
+            _session_row(state, r, failures.get(r.id, SessionFailures()))
             for r in dashboard.session_rows(state.database, study_id)
         ],
     )
@@ -172,7 +155,7 @@ def overview(study_id: str, state: StateDep, _: AdminDep) -> Overview:
 @router.get("/api/admin/studies/{study_id}/learning")
 def learning(study_id: str, state: StateDep, _: AdminDep) -> Learning:
     """Model versions, the learning curve and the per-environment preference table."""
-    _study_or_404(state, study_id)
+    records.get_study(state.database, study_id)
     versions = dashboard.model_versions(state.database, study_id)
     curve = dashboard.learning_curve(versions)
     counts = sorted({n for _, n, _ in curve})
@@ -198,16 +181,11 @@ def learning(study_id: str, state: StateDep, _: AdminDep) -> Learning:
 @router.post("/api/admin/participants/{participant_id}/withdraw")
 def withdraw(participant_id: str, state: StateDep, _: AdminDep) -> WithdrawOut:
     """Stop the participant's sessions, delete their rows, keep an audit event."""
-    rows = state.database.query(
-        "SELECT id, study_id FROM sessions WHERE participant_id = ?", (participant_id,)
-    )
-    for row in rows:
-        state.manager.stop(str(row["id"]))
-    try:
-        deleted = participation.withdraw_participant(state.database, participant_id)
-    except NotFound as exc:
-        raise HTTPException(status_code=404, detail=str(exc)) from exc
-    for study_id in {str(r["study_id"]) for r in rows}:
+    sessions = participation.participant_sessions(state.database, participant_id)
+    for session in sessions:
+        state.manager.stop(session.session_id)
+    deleted = participation.withdraw_participant(state.database, participant_id)
+    for study_id in {s.study_id for s in sessions}:
         state.manager.relearn(study_id)
     logger.info("participant %s withdrawn: %s", participant_id, deleted)
     return WithdrawOut(participant_id=participant_id, deleted=deleted)
@@ -230,7 +208,7 @@ def start_pilot(
     study_id: str, body: PilotIn, request: Request, state: StateDep, _: AdminDep
 ) -> PilotOut:
     """Start scripted participants (``app.bot``) on the study; watch them in the sessions."""
-    _study_or_404(state, study_id)
+    records.get_study(state.database, study_id)
     run = _pilots(request, state).start(
         study_id, body.sessions, speed=body.speed, max_queries=body.max_queries
     )
@@ -247,12 +225,8 @@ async def revoke_watch_links(
     session_id: str, request: Request, state: StateDep, _: AdminDep
 ) -> dict[str, object]:
     """End every watch link of the session issued so far; open watch views close now."""
-    try:
-        records.get_session(state.database, session_id)
-    except NotFound as exc:
-        raise HTTPException(status_code=404, detail=str(exc)) from exc
     revoked_at = int(time.time())
-    records.add_session_event(state.database, session_id, WATCH_REVOKED, {"revoked_at": revoked_at})
+    dashboard.revoke_watch_links(state.database, session_id, revoked_at)
     watchers: dict[str, set[WebSocket]] = getattr(request.app.state, "watchers", {})
     closed = 0
     for websocket in list(watchers.get(session_id, ())):

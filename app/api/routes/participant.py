@@ -58,7 +58,7 @@ def _study(state: StateDep, study_id: str) -> dict[str, object]:
 @router.get("/join/{study_id}", response_class=HTMLResponse, include_in_schema=False)
 def join_page(study_id: str, state: StateDep) -> HTMLResponse:
     """The study link: consent, instructions with a practice prompt, then the session."""
-    if not state.database.query("SELECT id FROM studies WHERE id = ?", (study_id,)):
+    if not records.study_exists(state.database, study_id):
         return problem_page(
             "This study link is not valid",
             "Please check that you copied the whole link, or contact the researcher.",

@@ -18,7 +18,6 @@ from app.schemas import (
     SessionPublic,
 )
 from app.services.manager import StudyFull
-from db import NotFound
 from db import learning as store
 from db.records import BEHAVIOUR_COLUMNS, behaviour_values
 from sim.behaviour import BEHAVIOUR_UNITS, Behaviour
@@ -38,12 +37,9 @@ def create_session(body: SessionCreate, state: StateDep, _: AdminDep) -> Session
     ``pilot: true`` marks a scripted participant's session (what a pilot run's bots
     send): it trains no model and does not move the real participants' condition turn.
     """
-    try:
-        session_id, token = state.manager.create_session(
-            body.study_id, body.participant_label, body.speed, pilot=body.pilot
-        )
-    except NotFound as exc:
-        raise HTTPException(status_code=404, detail=str(exc)) from exc
+    session_id, token = state.manager.create_session(
+        body.study_id, body.participant_label, body.speed, pilot=body.pilot
+    )
     return SessionCreated(
         session_id=session_id,
         token=token,

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from typing import Literal
 
-from fastapi import APIRouter, HTTPException, Query, Response, status
+from fastapi import APIRouter, Query, Response, status
 
 from app.core.ids import new_id
 from app.deps import AdminDep, StateDep
 from app.schemas import StudyCreate, StudyPublic
-from db import NotFound, records
+from db import records
 from db.export import export_study
 
 router = APIRouter(prefix="/api/studies", tags=["studies"])
@@ -35,10 +35,7 @@ def list_studies(state: StateDep, _: AdminDep) -> list[StudyPublic]:
 
 @router.get("/{study_id}")
 def get_study(study_id: str, state: StateDep, _: AdminDep) -> StudyPublic:
-    try:
-        return study_public(records.get_study(state.database, study_id))
-    except NotFound as exc:
-        raise HTTPException(status_code=404, detail=str(exc)) from exc
+    return study_public(records.get_study(state.database, study_id))
 
 
 @router.get(
@@ -53,10 +50,7 @@ def export(
     format: Literal["csv", "jsonl"] = Query(default="csv"),
 ) -> Response:
     """Every table of the study as CSV or JSONL, zipped with ``codebook.json``."""
-    try:
-        payload = export_study(state.database, study_id, format)
-    except NotFound as exc:
-        raise HTTPException(status_code=404, detail=str(exc)) from exc
+    payload = export_study(state.database, study_id, format)
     return Response(
         content=payload,
         media_type="application/zip",
