@@ -15,7 +15,9 @@ import sqlite_utils
 from db.database import Database, utc_now
 
 BEHAVIOUR_COLUMNS = ("inner", "height", "speed", "safety", "formation")
-"""Suffixes of the per-behaviour columns (``pred_inner``, ``pref_height`` …)."""
+"""Suffixes of the per-behaviour columns (``pred_inner``, ``pref_height`` …), fixed by the
+migrations: the behaviour names of ``sim.behaviour`` in its order, which
+``tests/app/test_vocabulary.py`` checks against the vocabulary and the tables."""
 
 
 class NotFound(LookupError):

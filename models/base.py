@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 
 @dataclass(frozen=True)
@@ -63,19 +63,32 @@ BEHAVIOUR_RANGES: dict[str, tuple[float, float]] = {
     "safety": (1.0, 15.0),
     "formation": (0.0, 1.0),
 }
-"""Default (low, high) range of each output in its unit (m, m, m/s, m, code)."""
-
-
-def behaviour_prior_sd() -> NDArray[np.float64]:
-    """``(5,)`` spread of a preference spread uniformly over its range: ``(high − low) / √12``."""
-    span = np.array([hi - lo for lo, hi in (BEHAVIOUR_RANGES[n] for n in BEHAVIOUR_NAMES)])
-    out: NDArray[np.float64] = span / np.sqrt(12.0)
-    return out
+"""Default (low, high) range of each output in its unit (m, m, m/s, m, code), for the
+research harness (simulated participants, evaluation, search), which runs without
+``sim``. The console owns the ranges in ``sim.behaviour`` and passes them in (the
+``bounds`` arguments); ``tests/app/test_vocabulary.py`` checks that the two agree."""
 
 
 def behaviour_bounds() -> NDArray[np.float64]:
-    """``(5, 2)`` the (low, high) of each behaviour, for a model's ``output_bounds``."""
+    """``(5, 2)`` the (low, high) of each behaviour in :data:`BEHAVIOUR_RANGES`, for a
+    model's ``output_bounds``."""
     out: NDArray[np.float64] = np.array([BEHAVIOUR_RANGES[n] for n in BEHAVIOUR_NAMES])
+    return out
+
+
+def behaviour_prior_sd(bounds: ArrayLike | None = None) -> NDArray[np.float64]:
+    """``(d,)`` spread of a preference spread uniformly over its range: ``(high − low) / √12``.
+
+    Args:
+        bounds: ``(d, 2)`` low and high of each output, in its unit (the console passes
+            its own ranges); :func:`behaviour_bounds` when None.
+    """
+    arr = behaviour_bounds() if bounds is None else np.asarray(bounds, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 2 or not np.all(np.isfinite(arr)):
+        raise ValueError(f"bounds must be a finite (d, 2) array, got shape {arr.shape}")
+    if not np.all(arr[:, 0] < arr[:, 1]):
+        raise ValueError("bounds must have low < high in every row")
+    out: NDArray[np.float64] = (arr[:, 1] - arr[:, 0]) / np.sqrt(12.0)
     return out
 
 

@@ -1,9 +1,16 @@
-"""The five preferred behaviours H of PLBA (paper §III-C, DESIGN §2.1).
+"""The five preferred behaviours H of PLBA (paper §III-C, DESIGN §2.1), and their words.
 
 A :class:`Behaviour` is what the preference model predicts, what a person
 corrects and what the behaviour adjuster turns into a safe formation. The order
 of :data:`BEHAVIOUR_NAMES` is the column order of every ``(n, 5)`` array in the
 project (model outputs, database rows, exports).
+
+This module owns the behaviours' vocabulary: :data:`BEHAVIOURS` gives each one's
+name, label, unit, range and slider step, :data:`FORMATION_PROTOTYPES` the formation
+codes. Everything else reads them from here: the request schemas (``app.schemas``),
+the 3D view's prompt, and the browser's forms through ``GET /api/vocabulary``;
+``models`` and ``db``, which import nothing of ``sim``, are given the ranges by their
+callers or are checked against these by the tests (``tests/app/test_vocabulary.py``).
 """
 
 from __future__ import annotations
@@ -15,31 +22,120 @@ from typing import Final
 import numpy as np
 from numpy.typing import NDArray
 
-BEHAVIOUR_NAMES: Final[tuple[str, ...]] = ("inner", "height", "speed", "safety", "formation")
+
+@dataclass(frozen=True, slots=True)
+class FormationPrototype:
+    """One formation prototype and its code on the formation axis.
+
+    Attributes:
+        name: identifier (``sim.formations`` builds its slots by this name).
+        label: what a person reads.
+        code: its value of the ``formation`` behaviour, in [0, 1].
+    """
+
+    name: str
+    label: str
+    code: float
+
+
+FORMATION_PROTOTYPES: Final[tuple[FormationPrototype, ...]] = (
+    FormationPrototype("column", "column", 0.0),
+    FormationPrototype("diamond", "diamond", 0.3),
+    FormationPrototype("wedge", "wedge", 0.5),
+    FormationPrototype("ring", "ring", 0.7),
+    FormationPrototype("line", "line abreast", 1.0),
+)
+"""The prototypes in order of their code (DESIGN §2.1)."""
+
+
+@dataclass(frozen=True, slots=True)
+class BehaviourTerm:
+    """How one behaviour is named, bounded and shown.
+
+    Attributes:
+        name: key in arrays, database columns (``pref_<name>``) and the API.
+        label: what a form calls it, without its unit.
+        unit: ``m``, ``m/s``, or ``code`` (the formation code has no physical unit).
+        low: lower end of its range, in ``unit``.
+        high: upper end of its range, in ``unit``.
+        step: a slider's step, in ``unit``.
+        meaning: one sentence for the codebook and the documentation.
+    """
+
+    name: str
+    label: str
+    unit: str
+    low: float
+    high: float
+    step: float
+    meaning: str
+
+    @property
+    def field_label(self) -> str:
+        """The label with its unit, as a form field shows it ("Flying height (m)")."""
+        return self.label if self.unit == "code" else f"{self.label} ({self.unit})"
+
+
+BEHAVIOURS: Final[tuple[BehaviourTerm, ...]] = (
+    BehaviourTerm(
+        name="inner",
+        label="Spacing between drones",
+        unit="m",
+        low=2.0,
+        high=25.0,
+        step=0.5,
+        meaning="minimal distance between drones (coverage area)",
+    ),
+    BehaviourTerm(
+        name="height",
+        label="Flying height",
+        unit="m",
+        low=5.0,
+        high=80.0,
+        step=1.0,
+        meaning="flying height above ground",
+    ),
+    BehaviourTerm(
+        name="speed",
+        label="Speed limit",
+        unit="m/s",
+        low=0.5,
+        high=12.0,
+        step=0.1,
+        meaning="flying-speed cap h_speed",
+    ),
+    BehaviourTerm(
+        name="safety",
+        label="Distance to obstacles",
+        unit="m",
+        low=1.0,
+        high=15.0,
+        step=0.5,
+        meaning="minimal distance between drones and obstacles",
+    ),
+    BehaviourTerm(
+        name="formation",
+        label="Formation (0 column … 1 line abreast)",
+        unit="code",
+        low=0.0,
+        high=1.0,
+        step=0.05,
+        meaning="formation code: 0 column (single file) ... 1 line abreast",
+    ),
+)
+"""Every behaviour, in the column order of behaviour arrays."""
+
+BEHAVIOUR_NAMES: Final[tuple[str, ...]] = tuple(t.name for t in BEHAVIOURS)
 """Column order of behaviour arrays."""
 
-BEHAVIOUR_UNITS: Final[dict[str, str]] = {
-    "inner": "m",
-    "height": "m",
-    "speed": "m/s",
-    "safety": "m",
-    "formation": "code",
-}
+BEHAVIOUR_TERMS: Final[dict[str, BehaviourTerm]] = {t.name: t for t in BEHAVIOURS}
 
-BEHAVIOUR_MEANINGS: Final[dict[str, str]] = {
-    "inner": "minimal distance between drones (coverage area)",
-    "height": "flying height above ground",
-    "speed": "flying-speed cap h_speed",
-    "safety": "minimal distance between drones and obstacles",
-    "formation": "formation code: 0 column (single file) ... 1 line abreast",
-}
+BEHAVIOUR_UNITS: Final[dict[str, str]] = {t.name: t.unit for t in BEHAVIOURS}
+
+BEHAVIOUR_MEANINGS: Final[dict[str, str]] = {t.name: t.meaning for t in BEHAVIOURS}
 
 BEHAVIOUR_RANGES: Final[dict[str, tuple[float, float]]] = {
-    "inner": (2.0, 25.0),
-    "height": (5.0, 80.0),
-    "speed": (0.5, 12.0),
-    "safety": (1.0, 15.0),
-    "formation": (0.0, 1.0),
+    t.name: (t.low, t.high) for t in BEHAVIOURS
 }
 """Default (low, high) range of each behaviour, in its unit."""
 

@@ -11,6 +11,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -22,7 +23,8 @@ from pydantic import ValidationError
 from app.schemas import AnswerCreate
 from app.services.types import PendingQuery
 from app.viewer.overlays import SwarmOverlays
-from sim.behaviour import BEHAVIOUR_NAMES, BEHAVIOUR_RANGES, BEHAVIOUR_UNITS, Behaviour
+from app.vocabulary import RATING_LABELS, vocabulary
+from sim.behaviour import BEHAVIOUR_TERMS, BEHAVIOURS, Behaviour
 from sim.records import SwarmSnapshot
 from sim.site import Site, SiteBody
 
@@ -38,16 +40,27 @@ _COLOURS: dict[str, tuple[int, int, int]] = {
     "trunk": (100, 70, 40),
     "canopy": (50, 130, 60),
 }
-_RATING_ANCHORS = "1 = very poor … 4 = acceptable … 7 = excellent"
-_STEPS = {"inner": 0.5, "height": 1.0, "speed": 0.1, "safety": 0.5, "formation": 0.05}
-_LABELS = {
-    "inner": "Spacing between drones",
-    "height": "Flying height",
-    "speed": "Speed limit",
-    "safety": "Distance to obstacles",
-    "formation": "Formation (0 column … 1 line)",
-}
-_RATING_LABELS = {"quality": "Task quality", "progress": "Task progress", "safety": "Robot safety"}
+
+
+@dataclass(frozen=True)
+class PromptSlider:
+    """One slider of the prompt: its key in the answer, label, range and step (whole
+    numbers for a rating, which viser then reports as an int)."""
+
+    key: str
+    label: str
+    low: float
+    high: float
+    step: float
+
+
+def prompt_sliders() -> tuple[list[PromptSlider], list[PromptSlider]]:
+    """The prompt's rating sliders and behaviour sliders, from the console's vocabulary
+    (the words and ranges the browser's forms read from ``GET /api/vocabulary``)."""
+    scale = vocabulary().ratings
+    ratings = [PromptSlider(r.name, r.label, scale.low, scale.high, 1) for r in scale.items]
+    behaviours = [PromptSlider(t.name, t.field_label, t.low, t.high, t.step) for t in BEHAVIOURS]
+    return ratings, behaviours
 
 
 def validated_answer(
@@ -67,13 +80,15 @@ def validated_answer(
         problems = []
         for error in exc.errors():
             group, name = (*(str(p) for p in error["loc"]), "", "")[:2]
-            if group == "preferred" and name in BEHAVIOUR_RANGES:
-                low, high = BEHAVIOUR_RANGES[name]
-                unit = BEHAVIOUR_UNITS[name]
-                unit = "" if unit == "code" else f" {unit}"
-                problems.append(f"{_LABELS[name]} must be between {low:g} and {high:g}{unit}")
-            elif group == "ratings" and name in _RATING_LABELS:
-                problems.append(f"{_RATING_LABELS[name]} must be a whole number from 1 to 7")
+            if group == "preferred" and name in BEHAVIOUR_TERMS:
+                t = BEHAVIOUR_TERMS[name]
+                unit = "" if t.unit == "code" else f" {t.unit}"
+                problems.append(f"{t.label} must be between {t.low:g} and {t.high:g}{unit}")
+            elif group == "ratings" and name in RATING_LABELS:
+                scale = vocabulary().ratings
+                problems.append(
+                    f"{RATING_LABELS[name]} must be a whole number from {scale.low} to {scale.high}"
+                )
             else:
                 problems.append(f"{'.'.join(str(p) for p in error['loc'])}: {error['msg']}")
         return "Please check: " + "; ".join(dict.fromkeys(problems)) + "."
@@ -269,26 +284,23 @@ class SessionViewer:
             gui = self._server.gui
             modal = gui.add_modal("How should the swarm behave here?")
             with modal:
+                scale = vocabulary().ratings
                 gui.add_markdown(
                     "Rate what you see, then set the behaviour you would prefer. "
-                    f"Ratings: {_RATING_ANCHORS}."
+                    f"Ratings: {scale.anchors}."
                 )
-                ratings = {
-                    key: gui.add_slider(label, min=1, max=7, step=1, initial_value=4)
-                    for key, label in _RATING_LABELS.items()
-                }
-                controls = {}
-                for name in BEHAVIOUR_NAMES:
-                    low, high = BEHAVIOUR_RANGES[name]
-                    unit = BEHAVIOUR_UNITS[name]
-                    label = _LABELS[name] + ("" if unit == "code" else f" ({unit})")
-                    controls[name] = gui.add_slider(
-                        label,
-                        min=low,
-                        max=high,
-                        step=_STEPS[name],
-                        initial_value=_on_step(current[name], low, high, _STEPS[name]),
+
+                def slider(s: PromptSlider, value: float) -> Any:
+                    return gui.add_slider(
+                        s.label, min=s.low, max=s.high, step=s.step, initial_value=value
                     )
+
+                rating_sliders, behaviour_sliders = prompt_sliders()
+                ratings = {r.key: slider(r, scale.default) for r in rating_sliders}
+                controls = {
+                    b.key: slider(b, _on_step(current[b.key], b.low, b.high, b.step))
+                    for b in behaviour_sliders
+                }
                 submit = gui.add_button("Submit")
                 message = gui.add_markdown("")
 
