@@ -86,7 +86,6 @@ def console_hierarchy(
     weights: ArrayLike,
     output_scale: ArrayLike,
     seed: int = 0,
-    learned: bool = True,
     make_learned: Callable[[], LinkModel] | None = None,
     population_prior: KernelSpec = POPULATION_PRIOR,
     person_prior: KernelSpec = PERSON_PRIOR,
@@ -96,10 +95,12 @@ def console_hierarchy(
 ) -> HierarchicalPreference:
     """The console's hierarchical model (see the module docstring).
 
+    ``weights``: ``(D,)`` the fixed input weights (:func:`input_weights`);
+    ``output_scale``: ``(d,)`` the behaviours' a-priori spread, for the learned GP;
     ``make_learned`` replaces the learned population model (e.g. ridge in the
-    ``linear`` condition); ``learned=False`` keeps the fixed GP throughout.
+    ``linear`` condition, with ``population_prior`` its fixed stage).
     """
-    if make_learned is None and learned:
+    if make_learned is None:
 
         def make_learned() -> LinkModel:
             return learned_gp(
