@@ -1,6 +1,6 @@
 """What a client hears when the console is full or the client is over a rate limit.
 
-A full console (:class:`app.services.manager.StudyFull`) answers a page with a
+A full console (:class:`app.services.live.StudyFull`) answers a page with a
 readable "the study is full right now" that reloads itself, and REST with 503, a
 ``Retry-After`` header and ``{"detail", "reason": "study_full", "retry_after_s"}``.
 A client over a rate limit (:class:`app.core.ratelimit.Limited`) gets 429 with
@@ -19,7 +19,7 @@ from app.core.config import Settings
 from app.core.ratelimit import Limited, RateLimiter, client_key
 from app.frontend import problem_page
 from app.schemas import StudyFullProblem
-from app.services.manager import StudyFull
+from app.services.live import StudyFull
 
 FULL_TITLE = "The study is full right now"
 FULL_MESSAGE = (

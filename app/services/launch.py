@@ -1,13 +1,21 @@
-"""Building one session's mission: its :class:`SessionRunner` and its 3D view."""
+"""Building one session's mission and its 3D view, and what the console builds them from.
+
+:class:`Services` is what the composition root (:func:`app.main.create_app`) takes:
+the learner factory (a condition's model preset), the mission factory and the viewer
+factory; :data:`CONSOLE` are the console's own, :data:`HEADLESS` the same without a
+3D view. A test hands in a tiny model preset or a mission of its own.
+"""
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 from app.schemas import StudyConfig
 from app.services.learner import StudyLearner
 from app.services.runner import RunnerConfig, SessionRunner
-from app.services.types import MissionEnd, ViewAnswer
+from app.services.types import LiveMission, LiveView, MissionEnd, SessionView, ViewAnswer
 from db import Database, records
 from db import learning as store
 from models import QueryPolicy
@@ -19,65 +27,167 @@ def study_config(study: dict[str, Any]) -> StudyConfig:
     return StudyConfig.model_validate(study["config"], strict=False)
 
 
-def build_session(
+LearnerFactory = Callable[[Database, str, str, StudyConfig], StudyLearner]
+"""Builds the learner of ``(database, study_id, condition, study config)`` (not loaded)."""
+
+
+def console_learner(
+    database: Database, study_id: str, condition: str, config: StudyConfig
+) -> StudyLearner:
+    """The console's learner of a study condition (its model preset)."""
+    return StudyLearner(
+        database,
+        study_id,
+        condition,
+        yoked=config.yoked,
+        prior_study_id=config.prior_study_id,
+    )
+
+
+class ViewerFactory(Protocol):
+    """Builds a session's 3D view of ``mission``'s site, listening on ``host``."""
+
+    def __call__(
+        self,
+        mission: MissionConfig,
+        *,
+        title: str,
+        on_answer: ViewAnswer,
+        host: str,
+    ) -> LiveView: ...
+
+
+def session_viewer(
+    mission: MissionConfig, *, title: str, on_answer: ViewAnswer, host: str
+) -> LiveView:
+    """The console's 3D view: a :class:`app.viewer.scene.SessionViewer` of the site."""
+    from app.viewer.scene import SessionViewer  # viser is loaded only with a viewer
+
+    site = generate_site(mission.seed, scene_types=mission.scene_types)
+    return SessionViewer(site, mission.num_drones, on_answer, host=host, title=title)
+
+
+class MissionFactory(Protocol):
+    """Builds (does not start) the mission of the session ``row``."""
+
+    def __call__(
+        self,
+        database: Database,
+        row: dict[str, Any],
+        config: StudyConfig,
+        *,
+        mission: MissionConfig,
+        learner: StudyLearner,
+        speed: float | None,
+        view: SessionView | None,
+        on_end: MissionEnd,
+    ) -> LiveMission: ...
+
+
+def session_runner(
     database: Database,
     row: dict[str, Any],
+    config: StudyConfig,
     *,
+    mission: MissionConfig,
     learner: StudyLearner,
     speed: float | None,
-    viser_host: str | None,
-    on_answer: ViewAnswer,
+    view: SessionView | None,
     on_end: MissionEnd,
-) -> tuple[SessionRunner, Any]:
-    """The runner of the session ``row`` (not started) and its viewer.
+) -> LiveMission:
+    """The console's mission: a :class:`SessionRunner` with the study's query policy.
 
     Args:
         learner: the session's condition's learner.
         speed: simulated seconds per wall second (None: the study's).
-        viser_host: where the session's viser server listens; None for no viewer.
-        on_answer: what the view's Submit calls.
+        view: the session's 3D view, or None.
         on_end: what the runner calls when its mission ends by itself.
+    """
+    return SessionRunner(
+        database=database,
+        session_id=row["id"],
+        study_id=row["study_id"],
+        mission_config=mission,
+        runner_config=RunnerConfig(
+            speed=config.speed if speed is None else speed,
+            query_timeout_s=config.query_timeout_s,
+            first_query_after_s=config.first_query_after_s,
+            learn=not row["pilot"],
+        ),
+        learner=learner,
+        policy=QueryPolicy(
+            threshold=config.query_threshold,
+            min_interval_s=config.query_interval_s,
+            budget=config.query_budget,
+            entry_window_s=config.query_entry_window_s,
+            schedule=_yoked_schedule(database, row, config),
+        ),
+        view=view,
+        on_end=on_end,
+    )
 
-    Returns:
-        ``(runner, view)``; ``view`` is a :class:`app.viewer.scene.SessionViewer` or None.
+
+@dataclass(frozen=True)
+class Services:
+    """What the console builds each session from.
+
+    Attributes:
+        learner: builds a condition's learner (its model preset).
+        mission: builds a session's mission.
+        viewer: builds a session's 3D view; None for none (REST only).
+    """
+
+    learner: LearnerFactory = console_learner
+    mission: MissionFactory = session_runner
+    viewer: ViewerFactory | None = session_viewer
+
+
+CONSOLE = Services()
+"""The console's own services."""
+HEADLESS = Services(viewer=None)
+"""The console's services without a 3D view (tests of REST alone, the link printer)."""
+
+
+def build_session(
+    database: Database,
+    row: dict[str, Any],
+    *,
+    services: Services,
+    learner: StudyLearner,
+    speed: float | None,
+    viser_host: str,
+    on_answer: ViewAnswer,
+    on_end: MissionEnd,
+) -> tuple[LiveMission, LiveView | None]:
+    """The mission of the session ``row`` (not started) and its view.
+
+    Args:
+        services: what to build them with (no view when ``services.viewer`` is None).
+        learner: the session's condition's learner.
+        speed: simulated seconds per wall second (None: the study's).
+        viser_host: where the session's viser server listens.
+        on_answer: what the view's Submit calls.
+        on_end: what the mission calls when it ends by itself.
     """
     study = records.get_study(database, row["study_id"])
     config = study_config(study)
-    scene_types = tuple(config.scene_types) if config.scene_types else None
-    mission_config = MissionConfig(
+    mission = MissionConfig(
         seed=int(row["seed"]),
         num_drones=config.num_drones,
-        scene_types=scene_types,
+        scene_types=tuple(config.scene_types) if config.scene_types else None,
         max_duration_s=config.mission_duration_s,
     )
     view = None
-    if viser_host is not None:
-        from app.viewer.scene import SessionViewer
-
-        site = generate_site(mission_config.seed, scene_types=scene_types)
-        view = SessionViewer(
-            site, config.num_drones, on_answer, host=viser_host, title=study["name"]
-        )
+    if services.viewer is not None:
+        view = services.viewer(mission, title=study["name"], on_answer=on_answer, host=viser_host)
     try:
-        runner = SessionRunner(
-            database=database,
-            session_id=row["id"],
-            study_id=row["study_id"],
-            mission_config=mission_config,
-            runner_config=RunnerConfig(
-                speed=config.speed if speed is None else speed,
-                query_timeout_s=config.query_timeout_s,
-                first_query_after_s=config.first_query_after_s,
-                learn=not row["pilot"],
-            ),
+        runner = services.mission(
+            database,
+            row,
+            config,
+            mission=mission,
             learner=learner,
-            policy=QueryPolicy(
-                threshold=config.query_threshold,
-                min_interval_s=config.query_interval_s,
-                budget=config.query_budget,
-                entry_window_s=config.query_entry_window_s,
-                schedule=_yoked_schedule(database, row, config),
-            ),
+            speed=speed,
             view=view,
             on_end=on_end,
         )

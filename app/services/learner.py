@@ -107,6 +107,12 @@ def learned_population(kind: Literal["plba", "linear"], seed: int = 0) -> SavedM
     return LinearPreference(seed=seed, output_bounds=_BOUNDS)
 
 
+PopulationPreset = Callable[[Literal["plba", "linear"], int], SavedModel]
+"""Builds a condition's population model that learns its hyperparameters, from the
+condition's kind and a seed (:func:`learned_population` in the console; a test hands
+a tiny one)."""
+
+
 PLACE_WEIGHT = 0.5
 """Relevance of the place descriptors against the scene indicators (weight 1) in the
 fixed kernels: a lengthscale twice as long along them, so predictions vary little
@@ -199,6 +205,8 @@ class StudyLearner:
             excluded) the population starts from.
         learn_after_rows: population answers from which the population model learns
             its hyperparameters.
+        population: the preset of the population model that learns them (None:
+            :func:`learned_population`).
     """
 
     def __init__(
@@ -213,8 +221,10 @@ class StudyLearner:
         seed: int = 0,
         prior_study_id: str | None = None,
         learn_after_rows: int = LEARN_AFTER_ROWS,
+        population: PopulationPreset | None = None,
     ) -> None:
         self._database = database
+        self._population_preset = population
         self.prior_study_id = prior_study_id
         self.study_id = study_id
         self.condition = condition
@@ -250,13 +260,18 @@ class StudyLearner:
     def _new_model(
         self, kind: ModelKind, restored: SavedModel | None
     ) -> HierarchicalPreference | None:
-        if kind not in ("plba", "linear"):
+        if kind != "plba" and kind != "linear":
             return None
+        preset, seed = self._population_preset, self._seed
+
+        def learned() -> SavedModel:
+            return (preset or learned_population)(kind, seed)
+
         return hierarchical_model(
-            kind,  # type: ignore[arg-type]
-            self._seed,
+            kind,
+            seed,
             learn_after_rows=self._learn_after_rows,
-            make_learned=None if restored is None else (lambda: Adopted(restored)),
+            make_learned=learned if restored is None else (lambda: Adopted(restored)),
         )
 
     def _named_models(self) -> dict[str, HierarchicalPreference]:

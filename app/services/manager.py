@@ -1,81 +1,31 @@
-"""The session manager: creates sessions, runs their missions, routes answers.
+"""The session manager: the one object the routes talk to.
 
-One manager lives in the process (DESIGN §3: one uvicorn worker). It owns each
-running session's :class:`~app.services.runner.SessionRunner` and viser server,
-and each study's learner.
+A thin facade over the three services of a session, each answering one question:
 
-Limits: at most ``PLBA_MAX_RUNNING_SESSIONS`` missions run at once; a participant's
-session that would pass the cap is refused with :class:`StudyFull` (counted and
-started under one lock, so simultaneous arrivals never pass it). Pilot sessions count
-towards the cap but are never refused: the experimenter starts them on purpose, a
-bounded number at a time. A session whose participant has been away (no poll, no view
-client) for ``PLBA_IDLE_PAUSE_S`` is paused by a background reaper: its mission thread
-and viser server are released, its state stays ``running``, and the participant's next
-poll or page starts it again (events ``session_paused`` / ``session_resumed``). A
-mission that ends, however it ends, releases its thread and viser server at once.
+- :class:`~app.services.sessions.Sessions`: which sessions exist (creation, consent,
+  tokens, completion codes);
+- :class:`~app.services.live.LiveRuns`: which missions run here (start, answers,
+  the cap, idle pauses, release, shutdown);
+- :class:`~app.services.learners.Learners`: which learner serves a condition.
+
+One manager lives in the process (one uvicorn worker).
 """
 
 from __future__ import annotations
 
-import logging
-import secrets
-import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
-from dataclasses import dataclass
-from datetime import UTC, datetime
-from typing import Any, Literal
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
 
 from app.core.config import Settings
-from app.core.ids import new_id
-from app.core.security import hash_token, new_token
-from app.services.launch import build_session
-from app.services.launch import study_config as study_config  # where callers import it
-from app.services.learner import StudyLearner
-from app.services.presence import Periodic, Presence
-from app.services.runner import SessionRunner, record_answer
-from db import Database, NotFound, participation, records
+from app.services.launch import CONSOLE, Services
+from app.services.learners import Learners
+from app.services.live import LiveRuns
+from app.services.sessions import Sessions
+from db import Database, records
 from db import learning as store
-from db import limits as failures
 from sim.behaviour import Behaviour
-
-logger = logging.getLogger(__name__)
-
-ACTIVE_STATES = ("created", "running")
-_CODE_ALPHABET = "ABCDEFGHJKLMNPQRSTUVWXYZ23456789"
-RETRY_WHEN_FULL_S = 30
-"""Seconds a participant turned away by a full study is told to wait (``Retry-After``)."""
-STOP_WAIT_S = 60.0
-"""Longest wait for a stopping mission to write its data."""
-PAUSED = "session_paused"
-RESUMED = "session_resumed"
-
-
-class StudyFull(RuntimeError):
-    """As many sessions run as the console allows (``PLBA_MAX_RUNNING_SESSIONS``).
-
-    Attributes:
-        running: sessions running now.
-        limit: the cap.
-        retry_after_s: seconds after which to try again.
-    """
-
-    def __init__(self, running: int, limit: int) -> None:
-        super().__init__(f"the study is full: {running} of {limit} sessions are running")
-        self.running = running
-        self.limit = limit
-        self.retry_after_s = RETRY_WHEN_FULL_S
-
-
-@dataclass(frozen=True)
-class _Figures:
-    """Where a released mission had got to."""
-
-    sim_time_s: float
-    progress: float
-    scene: str | None
-    behaviour: Behaviour | None
 
 
 @dataclass(frozen=True)
@@ -92,17 +42,14 @@ class SessionStatus:
     expired: int
 
 
-def completion_code() -> str:
-    return "".join(secrets.choice(_CODE_ALPHABET) for _ in range(10))
-
-
 class SessionManager:
-    """Owns the running sessions of the process.
+    """The process's sessions, their missions and their learners.
 
     Args:
         database: the console's database.
         settings: the console's settings.
-        with_viewer: start a viser server per session (off in tests of REST alone).
+        services: what learners, missions and views are built with.
+        with_viewer: False is ``services`` without its 3D view.
         clock: monotonic seconds, for the participants' absence (injected in tests).
     """
 
@@ -111,26 +58,34 @@ class SessionManager:
         database: Database,
         settings: Settings,
         *,
+        services: Services = CONSOLE,
         with_viewer: bool = True,
         clock: Callable[[], float] = time.monotonic,
     ):
+        if not with_viewer:
+            services = replace(services, viewer=None)
         self._database = database
-        self._settings = settings
-        self._with_viewer = with_viewer
-        self._lock = threading.RLock()
-        self._runners: dict[str, SessionRunner] = {}
-        self._viewers: dict[str, Any] = {}
-        self._learners: dict[tuple[str, str], StudyLearner] = {}
-        self._speeds: dict[str, float] = {}
-        # Missions being stopped (paused, finished, withdrawn), set once their data is
-        # written: a session is started again only after its old mission has ended.
-        self._stopping: dict[str, threading.Event] = {}
-        self._ending: set[str] = set()  # finishing or withdrawn: never started again
-        self._paused: set[str] = set()
-        self._figures: dict[str, _Figures] = {}
-        self._presence = Presence(clock)
-        self._reaper: Periodic | None = None
-        self._closed = False
+        self.sessions = Sessions(database)
+        self.learners = Learners(database, services.learner)
+        self.live = LiveRuns(database, settings, self.learners, services=services, clock=clock)
+        # What the routes ask of the live runs and the learners, under the same names.
+        self.ensure_running = self.live.ensure_running
+        self.check_room = self.live.check_room
+        self.viewer_client = self.live.viewer_client
+        self.viewer_port = self.live.viewer_port
+        self.answer = self.live.answer
+        self.reap_idle = self.live.reap_idle
+        self.shutdown = self.live.shutdown
+        self.stop = self.live.stop
+        """Stop a session's mission and view for good, without changing its state
+        (withdrawal)."""
+        self.relearn = self.learners.relearn
+        """Retrain the study's learners from the stored feedback (after a withdrawal)."""
+
+    @property
+    def running_count(self) -> int:
+        """Missions running now (pilot ones included)."""
+        return self.live.running_count
 
     # --- sessions ------------------------------------------------------------------------
 
@@ -142,276 +97,48 @@ class SessionManager:
         *,
         pilot: bool = False,
     ) -> tuple[str, str]:
-        """Create a session of ``study_id``; returns ``(session_id, token)``.
-
-        A ``pilot`` session (a scripted participant of the experimenter's) is served
-        by its condition's model like any other but never trains it, and it is left
-        out of the real participants' turn: pilots take the conditions in a turn of
-        their own.
+        """Create a session (:meth:`Sessions.create`) whose mission runs at ``speed``
+        (None: the study's).
 
         Raises:
             db.NotFound: no such study.
         """
-        study = records.get_study(self._database, study_id)
-        config = study_config(study)
-        session_id = new_id("s")
-        token = new_token()
-        # Counterbalanced assignment: conditions in turn, in order of arrival; the
-        # turn is counted and taken in one write transaction, so two participants
-        # arriving at the same moment never share it.
-        records.create_session_in_turn(
-            self._database,
-            session_id=session_id,
-            participant_id=new_id("p"),
-            study_id=study_id,
-            participant_label=participant_label,
-            conditions=config.conditions,
-            seed=config.site_seed,
-            token_hash=hash_token(token),
-            pilot=pilot,
-        )
+        session_id, token = self.sessions.create(study_id, participant_label, pilot=pilot)
         if speed is not None:
-            with self._lock:
-                self._speeds[session_id] = speed
+            self.live.set_speed(session_id, speed)
         return session_id, token
 
     def join_with_consent(
         self, study_id: str, participant_label: str | None
     ) -> tuple[str, str, bool]:
-        """A consenting visitor's session of ``study_id``: the one their label already
-        has (never a pilot's), or a new one with the next condition in turn and their
-        consent recorded, in one write transaction
-        (:func:`db.participation.join_with_consent`).
-
-        Returns:
-            ``(session_id, token, created)``; a resumed session's link is renewed to
-            ``token``.
+        """:meth:`Sessions.join_with_consent` while there is room for a session.
 
         Raises:
             db.NotFound: no such study (nothing is written).
             StudyFull: as many sessions run as the console allows (nothing is written).
         """
-        config = study_config(records.get_study(self._database, study_id))
-        self.check_room()
-        token = new_token()
-        row, created = participation.join_with_consent(
-            self._database,
-            study_id=study_id,
-            label=participant_label,
-            session_id=new_id("s"),
-            participant_id=new_id("p"),
-            conditions=config.conditions,
-            seed=config.site_seed,
-            token_hash=hash_token(token),
-        )
-        return str(row["id"]), token, created
+        records.get_study(self._database, study_id)
+        self.live.check_room()
+        return self.sessions.join_with_consent(study_id, participant_label)
 
     def session_for_token(self, token: str) -> dict[str, Any] | None:
-        return records.find_session_by_token_hash(self._database, hash_token(token))
-
-    def ensure_running(self, session_id: str) -> None:
-        """The participant is here: start the session's mission unless it runs or has
-        ended (a paused one resumes).
-
-        Raises:
-            StudyFull: a participant's session would pass ``PLBA_MAX_RUNNING_SESSIONS``.
-        """
-        self._presence.seen(session_id)
-        while True:
-            with self._lock:
-                if self._closed or session_id in self._ending:
-                    return
-                runner = self._runners.get(session_id)
-                if runner is not None and runner.alive:
-                    return
-                stopping = self._stopping.get(session_id)
-                if stopping is None:
-                    row = records.get_session(self._database, session_id)
-                    if row["state"] not in ACTIVE_STATES:
-                        return
-                    if runner is not None:  # its thread died without ending the session
-                        self._runners.pop(session_id)
-                    if not row["pilot"]:
-                        self._check_room_locked()
-                    self._start_locked(row)
-                    self._start_reaper_locked()
-                    return
-            # Its old mission is still writing its data (it is being paused): wait.
-            if not stopping.wait(STOP_WAIT_S):
-                return
-
-    def check_room(self) -> None:
-        """Raise :class:`StudyFull` when a participant's new session could not start now."""
-        with self._lock:
-            self._check_room_locked()
-
-    def _running_locked(self) -> int:
-        return sum(1 for r in self._runners.values() if r.alive) + len(self._stopping)
-
-    def _check_room_locked(self) -> None:
-        running = self._running_locked()
-        if running >= self._settings.max_running_sessions:
-            raise StudyFull(running, self._settings.max_running_sessions)
-
-    def _start_reaper_locked(self) -> None:
-        if self._reaper is None:
-            period_s = min(30.0, max(0.05, self._settings.idle_pause_s / 10.0))
-            self._reaper = Periodic(period_s, self.reap_idle, "session-reaper")
-            self._reaper.start()
-
-    @contextmanager
-    def viewer_client(self, session_id: str) -> Iterator[None]:
-        """The participant's 3D view is connected for the ``with`` block: the session
-        is not idle meanwhile."""
-        with self._presence.connected(session_id):
-            yield
-
-    def _learner_locked(self, study_id: str, condition: str) -> StudyLearner:
-        key = (study_id, condition)
-        learner = self._learners.get(key)
-        if learner is None:
-            config = study_config(records.get_study(self._database, study_id))
-            learner = StudyLearner(
-                self._database,
-                study_id,
-                condition,
-                yoked=config.yoked,
-                prior_study_id=config.prior_study_id,
-            )
-            learner.load()
-            self._learners[key] = learner
-        return learner
-
-    def _start_locked(self, row: dict[str, Any]) -> None:
-        session_id = row["id"]
-        learner = self._learner_locked(row["study_id"], row["condition"])
-        old_view = self._viewers.pop(session_id, None)
-        if old_view is not None:  # of a mission that died: never left serving
-            old_view.close()
-        runner, view = build_session(
-            self._database,
-            row,
-            learner=learner,
-            speed=self._speeds.get(session_id),
-            viser_host=self._settings.viser_host if self._with_viewer else None,
-            on_answer=lambda qid, ratings, pref: self._answer_from_viewer(
-                session_id, qid, ratings, pref
-            ),
-            on_end=self._on_mission_end,
-        )
-        if view is not None:
-            self._viewers[session_id] = view
-        self._runners[session_id] = runner
-        self._presence.seen(session_id)
-        if row["state"] == "running":
-            # Paused, or the process restarted under a running session: its open query
-            # died with the old mission.
-            store.expire_all_pending(self._database, session_id)
-            after = "pause" if session_id in self._paused else "restart"
-            self._paused.discard(session_id)
-            records.add_session_event(self._database, session_id, RESUMED, {"after": after})
-        else:
-            records.set_session_state(self._database, session_id, "running")
-        runner.start()
-
-    def _on_mission_end(
-        self, session_id: str, state: Literal["mission_complete", "aborted"]
-    ) -> None:
-        try:
-            row = records.get_session(self._database, session_id)
-            if row["state"] == "running":
-                records.set_session_state(self._database, session_id, state)
-            self._end_learning(row)
-        finally:
-            # Called on the mission's own thread as it ends: nothing to wait for.
-            with self._lock:
-                runner = self._runners.pop(session_id, None)
-                view = self._viewers.pop(session_id, None)
-            if runner is not None:
-                self._remember(runner)
-            if view is not None:
-                view.close()
-
-    def _end_learning(self, row: dict[str, Any]) -> None:
-        """The session's answers join its condition's population model."""
-        with self._lock:
-            learner = self._learners.get((row["study_id"], row["condition"]))
-        if learner is not None:
-            learner.end_session(str(row["id"]))
-
-    def viewer_port(self, session_id: str) -> int | None:
-        view = self._viewers.get(session_id)
-        return None if view is None else int(view.port)
-
-    def _remember(self, runner: SessionRunner) -> None:
-        self._figures[runner.session_id] = _Figures(
-            runner.sim_time_s, runner.progress, runner.scene, runner.behaviour
-        )
+        return self.sessions.for_token(token)
 
     def status(self, session_id: str) -> SessionStatus:
         row = records.get_session(self._database, session_id)
-        runner: SessionRunner | _Figures | None = self._runners.get(session_id)
-        if runner is None:
-            runner = self._figures.get(session_id)
+        live = self.live.figures(session_id)
         counts = store.query_counts(self._database, session_id)
         pending = store.pending_query(self._database, session_id)
         return SessionStatus(
             row=row,
-            sim_time_s=runner.sim_time_s if runner is not None else float(row["sim_time_s"]),
-            progress=runner.progress if runner is not None else 0.0,
-            scene=runner.scene if runner is not None else None,
-            behaviour=runner.behaviour if runner is not None else None,
+            sim_time_s=live.sim_time_s if live is not None else float(row["sim_time_s"]),
+            progress=live.progress if live is not None else 0.0,
+            scene=live.scene if live is not None else None,
+            behaviour=live.behaviour if live is not None else None,
             pending_query_id=None if pending is None else pending["id"],
             answered=counts.answered,
             expired=counts.expired,
         )
-
-    # --- answers -------------------------------------------------------------------------
-
-    def answer(
-        self,
-        session_id: str,
-        query_id: str,
-        ratings: dict[str, int],
-        preferred: Behaviour,
-        source: Literal["rest", "viewer"],
-    ) -> None:
-        """Store an answer and hand it to the waiting mission.
-
-        Raises:
-            db.learning.QueryConflict: the query is not pending in this session.
-        """
-        runner = self._runners.get(session_id)
-        if runner is not None and runner.alive:
-            runner.submit_answer(query_id, ratings, preferred, source)
-            view = self._viewers.get(session_id)
-            if view is not None:
-                view.show_ratings(ratings)
-            return
-        try:
-            asked = datetime.fromisoformat(store.get_query(self._database, query_id)["asked_at"])
-        except NotFound as exc:
-            raise store.QueryConflict(f"query {query_id!r} is not a query of this session") from exc
-        record_answer(
-            self._database,
-            session_id,
-            query_id,
-            ratings,
-            preferred,
-            source,
-            (datetime.now(UTC) - asked).total_seconds(),
-        )
-
-    def _answer_from_viewer(
-        self, session_id: str, query_id: str, ratings: dict[str, int], preferred: Behaviour
-    ) -> str | None:
-        try:
-            self.answer(session_id, query_id, ratings, preferred, "viewer")
-        except store.QueryConflict:
-            return "This question is no longer open."
-        except (NotFound, ValueError) as exc:
-            return str(exc)
-        return None
 
     # --- ending --------------------------------------------------------------------------
 
@@ -424,135 +151,10 @@ class SessionManager:
         row = records.get_session(self._database, session_id)
         if row["completion_code"]:
             return str(row["completion_code"])
-        with self._lock:
-            self._ending.add(session_id)
-        try:
-            figures = self._release(session_id)
-            row = records.get_session(self._database, session_id)
-            if row["state"] == "aborted":
-                return failures.code_after_failure(self._database, session_id, completion_code())
-            # Of simultaneous finishes only the first stores its code; all get that one.
-            code = records.finish_session(
-                self._database,
-                session_id,
-                completion_code(),
-                sim_time_s=None if figures is None else figures.sim_time_s,
+        with self.live.ending(session_id) as figures:
+            code = self.sessions.complete(
+                session_id, sim_time_s=None if figures is None else figures.sim_time_s
             )
-        except BaseException:
-            with self._lock:
-                self._ending.discard(session_id)
-            raise
-        self._end_learning(row)
+        if records.get_session(self._database, session_id)["state"] != "aborted":
+            self.learners.end_session(row["study_id"], row["condition"], session_id)
         return code
-
-    def stop(self, session_id: str) -> None:
-        """Stop a session's mission and view for good, without changing its state
-        (withdrawal)."""
-        with self._lock:
-            self._ending.add(session_id)
-        self._release(session_id)
-        self._presence.forget(session_id)
-
-    def relearn(self, study_id: str) -> None:
-        """Retrain the study's learners from the stored feedback (after a withdrawal)."""
-        with self._lock:
-            learners = [v for (s, _), v in self._learners.items() if s == study_id]
-        for learner in learners:
-            learner.load()
-
-    def _release(self, session_id: str) -> _Figures | None:
-        """Stop the session's mission (waiting until its data is written) and close its
-        view; returns where the mission had got to (None if it never ran here)."""
-        with self._lock:
-            runner = self._runners.pop(session_id, None)
-            view = self._viewers.pop(session_id, None)
-            other = self._stopping.get(session_id)
-            done = threading.Event()
-            if runner is not None:
-                self._stopping[session_id] = done
-        try:
-            if runner is not None:
-                runner.stop(STOP_WAIT_S)
-                self._remember(runner)
-            elif other is not None:  # being paused: wait for its data
-                other.wait(STOP_WAIT_S)
-            if view is not None:
-                view.close()
-        finally:
-            if runner is not None:
-                with self._lock:
-                    self._stopping.pop(session_id, None)
-                done.set()
-        return self._figures.get(session_id)
-
-    def reap_idle(self) -> list[str]:
-        """Pause every running session whose participant has been away (no poll, no
-        view client) for ``PLBA_IDLE_PAUSE_S``, and release missions that died without
-        ending their session; returns the paused sessions' ids."""
-        now = self._presence.now()
-        with self._lock:
-            if self._closed:
-                return []
-            dead = [sid for sid, r in self._runners.items() if not r.alive]
-            idle = [
-                sid
-                for sid, r in self._runners.items()
-                if r.alive and self._presence.absent_s(sid, now) >= self._settings.idle_pause_s
-            ]
-        for session_id in dead:
-            self._release(session_id)
-        for session_id in idle:
-            self._pause(session_id, now)
-        return idle
-
-    def _pause(self, session_id: str, now: float) -> None:
-        with self._lock:
-            self._paused.add(session_id)
-        figures = self._release(session_id)
-        if records.get_session(self._database, session_id)["state"] != "running":
-            return  # it ended meanwhile
-        self._presence.forget(session_id)
-        records.add_session_event(
-            self._database,
-            session_id,
-            PAUSED,
-            {
-                "sim_time_s": None if figures is None else figures.sim_time_s,
-                "idle_s": self._settings.idle_pause_s,
-            },
-        )
-        logger.info("session %s paused: its participant has been away", session_id)
-
-    @property
-    def running_count(self) -> int:
-        """Missions running now (pilot ones included)."""
-        with self._lock:
-            return self._running_locked()
-
-    def shutdown(self, timeout_s: float = 60.0) -> bool:
-        """Stop the reaper, every mission (their data is flushed) and every viewer.
-
-        Returns:
-            True when every mission thread has ended (so the database may be closed).
-        """
-        with self._lock:
-            self._closed = True
-            reaper, self._reaper = self._reaper, None
-            runners = list(self._runners.values())
-            viewers = list(self._viewers.values())
-            self._viewers.clear()
-        if reaper is not None:
-            reaper.stop()
-        for runner in runners:
-            runner.request_stop()
-        for runner in runners:
-            runner.stop(timeout_s)
-        for view in viewers:
-            view.close()
-        with self._lock:
-            stopping = dict(self._stopping)  # being paused or finished by another thread
-        alive = [sid for sid, done in stopping.items() if not done.wait(timeout_s)]
-        alive += [r.session_id for r in runners if r.alive]
-        if alive:
-            logger.warning("missions still running at shutdown: %s", ", ".join(alive))
-        return not alive

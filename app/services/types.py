@@ -2,7 +2,9 @@
 
 The runner raises a :class:`PendingQuery` and shows it in a :class:`SessionView`; the
 view's Submit calls a :data:`ViewAnswer`; a mission that ends by itself calls its
-:data:`MissionEnd`. None of these modules imports another for them.
+:data:`MissionEnd`. The live runs (:mod:`app.services.live`) hold each session's
+:class:`LiveMission` and :class:`LiveView`. None of these modules imports another for
+them.
 """
 
 from __future__ import annotations
@@ -45,3 +47,36 @@ class SessionView(Protocol):
     def show_prompt(self, query: PendingQuery) -> None: ...
     def clear_prompt(self) -> None: ...
     def notify(self, title: str, body: str) -> None: ...
+
+
+class LiveView(SessionView, Protocol):
+    """A session's 3D view as the console holds it: where it listens, and its end."""
+
+    port: int
+
+    def show_ratings(self, ratings: dict[str, int]) -> None: ...
+    def close(self) -> None: ...
+
+
+class LiveMission(Protocol):
+    """A session's running mission as the console drives it
+    (:class:`app.services.runner.SessionRunner`)."""
+
+    session_id: str
+    sim_time_s: float
+    progress: float
+    scene: str | None
+    behaviour: Behaviour | None
+
+    @property
+    def alive(self) -> bool: ...
+    def start(self) -> None: ...
+    def request_stop(self) -> None: ...
+    def stop(self, timeout_s: float = 60.0) -> None: ...
+    def submit_answer(
+        self,
+        query_id: str,
+        ratings: dict[str, int],
+        preferred: Behaviour,
+        source: Literal["rest", "viewer"],
+    ) -> None: ...

@@ -7,7 +7,11 @@ import ast
 import re
 from pathlib import Path
 
+import pytest
+
 APP = Path(__file__).resolve().parents[2] / "app"
+
+pytestmark = pytest.mark.fast
 
 
 def _imports(path: Path) -> list[ast.ImportFrom]:

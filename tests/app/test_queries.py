@@ -238,14 +238,14 @@ def test_finish_while_a_query_is_being_opened_does_not_wait_for_its_timeout(
     open_query = runner_module.store.open_query
 
     def stop_then_open(database: Any, **kwargs: Any) -> None:
-        manager._runners[kwargs["session_id"]].request_stop()
+        manager.live.runner(kwargs["session_id"]).request_stop()
         open_query(database, **kwargs)
 
     monkeypatch.setattr(runner_module.store, "open_query", stop_then_open)
     study_id = create_study(client, query_timeout_s=600.0)
     session_id, auth = create_session(client, study_id)
     assert client.get(f"/api/sessions/{session_id}", headers=auth).status_code == 200
-    runner = wait_for(lambda: manager._runners.get(session_id), what="the mission to start")
+    runner = wait_for(lambda: manager.live.runner(session_id), what="the mission to start")
     wait_for(lambda: runner._stop.is_set(), what="the policy to ask")
     # Only that one stop request (runner.stop() would send another, after the query
     # is pending, and hide the bug); 60 s is far below the 600 s query timeout.

@@ -57,14 +57,14 @@ def test_an_idle_session_is_paused_and_resumes_when_its_participant_returns(
         study_id = create_study(client, **LONG)
         session_id, auth = create_session(client, study_id)
         assert client.get(f"/s/{_token(auth)}").status_code == 200
-        runner = manager._runners[session_id]
+        runner = manager.live.runner(session_id)
         port = manager.viewer_port(session_id)
         assert port is not None and runner.alive
         # Nobody polls and no view is connected: the reaper pauses it.
         (paused,) = wait_for(lambda: events_of(client, session_id, "session_paused"), 60.0)
         assert paused["idle_s"] == IDLE_S
         wait_for(lambda: not runner.alive, what="the paused mission's thread to end")
-        assert session_id not in manager._runners and manager.viewer_port(session_id) is None
+        assert manager.live.runner(session_id) is None and manager.viewer_port(session_id) is None
         wait_for(lambda: _closed(port), what="the paused viser server to stop")
         assert _state(client, session_id) == "running", "a paused session stays resumable"
         assert manager.running_count == 0
@@ -90,7 +90,7 @@ def test_a_connected_view_keeps_its_session_from_pausing(tmp_path: Path) -> None
             # watched one has been away longer, had its view not counted.
             assert client.get(f"/api/sessions/{away}", headers=away_auth).status_code == 200
             wait_for(lambda: events_of(client, away, "session_paused"), 60.0)
-            assert manager._runners[watched].alive
+            assert manager.live.runner(watched).alive
             assert events_of(client, watched, "session_paused") == []
         # The view closed: now it is away too.
         wait_for(lambda: events_of(client, watched, "session_paused"), 60.0)
@@ -106,8 +106,8 @@ def test_a_mission_that_ends_releases_its_thread_and_viewer(tmp_path: Path) -> N
         port = manager.viewer_port(session_id)
         assert port is not None
         wait_for(lambda: _state(client, session_id) == "mission_complete", what="the end")
-        wait_for(lambda: session_id not in manager._runners, what="the runner's release")
-        assert manager.viewer_port(session_id) is None and session_id not in manager._viewers
+        wait_for(lambda: manager.live.runner(session_id) is None, what="the runner's release")
+        assert manager.viewer_port(session_id) is None and manager.live.viewer(session_id) is None
         wait_for(lambda: _closed(port), what="the viser server to stop")
         # What the participant's page shows is kept.
         status = client.get(f"/api/sessions/{session_id}", headers=auth).json()
@@ -138,7 +138,7 @@ def test_a_mission_that_fails_releases_its_thread_and_viewer(
         assert port is not None
         fail.set()
         wait_for(lambda: _state(client, session_id) == "aborted", what="the failure")
-        wait_for(lambda: session_id not in manager._runners, what="the runner's release")
+        wait_for(lambda: manager.live.runner(session_id) is None, what="the runner's release")
         assert manager.viewer_port(session_id) is None
         wait_for(lambda: _closed(port), what="the viser server to stop")
 
@@ -149,7 +149,7 @@ def test_starting_again_after_a_mission_died_closes_its_old_viewer(tmp_path: Pat
         study_id = create_study(client, **LONG)
         session_id, auth = create_session(client, study_id)
         assert client.get(f"/s/{_token(auth)}").status_code == 200
-        runner = manager._runners[session_id]
+        runner = manager.live.runner(session_id)
         old_port = manager.viewer_port(session_id)
         # The mission's thread ends without ending the session (as a crash between
         # the mission and the manager would leave it).
@@ -157,7 +157,8 @@ def test_starting_again_after_a_mission_died_closes_its_old_viewer(tmp_path: Pat
         assert not runner.alive and _state(client, session_id) == "running"
         assert client.get(f"/api/sessions/{session_id}", headers=auth).status_code == 200
         new_port = wait_for(lambda: manager.viewer_port(session_id), what="the new viewer")
-        assert manager._runners[session_id] is not runner and manager._runners[session_id].alive
+        restarted = manager.live.runner(session_id)
+        assert restarted is not runner and restarted.alive
         assert new_port != old_port
         wait_for(lambda: _closed(old_port), 30.0, what="the old viser server to stop")
         assert manager.running_count == 1

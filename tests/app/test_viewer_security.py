@@ -91,7 +91,7 @@ def live(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[dict[str, 
 
 
 def _viser(live: dict[str, Any]) -> Any:
-    return live["manager"]._viewers[live["created"]["session_id"]]._server
+    return live["manager"].live.viewer(live["created"]["session_id"])._server
 
 
 def _camera_z(server: Any) -> list[float]:
@@ -107,7 +107,7 @@ def test_share_button_hidden_and_share_request_never_reaches_viser(live: dict[st
     key = watch_key(ADMIN, live["created"]["session_id"])
     # The camera that follows the swarm would move a test camera away again within
     # 0.2 s, before a poll on a loaded machine sees it: this test does not test following.
-    live["manager"]._viewers[live["created"]["session_id"]]._overlays.follow.value = False
+    live["manager"].live.viewer(live["created"]["session_id"])._overlays.follow.value = False
     for path in (f"/s/{token}/view", f"/w/{key}/view"):
         with client.websocket_connect(path, subprotocols=[protocol]) as ws:
             ws.receive_bytes()
@@ -163,7 +163,7 @@ def test_out_of_range_answer_from_the_view_is_refused_with_a_message(live: dict[
             )
         )
 
-        view = live["manager"]._viewers[created["session_id"]]
+        view = live["manager"].live.viewer(created["session_id"])
         text = wait_for(lambda: view.prompt_message, timeout_s=30, what="the refusal")
     assert "Flying height" in text and "5" in text and "80" in text
     database = client.app.state.plba.database  # type: ignore[attr-defined]

@@ -36,7 +36,7 @@ from app.api.ui_schemas import (
 from app.deps import AdminDep, AppState, StateDep
 from app.frontend import page, problem_page, view_html
 from app.schemas import BehaviourOut, StudyCreate, StudyPublic
-from app.services.manager import study_config
+from app.services.launch import study_config
 from app.services.pilot import PilotRun, PilotRunner
 from app.viewer.proxy import relay, watcher_may_send
 from db import dashboard, participation, records

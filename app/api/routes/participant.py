@@ -28,7 +28,7 @@ from app.core.ratelimit import Limited
 from app.deps import SessionDep, StateDep
 from app.frontend import page, problem_page
 from app.services.launch import study_config
-from app.services.manager import StudyFull
+from app.services.live import StudyFull
 from db import NotFound, participation, records
 
 logger = logging.getLogger(__name__)

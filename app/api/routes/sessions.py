@@ -17,7 +17,7 @@ from app.schemas import (
     SessionCreated,
     SessionPublic,
 )
-from app.services.manager import StudyFull
+from app.services.live import StudyFull
 from db import learning as store
 from db.records import BEHAVIOUR_COLUMNS, behaviour_values
 from sim.behaviour import BEHAVIOUR_UNITS, Behaviour

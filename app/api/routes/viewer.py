@@ -17,7 +17,7 @@ from fastapi.responses import HTMLResponse, RedirectResponse
 from app.api.limits import full_page
 from app.deps import StateDep
 from app.frontend import problem_page, view_html
-from app.services.manager import StudyFull
+from app.services.live import StudyFull
 from app.viewer.proxy import participant_may_send, relay
 
 router = APIRouter(tags=["viewer"])

@@ -291,7 +291,7 @@ def test_a_failing_last_write_ends_the_session_aborted(
 ) -> None:
     session_id = _start(console)
     wait_for(lambda: len(_decisions(console.database, session_id)) > 2, what="decisions")
-    runner = console.manager._runners[session_id]
+    runner = console.manager.live.runner(session_id)
     update = records.update_sim_time
 
     def disk_full(database: Database, sid: str, sim_time_s: float) -> None:

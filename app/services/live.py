@@ -1,0 +1,414 @@
+"""The missions running in this process: start, answers, pause, release and shutdown.
+
+One :class:`LiveRuns` lives in the process (one uvicorn worker). It owns each running
+session's mission (:class:`~app.services.types.LiveMission`) and 3D view, built by the
+console's :class:`~app.services.launch.Services`.
+
+Limits: at most ``PLBA_MAX_RUNNING_SESSIONS`` missions run at once; a participant's
+session that would pass the cap is refused with :class:`StudyFull` (counted and
+started under one lock, so simultaneous arrivals never pass it). Pilot sessions count
+towards the cap but are never refused: the experimenter starts them on purpose, a
+bounded number at a time. A session whose participant has been away (no poll, no view
+client) for ``PLBA_IDLE_PAUSE_S`` is paused by a background reaper: its mission thread
+and viser server are released, its state stays ``running``, and the participant's next
+poll or page starts it again (events ``session_paused`` / ``session_resumed``). A
+mission that ends, however it ends, releases its thread and viser server at once.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import Any, Literal
+
+from app.core.config import Settings
+from app.services.launch import Services, build_session
+from app.services.learners import Learners
+from app.services.presence import Periodic, Presence
+from app.services.runner import record_answer
+from app.services.types import LiveMission, LiveView, MissionEnded
+from db import Database, NotFound, records
+from db import learning as store
+from sim.behaviour import Behaviour
+
+logger = logging.getLogger(__name__)
+
+ACTIVE_STATES = ("created", "running")
+RETRY_WHEN_FULL_S = 30
+"""Seconds a participant turned away by a full study is told to wait (``Retry-After``)."""
+STOP_WAIT_S = 60.0
+"""Longest wait for a stopping mission to write its data."""
+PAUSED = "session_paused"
+RESUMED = "session_resumed"
+
+
+class StudyFull(RuntimeError):
+    """As many sessions run as the console allows (``PLBA_MAX_RUNNING_SESSIONS``).
+
+    Attributes:
+        running: sessions running now.
+        limit: the cap.
+        retry_after_s: seconds after which to try again.
+    """
+
+    def __init__(self, running: int, limit: int) -> None:
+        super().__init__(f"the study is full: {running} of {limit} sessions are running")
+        self.running = running
+        self.limit = limit
+        self.retry_after_s = RETRY_WHEN_FULL_S
+
+
+@dataclass(frozen=True)
+class Figures:
+    """Where a released mission had got to."""
+
+    sim_time_s: float
+    progress: float
+    scene: str | None
+    behaviour: Behaviour | None
+
+
+class LiveRuns:
+    """The process's running missions and their views.
+
+    Args:
+        database: the console's database.
+        settings: the console's settings (the cap, the idle pause, viser's host).
+        learners: the learners that serve the missions.
+        services: what missions and views are built with.
+        clock: monotonic seconds, for the participants' absence (injected in tests).
+    """
+
+    def __init__(
+        self,
+        database: Database,
+        settings: Settings,
+        learners: Learners,
+        *,
+        services: Services,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self._database = database
+        self._settings = settings
+        self._learners = learners
+        self._services = services
+        self._lock = threading.RLock()
+        self._runners: dict[str, LiveMission] = {}
+        self._viewers: dict[str, LiveView] = {}
+        self._speeds: dict[str, float] = {}
+        # Missions being stopped (paused, finished, withdrawn), set once their data is
+        # written: a session is started again only after its old mission has ended.
+        self._stopping: dict[str, threading.Event] = {}
+        self._ending: set[str] = set()  # finishing or withdrawn: never started again
+        self._paused: set[str] = set()
+        self._figures: dict[str, Figures] = {}
+        self._presence = Presence(clock)
+        self._reaper: Periodic | None = None
+        self._closed = False
+
+    # --- what runs -----------------------------------------------------------------------
+
+    def runner(self, session_id: str) -> LiveMission | None:
+        """The session's mission while it is held here (alive or not yet released)."""
+        return self._runners.get(session_id)
+
+    def viewer(self, session_id: str) -> LiveView | None:
+        return self._viewers.get(session_id)
+
+    def viewer_port(self, session_id: str) -> int | None:
+        view = self._viewers.get(session_id)
+        return None if view is None else int(view.port)
+
+    def figures(self, session_id: str) -> LiveMission | Figures | None:
+        """Where the session's mission is (running) or had got to (released here)."""
+        runner = self._runners.get(session_id)
+        return runner if runner is not None else self._figures.get(session_id)
+
+    @property
+    def running_count(self) -> int:
+        """Missions running now (pilot ones included)."""
+        with self._lock:
+            return self._running_locked()
+
+    def set_speed(self, session_id: str, speed: float) -> None:
+        """Run the session's mission at ``speed`` simulated seconds per wall second."""
+        with self._lock:
+            self._speeds[session_id] = speed
+
+    # --- starting ------------------------------------------------------------------------
+
+    def ensure_running(self, session_id: str) -> None:
+        """The participant is here: start the session's mission unless it runs or has
+        ended (a paused one resumes).
+
+        Raises:
+            StudyFull: a participant's session would pass ``PLBA_MAX_RUNNING_SESSIONS``.
+        """
+        self._presence.seen(session_id)
+        while True:
+            with self._lock:
+                if self._closed or session_id in self._ending:
+                    return
+                runner = self._runners.get(session_id)
+                if runner is not None and runner.alive:
+                    return
+                stopping = self._stopping.get(session_id)
+                if stopping is None:
+                    row = records.get_session(self._database, session_id)
+                    if row["state"] not in ACTIVE_STATES:
+                        return
+                    if runner is not None:  # its thread died without ending the session
+                        self._runners.pop(session_id)
+                    if not row["pilot"]:
+                        self._check_room_locked()
+                    self._start_locked(row)
+                    self._start_reaper_locked()
+                    return
+            # Its old mission is still writing its data (it is being paused): wait.
+            if not stopping.wait(STOP_WAIT_S):
+                return
+
+    def check_room(self) -> None:
+        """Raise :class:`StudyFull` when a participant's new session could not start now."""
+        with self._lock:
+            self._check_room_locked()
+
+    def _running_locked(self) -> int:
+        return sum(1 for r in self._runners.values() if r.alive) + len(self._stopping)
+
+    def _check_room_locked(self) -> None:
+        running = self._running_locked()
+        if running >= self._settings.max_running_sessions:
+            raise StudyFull(running, self._settings.max_running_sessions)
+
+    def _start_reaper_locked(self) -> None:
+        if self._reaper is None:
+            period_s = min(30.0, max(0.05, self._settings.idle_pause_s / 10.0))
+            self._reaper = Periodic(period_s, self.reap_idle, "session-reaper")
+            self._reaper.start()
+
+    @contextmanager
+    def viewer_client(self, session_id: str) -> Iterator[None]:
+        """The participant's 3D view is connected for the ``with`` block: the session
+        is not idle meanwhile."""
+        with self._presence.connected(session_id):
+            yield
+
+    def _start_locked(self, row: dict[str, Any]) -> None:
+        session_id = row["id"]
+        learner = self._learners.get(row["study_id"], row["condition"])
+        old_view = self._viewers.pop(session_id, None)
+        if old_view is not None:  # of a mission that died: never left serving
+            old_view.close()
+        runner, view = build_session(
+            self._database,
+            row,
+            services=self._services,
+            learner=learner,
+            speed=self._speeds.get(session_id),
+            viser_host=self._settings.viser_host,
+            on_answer=functools.partial(self._answer_from_viewer, session_id),
+            on_end=self._on_mission_end,
+        )
+        if view is not None:
+            self._viewers[session_id] = view
+        self._runners[session_id] = runner
+        self._presence.seen(session_id)
+        if row["state"] == "running":
+            # Paused, or the process restarted under a running session: its open query
+            # died with the old mission.
+            store.expire_all_pending(self._database, session_id)
+            after = "pause" if session_id in self._paused else "restart"
+            self._paused.discard(session_id)
+            records.add_session_event(self._database, session_id, RESUMED, {"after": after})
+        else:
+            records.set_session_state(self._database, session_id, "running")
+        runner.start()
+
+    def _on_mission_end(self, session_id: str, state: MissionEnded) -> None:
+        try:
+            row = records.get_session(self._database, session_id)
+            if row["state"] == "running":
+                records.set_session_state(self._database, session_id, state)
+            self._learners.end_session(row["study_id"], row["condition"], session_id)
+        finally:
+            # Called on the mission's own thread as it ends: nothing to wait for.
+            with self._lock:
+                runner = self._runners.pop(session_id, None)
+                view = self._viewers.pop(session_id, None)
+            if runner is not None:
+                self._remember(runner)
+            if view is not None:
+                view.close()
+
+    def _remember(self, runner: LiveMission) -> None:
+        self._figures[runner.session_id] = Figures(
+            runner.sim_time_s, runner.progress, runner.scene, runner.behaviour
+        )
+
+    # --- answers -------------------------------------------------------------------------
+
+    def answer(
+        self,
+        session_id: str,
+        query_id: str,
+        ratings: dict[str, int],
+        preferred: Behaviour,
+        source: Literal["rest", "viewer"],
+    ) -> None:
+        """Store an answer and hand it to the waiting mission.
+
+        Raises:
+            db.learning.QueryConflict: the query is not pending in this session.
+        """
+        runner = self._runners.get(session_id)
+        if runner is not None and runner.alive:
+            runner.submit_answer(query_id, ratings, preferred, source)
+            view = self._viewers.get(session_id)
+            if view is not None:
+                view.show_ratings(ratings)
+            return
+        try:
+            asked = datetime.fromisoformat(store.get_query(self._database, query_id)["asked_at"])
+        except NotFound as exc:
+            raise store.QueryConflict(f"query {query_id!r} is not a query of this session") from exc
+        record_answer(
+            self._database,
+            session_id,
+            query_id,
+            ratings,
+            preferred,
+            source,
+            (datetime.now(UTC) - asked).total_seconds(),
+        )
+
+    def _answer_from_viewer(
+        self, session_id: str, query_id: str, ratings: dict[str, int], preferred: Behaviour
+    ) -> str | None:
+        try:
+            self.answer(session_id, query_id, ratings, preferred, "viewer")
+        except store.QueryConflict:
+            return "This question is no longer open."
+        except (NotFound, ValueError) as exc:
+            return str(exc)
+        return None
+
+    # --- ending --------------------------------------------------------------------------
+
+    @contextmanager
+    def ending(self, session_id: str) -> Iterator[Figures | None]:
+        """Stop the session's mission for good (it is being finished) and yield where
+        it had got to; if the ``with`` block fails, the session may start again."""
+        with self._lock:
+            self._ending.add(session_id)
+        try:
+            yield self._release(session_id)
+        except BaseException:
+            with self._lock:
+                self._ending.discard(session_id)
+            raise
+
+    def stop(self, session_id: str) -> None:
+        """Stop a session's mission and view for good, without changing its state
+        (withdrawal)."""
+        with self._lock:
+            self._ending.add(session_id)
+        self._release(session_id)
+        self._presence.forget(session_id)
+
+    def _release(self, session_id: str) -> Figures | None:
+        """Stop the session's mission (waiting until its data is written) and close its
+        view; returns where the mission had got to (None if it never ran here)."""
+        with self._lock:
+            runner = self._runners.pop(session_id, None)
+            view = self._viewers.pop(session_id, None)
+            other = self._stopping.get(session_id)
+            done = threading.Event()
+            if runner is not None:
+                self._stopping[session_id] = done
+        try:
+            if runner is not None:
+                runner.stop(STOP_WAIT_S)
+                self._remember(runner)
+            elif other is not None:  # being paused: wait for its data
+                other.wait(STOP_WAIT_S)
+            if view is not None:
+                view.close()
+        finally:
+            if runner is not None:
+                with self._lock:
+                    self._stopping.pop(session_id, None)
+                done.set()
+        return self._figures.get(session_id)
+
+    def reap_idle(self) -> list[str]:
+        """Pause every running session whose participant has been away (no poll, no
+        view client) for ``PLBA_IDLE_PAUSE_S``, and release missions that died without
+        ending their session; returns the paused sessions' ids."""
+        now = self._presence.now()
+        with self._lock:
+            if self._closed:
+                return []
+            dead = [sid for sid, r in self._runners.items() if not r.alive]
+            idle = [
+                sid
+                for sid, r in self._runners.items()
+                if r.alive and self._presence.absent_s(sid, now) >= self._settings.idle_pause_s
+            ]
+        for session_id in dead:
+            self._release(session_id)
+        for session_id in idle:
+            self._pause(session_id)
+        return idle
+
+    def _pause(self, session_id: str) -> None:
+        with self._lock:
+            self._paused.add(session_id)
+        figures = self._release(session_id)
+        if records.get_session(self._database, session_id)["state"] != "running":
+            return  # it ended meanwhile
+        self._presence.forget(session_id)
+        records.add_session_event(
+            self._database,
+            session_id,
+            PAUSED,
+            {
+                "sim_time_s": None if figures is None else figures.sim_time_s,
+                "idle_s": self._settings.idle_pause_s,
+            },
+        )
+        logger.info("session %s paused: its participant has been away", session_id)
+
+    def shutdown(self, timeout_s: float = 60.0) -> bool:
+        """Stop the reaper, every mission (their data is flushed) and every viewer.
+
+        Returns:
+            True when every mission thread has ended (so the database may be closed).
+        """
+        with self._lock:
+            self._closed = True
+            reaper, self._reaper = self._reaper, None
+            runners = list(self._runners.values())
+            viewers = list(self._viewers.values())
+            self._viewers.clear()
+        if reaper is not None:
+            reaper.stop()
+        for runner in runners:
+            runner.request_stop()
+        for runner in runners:
+            runner.stop(timeout_s)
+        for view in viewers:
+            view.close()
+        with self._lock:
+            stopping = dict(self._stopping)  # being paused or finished by another thread
+        alive = [sid for sid, done in stopping.items() if not done.wait(timeout_s)]
+        alive += [r.session_id for r in runners if r.alive]
+        if alive:
+            logger.warning("missions still running at shutdown: %s", ", ".join(alive))
+        return not alive
