@@ -1,4 +1,10 @@
-"""The FastAPI application factory."""
+"""The FastAPI application factory: the console's one composition root.
+
+:func:`create_app` wires settings, database, services and routes; what builds each
+session's learner, mission and 3D view comes in as :class:`~app.services.launch.Services`
+(the console's own by default), so a test can hand it a tiny model preset or a mission
+of its own.
+"""
 
 from __future__ import annotations
 
@@ -21,6 +27,7 @@ from app.core.logs import install_redaction
 from app.core.security import load_admin_token
 from app.deps import AppState
 from app.services.demo import ensure_demo_study
+from app.services.launch import CONSOLE, Services
 from app.services.manager import SessionManager
 from db import Database
 
@@ -29,12 +36,19 @@ logger = logging.getLogger(__name__)
 FRONTEND = Path(__file__).resolve().parent.parent / "frontend"
 
 
-def create_app(settings: Settings | None = None, *, with_viewer: bool = True) -> FastAPI:
+def create_app(
+    settings: Settings | None = None,
+    *,
+    services: Services = CONSOLE,
+    with_viewer: bool = True,
+) -> FastAPI:
     """Build the console. Nothing is opened until the app's lifespan starts.
 
     Args:
         settings: the console's settings; read from the environment when None.
-        with_viewer: give each session its viser server (tests of REST alone turn it off).
+        services: the learner, mission and viewer factories of the sessions.
+        with_viewer: False drops ``services``' viewer: no viser server per session
+            (tests of REST alone).
     """
     settings = settings or Settings()
 
@@ -52,7 +66,7 @@ def create_app(settings: Settings | None = None, *, with_viewer: bool = True) ->
             logger.warning("generated admin token stored in %s", settings.admin_token_path)
         if settings.seed_demo:
             ensure_demo_study(database)
-        manager = SessionManager(database, settings, with_viewer=with_viewer)
+        manager = SessionManager(database, settings, services=services, with_viewer=with_viewer)
         app.state.plba = AppState(
             settings=settings, database=database, manager=manager, admin_token=admin_token
         )
