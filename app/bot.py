@@ -1,6 +1,7 @@
 """``python -m app.bot``: scripted participants against a running console.
 
-Each bot creates a session (admin token), answers every pending query over REST
+Each bot creates a session (admin token), starts its mission
+(``POST /api/sessions/{id}/start``), answers every pending query over REST
 with a simulated participant's noisy preference and ratings
 (:mod:`models.participants`), finishes, and the run prints one JSON line:
 ``{"sessions": …, "answered": …, "expired": …, "errors": …}``.
@@ -96,8 +97,11 @@ def _session(config: BotConfig, index: int, client: httpx.Client) -> BotResult:
         return result
     session_id = created.json()["session_id"]
     auth = {"Authorization": f"Bearer {created.json()['token']}"}
+    start = client.post(f"/api/sessions/{session_id}/start", headers=auth)
+    if start.status_code != 200:
+        result.errors.append(f"start: {start.status_code} {start.text}")
     started = time.monotonic()
-    while time.monotonic() - started < config.max_wall_s:
+    while start.status_code == 200 and time.monotonic() - started < config.max_wall_s:
         status = client.get(f"/api/sessions/{session_id}", headers=auth)
         if status.status_code != 200:
             result.errors.append(f"session status: {status.status_code}")

@@ -36,6 +36,7 @@ ROUTE_ERRORS: dict[str, tuple[int, ...]] = {
     # A session route answers 404 to the experimenter naming a session that does not
     # exist (a participant's token for another session is a 401).
     "GET /api/sessions/{session_id}": (404, 503),
+    "POST /api/sessions/{session_id}/start": (404, 503),
     "GET /api/sessions/{session_id}/queries/pending": (404, 503),
     "POST /api/sessions/{session_id}/queries/{query_id}/answer": (404, 409),
     "POST /api/sessions/{session_id}/finish": (404,),
@@ -112,6 +113,7 @@ class Link:
 _SESSION = "/api/sessions/{session_id}"
 _SESSION_TARGETS = {
     "GetSession": f"GET {_SESSION}",
+    "StartSession": f"POST {_SESSION}/start",
     "GetPendingQuery": f"GET {_SESSION}/queries/pending",
     "AnswerQuery": f"POST {_SESSION}/queries/{{query_id}}/answer",
     "RecordPageEvent": f"POST {_SESSION}/events",

@@ -59,15 +59,8 @@ def _participant_here(access: SessionAccess, state: StateDep) -> JSONResponse | 
     return None
 
 
-@router.get("/{session_id}", response_model=SessionPublic)
-def get_session(access: SessionDep, state: StateDep) -> SessionPublic | JSONResponse:
-    """The session's state; a participant's call starts (or resumes) the mission, or
-    gets 503 with ``Retry-After`` while the console runs as many sessions as it allows.
-    Only the experimenter sees the condition."""
+def _public(access: SessionAccess, state: StateDep) -> SessionPublic:
     session_id = access.session["id"]
-    full = _participant_here(access, state)
-    if full is not None:
-        return full
     status_ = state.manager.status(session_id)
     return SessionPublic(
         session_id=session_id,
@@ -84,6 +77,32 @@ def get_session(access: SessionDep, state: StateDep) -> SessionPublic | JSONResp
         queries_answered=status_.answered,
         queries_expired=status_.expired,
     )
+
+
+@router.post("/{session_id}/start", response_model=SessionPublic)
+def start_session(access: SessionDep, state: StateDep) -> SessionPublic | JSONResponse:
+    """Start the session's mission, or resume it where it was paused or stopped by a
+    restart; a mission that runs or a session that has ended is left as it is (calling
+    again is harmless). What the participant's page calls once it has loaded, and what
+    a scripted participant calls after creating its session. 503 with ``Retry-After``
+    while the console runs as many sessions as it allows (a pilot session is never
+    refused). Returns the session's state as ``GET`` does."""
+    try:
+        state.manager.ensure_running(access.session["id"])
+    except StudyFull as exc:
+        return full_json(exc)
+    return _public(access, state)
+
+
+@router.get("/{session_id}", response_model=SessionPublic)
+def get_session(access: SessionDep, state: StateDep) -> SessionPublic | JSONResponse:
+    """The session's state; a participant's call starts (or resumes) the mission, or
+    gets 503 with ``Retry-After`` while the console runs as many sessions as it allows.
+    Only the experimenter sees the condition."""
+    full = _participant_here(access, state)
+    if full is not None:
+        return full
+    return _public(access, state)
 
 
 @router.get(
