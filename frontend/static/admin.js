@@ -1,58 +1,55 @@
 // The experimenter's dashboard: log in with the admin token, then studies, live
 // sessions, pilots, learning, export and withdrawal over the console's REST API.
 import uPlot from "/vendor/uplot/uPlot.esm.js";
-import { problemText } from "/static/form.js";
+import { client, problemText, repeat, vocabulary } from "/static/api.js";
+import { applyBounds, setFieldError, withinBounds } from "/static/form.js";
+import { renderHead, renderRows } from "/static/table.js";
 
-const SCENES = ["narrow_street", "city_block", "bridge", "river", "lake", "park", "forest",
-  "county"];
+// The study form's number fields (their bounds and defaults come from the vocabulary).
 const NUMBERS = ["site_seed", "num_drones", "query_threshold", "query_budget",
   "query_interval_s", "query_timeout_s", "first_query_after_s", "mission_duration_s",
   "speed"];
-const INTEGERS = new Set(["site_seed", "num_drones", "query_budget"]);
-const OPTIONAL = new Set(["query_threshold"]);  // blank: the server's calibrated default
-const BEHAVIOURS = ["inner", "height", "speed", "safety", "formation"];
+const TEXTS = ["name", "consent_text", "prolific_return_url"];
+const PILOT = ["sessions", "speed", "max_queries"];
+const REFRESH_MS = 2000;
 const $ = (id) => document.getElementById(id);
 let token = sessionStorage.getItem("plba-admin") || "";
+let words = null;
 let studies = [];
 let current = null;
 let editing = null;
 let chart = null;
-let timer = null;
+let polling = null;
 let ticks = 0;
 
-async function api(path, options = {}) {
-  const response = await fetch(path, {
-    ...options,
-    headers: { ...(options.headers || {}), Authorization: `Bearer ${token}`,
-      ...(options.body ? { "Content-Type": "application/json" } : {}) },
-  });
-  if (response.status === 401) {
-    logout("Your admin token was not accepted; please log in again.");
-    throw new Error("not logged in");
-  }
-  return response;
-}
+const api = client({
+  token: () => token,
+  onUnauthorized: () => logout("Your admin token was not accepted; please log in again."),
+});
 
 function logout(message = "") {
   token = "";
   sessionStorage.removeItem("plba-admin");
-  clearInterval(timer);
+  if (polling) polling.stop();
+  polling = null;
   $("app").hidden = true;
   $("login").hidden = false;
-  $("login-error").textContent = message;
+  setFieldError($("token"), $("login-error"), message);
 }
 
 $("login-form").addEventListener("submit", async (event) => {
   event.preventDefault();
-  const value = $("token").value.trim();
+  await ready;
+  const input = $("token");
+  const value = input.value.trim();
   if (!value) {
-    $("login-error").textContent = "Please enter the admin token.";
+    setFieldError(input, $("login-error"), "Please enter the admin token.");
     return;
   }
-  const response = await fetch("/api/studies", { headers: { Authorization: `Bearer ${value}` } });
+  const response = await client({ token: () => value }).get("/api/studies");
   if (!response.ok) {
-    $("login-error").textContent = response.status === 401 ? "That token is not right."
-      : await problemText(response);
+    setFieldError(input, $("login-error"), response.status === 401 ? "That token is not right."
+      : await problemText(response));
     return;
   }
   token = value;
@@ -62,15 +59,17 @@ $("login-form").addEventListener("submit", async (event) => {
 $("logout").addEventListener("click", () => logout());
 
 async function enter() {
+  setFieldError($("token"), $("login-error"), "");
   $("login").hidden = true;
   $("app").hidden = false;
   await loadStudies();
-  clearInterval(timer);
-  timer = setInterval(refresh, 2000);
+  if (polling) polling.stop();
+  // After each refresh has finished, never on a clock: a slow console gets no pile-up.
+  polling = repeat(() => refresh(), REFRESH_MS);
 }
 
 async function loadStudies(select = null) {
-  const response = await api("/api/studies");
+  const response = await api.get("/api/studies");
   studies = await response.json();
   const menu = $("study-select");
   menu.replaceChildren(...studies.map((s) => new Option(s.name, s.id)));
@@ -90,19 +89,139 @@ async function choose(studyId) {
   if (chart) chart.destroy();
   chart = null;
   $("sessions").tBodies[0].replaceChildren();
-  await refresh(true);
+  await refresh({ full: true });
 }
 $("study-select").addEventListener("change", (e) => choose(e.target.value));
 
-// --- the study form ----------------------------------------------------------------
+// --- forms and tables from the vocabulary ------------------------------------------
 
-for (const scene of SCENES) {
-  const label = document.createElement("label");
-  label.className = "inline";
-  label.innerHTML = `<input type="checkbox" name="scene_types" value="${scene}"> `
-    + scene.replaceAll("_", " ");
-  $("scene-boxes").append(label);
+// The element an error of `field` (a 422's name: "name", "config.speed") belongs to.
+function fieldFor(field) {
+  return $(`f-${field.split(".").pop()}`);
 }
+
+function decimals(step) {
+  return (String(step).split(".")[1] || "").length;
+}
+
+function fmt(value, digits = 1) {
+  return Number(value).toFixed(digits);
+}
+
+const labelOf = (s) => s.participant_label || s.participant_id;
+
+function progressCell(s) {
+  const bar = document.createElement("progress");
+  bar.max = 1;
+  bar.value = s.progress;
+  bar.setAttribute("aria-label", `Progress of ${labelOf(s)}`);
+  const text = document.createElement("span");
+  text.textContent = ` ${Math.round(s.progress * 100)} %`;
+  const cell = document.createDocumentFragment();
+  cell.append(bar, text);
+  return cell;
+}
+
+// How many failures were recorded for the session, and the latest causes (newest first).
+function failuresCell(s) {
+  if (!s.failures) return document.createTextNode("–");
+  const details = document.createElement("details");
+  const summary = document.createElement("summary");
+  summary.textContent = `${s.failures} ${s.failures === 1 ? "failure" : "failures"}`;
+  const list = document.createElement("ul");
+  for (const f of s.latest_failures) {
+    const item = document.createElement("li");
+    const when = new Date(f.at).toLocaleTimeString();
+    item.textContent = `${when} ${f.kind.replaceAll("_", " ")}: ${f.error}: ${f.message}`;
+    list.append(item);
+  }
+  details.append(summary, list);
+  return details;
+}
+
+// The row's buttons, named with the participant ("Withdraw P-12") so that a list of the
+// page's buttons says whose they are. They act on the row's latest data.
+function actionsCell(s) {
+  const button = (text, className, action) => {
+    const b = document.createElement("button");
+    b.type = "button";
+    b.className = className;
+    b.textContent = text;
+    b.setAttribute("aria-label", `${text} ${labelOf(s)}`);
+    b.addEventListener("click", (event) => action(event.currentTarget.closest("tr")));
+    return b;
+  };
+  const watch = button("Watch", "secondary", (row) => startWatching(row.item));
+  watch.dataset.action = "watch";
+  const cell = document.createDocumentFragment();
+  cell.append(watch, " ", button("Withdraw", "danger", withdrawParticipant));
+  return cell;
+}
+
+// Only a mission that can fly can be watched.
+function updateActions(td, s) {
+  td.querySelector("[data-action=watch]").disabled = !["created", "running"].includes(s.state);
+}
+
+const SESSION_COLUMNS = [
+  { head: "Participant", text: labelOf },
+  { head: "Condition", text: (s) => (s.pilot ? `${s.condition} (pilot)` : s.condition) },
+  { head: "State", text: (s) => s.state.replaceAll("_", " ") },
+  { head: "Progress", key: (s) => `${labelOf(s)} ${s.progress}`, render: progressCell },
+  { head: "Scene", text: (s) => (s.scene || "–").replaceAll("_", " ") },
+  { head: "Answered", text: (s) => s.answered },
+  { head: "Expired", text: (s) => `${s.expired}${s.pending ? " (1 open)" : ""}` },
+  { head: "Failures", render: failuresCell,
+    key: (s) => `${s.failures} ${s.latest_failures.map((f) => f.at).join(" ")}` },
+  { head: "Actions", key: labelOf, render: actionsCell, update: updateActions },
+];
+
+const VERSION_COLUMNS = [
+  { head: "Version", text: (v) => v.version, className: "num" },
+  { head: "Kind", text: (v) => v.kind },
+  { head: "Answers", text: (v) => v.num_data, className: "num" },
+  { head: "Error before", className: "num", text: (v) =>
+    (v.metrics.error_before === undefined ? "–" : fmt(v.metrics.error_before, 4)) },
+  { head: "Metrics", text: (v) => Object.entries(v.metrics)
+    .filter(([k]) => k !== "error_before" && k !== "num_data")
+    .map(([k, m]) => `${k} ${typeof m === "number" ? fmt(m, 4) : m}`).join(", ") || "–" },
+  { head: "Created", text: (v) => v.created_at.replace("T", " ").slice(0, 19) },
+];
+
+// Scene, n, and each behaviour's mean ± sd, to the places of its slider's step.
+function preferenceColumns() {
+  return [
+    { head: "Scene", text: (p) => p.scene.replaceAll("_", " ") },
+    { head: "n", text: (p) => p.n, className: "num" },
+    ...words.behaviours.map((b) => {
+      const digits = Math.max(1, decimals(b.step));
+      return { head: b.field_label, className: "num", text: (p) =>
+        `${fmt(p.mean[b.name], digits)} ± ${fmt(Math.sqrt(p.var[b.name]), digits)}` };
+    }),
+  ];
+}
+
+function buildForms() {
+  for (const name of [...NUMBERS, ...TEXTS]) applyBounds($(`f-${name}`), words.study_form[name]);
+  for (const name of PILOT) {
+    applyBounds($(`p-${name}`), words.pilot_form[name]);
+    $(`p-${name}`).value = words.pilot_form[name].default;
+  }
+  for (const scene of words.scene_types) {
+    const label = document.createElement("label");
+    label.className = "inline";
+    const box = document.createElement("input");
+    Object.assign(box, { type: "checkbox", name: "scene_types", value: scene.name });
+    label.append(box, ` ${scene.label}`);
+    $("scene-boxes").append(label);
+  }
+  clearErrors();
+  renderHead($("sessions"), SESSION_COLUMNS);
+  renderHead($("preferences"), preferenceColumns());
+  renderHead($("versions"), VERSION_COLUMNS);
+}
+
+// --- the study form ----------------------------------------------------------------
 
 function openEditor(study) {
   editing = study;
@@ -111,16 +230,14 @@ function openEditor(study) {
   form.reset();
   clearErrors();
   const config = study ? study.config : null;
+  const defaults = words.study_form;
   $("f-name").value = study ? study.name : "";
-  if (config) {
-    for (const name of NUMBERS) $(`f-${name}`).value = config[name];
-    $("f-yoked").checked = Boolean(config.yoked);
-    $("f-consent_text").value = config.consent_text;
-    $("f-prolific_return_url").value = config.prolific_return_url || "";
-  } else {
-    $("f-consent_text").value = "You will watch a drone swarm search a flooded town and tell "
-      + "it how you would like it to behave. Your answers are stored under a pseudonym.";
+  for (const name of NUMBERS) {
+    $(`f-${name}`).value = (config ? config[name] : defaults[name].default) ?? "";
   }
+  $("f-yoked").checked = Boolean(config && config.yoked);
+  $("f-consent_text").value = config ? config.consent_text : defaults.consent_text.default;
+  $("f-prolific_return_url").value = (config && config.prolific_return_url) || "";
   for (const box of form.querySelectorAll("[name=conditions]")) {
     box.checked = config ? config.conditions.includes(box.value) : box.value === "plba";
   }
@@ -135,14 +252,21 @@ $("edit-study").addEventListener("click", () => openEditor(current));
 $("cancel-study").addEventListener("click", () => { $("study-editor").hidden = true; });
 
 function clearErrors() {
-  for (const span of document.querySelectorAll("#study-form [data-field]")) span.textContent = "";
+  for (const span of document.querySelectorAll("#study-form [data-field]")) {
+    setFieldError(fieldFor(span.dataset.field), span, "");
+  }
   $("form-error").textContent = "";
 }
 
 function fieldError(field, message) {
   const span = document.querySelector(`#study-form [data-field="${field}"]`);
-  if (span) span.textContent = message;
+  if (span) setFieldError(fieldFor(field), span, message);
   return Boolean(span);
+}
+
+// The number in `input`, whole for an integer field.
+function numberIn(input, bounds) {
+  return bounds.type === "integer" ? parseInt(input.value, 10) : parseFloat(input.value);
 }
 
 function readForm() {
@@ -158,11 +282,12 @@ function readForm() {
   const config = {};
   for (const key of NUMBERS) {
     const input = $(`f-${key}`);
-    if (OPTIONAL.has(key) && input.value === "") continue;
-    if (!input.checkValidity() || input.value === "") {
+    const bounds = words.study_form[key];
+    if (bounds.default === null && input.value === "") continue;  // the server's default
+    if (!withinBounds(input) || input.value === "") {
       fail(`config.${key}`, input, input.validationMessage || "Enter a number.");
     } else {
-      config[key] = INTEGERS.has(key) ? parseInt(input.value, 10) : parseFloat(input.value);
+      config[key] = numberIn(input, bounds);
     }
   }
   config.conditions = [...form.querySelectorAll("[name=conditions]:checked")].map((b) => b.value);
@@ -185,8 +310,8 @@ $("study-form").addEventListener("submit", async (event) => {
   const body = readForm();
   if (body === null) return;
   const response = editing
-    ? await api(`/api/admin/studies/${editing.id}`, { method: "PUT", body: JSON.stringify(body) })
-    : await api("/api/studies", { method: "POST", body: JSON.stringify(body) });
+    ? await api.put(`/api/admin/studies/${editing.id}`, body)
+    : await api.post("/api/studies", body);
   if (!response.ok) {
     const text = await problemText(response.clone());
     const detail = await response.json().catch(() => ({}));
@@ -201,81 +326,15 @@ $("study-form").addEventListener("submit", async (event) => {
 
 // --- overview, sessions, watching ----------------------------------------------------
 
-function cell(row, index, text) {
-  row.cells[index].textContent = text;
-}
-
-function sessionRow(s) {
-  const body = $("sessions").tBodies[0];
-  let row = body.querySelector(`tr[data-session="${s.session_id}"]`);
-  if (!row) {
-    row = body.insertRow();
-    row.dataset.session = s.session_id;
-    for (let i = 0; i < 9; i += 1) row.insertCell();
-    const progress = document.createElement("progress");
-    progress.max = 1;
-    row.cells[3].append(progress, document.createElement("span"));
-    const watch = document.createElement("button");
-    watch.type = "button";
-    watch.className = "secondary";
-    watch.textContent = "Watch";
-    watch.addEventListener("click",
-      () => startWatching(row.dataset.label, row.dataset.watch, row.dataset.session));
-    const withdraw = document.createElement("button");
-    withdraw.type = "button";
-    withdraw.className = "danger";
-    withdraw.textContent = "Withdraw";
-    withdraw.addEventListener("click", () => withdrawParticipant(row));
-    row.cells[8].append(watch, " ", withdraw);
-  }
-  const label = s.participant_label || s.participant_id;
-  Object.assign(row.dataset, { label, watch: s.watch_url, participant: s.participant_id });
-  cell(row, 0, label);
-  cell(row, 1, s.pilot ? `${s.condition} (pilot)` : s.condition);
-  cell(row, 2, s.state.replaceAll("_", " "));
-  row.cells[3].firstChild.value = s.progress;
-  row.cells[3].lastChild.textContent = ` ${Math.round(s.progress * 100)} %`;
-  cell(row, 4, (s.scene || "–").replaceAll("_", " "));
-  cell(row, 5, s.answered);
-  cell(row, 6, s.expired + (s.pending ? " (1 open)" : ""));
-  failuresCell(row.cells[7], s);
-  row.cells[8].firstChild.disabled = !["created", "running"].includes(s.state);
-  return row;
-}
-
-// How many failures were recorded for the session, and the latest causes (newest first).
-function failuresCell(td, s) {
-  const key = s.latest_failures.map((f) => f.at).join(" ");
-  if (td.dataset.key === key && td.dataset.count === String(s.failures)) return;
-  td.dataset.key = key;
-  td.dataset.count = String(s.failures);
-  if (!s.failures) {
-    td.replaceChildren("–");
-    return;
-  }
-  const details = document.createElement("details");
-  const summary = document.createElement("summary");
-  summary.textContent = `${s.failures} ${s.failures === 1 ? "failure" : "failures"}`;
-  const list = document.createElement("ul");
-  for (const f of s.latest_failures) {
-    const item = document.createElement("li");
-    const when = new Date(f.at).toLocaleTimeString();
-    item.textContent = `${when} ${f.kind.replaceAll("_", " ")}: ${f.error}: ${f.message}`;
-    list.append(item);
-  }
-  details.append(summary, list);
-  td.replaceChildren(details);
-}
-
-function startWatching(label, url, session) {
+function startWatching(s) {
   $("watch").hidden = false;
-  $("watch-title").textContent = `Watching ${label}`;
+  $("watch-title").textContent = `Watching ${labelOf(s)}`;
   // Watch links carry their issue time, so each refresh brings a new one: reload the
   // view only for another session.
   const view = $("watch-view");
-  if (view.dataset.session !== session || !view.getAttribute("src")) {
-    view.dataset.session = session;
-    view.src = url;
+  if (view.dataset.session !== s.session_id || !view.getAttribute("src")) {
+    view.dataset.session = s.session_id;
+    view.src = s.watch_url;
   }
   $("watch").scrollIntoView();
 }
@@ -288,10 +347,10 @@ function stopWatching() {
 $("stop-watch").addEventListener("click", stopWatching);
 
 async function withdrawParticipant(row) {
-  const label = row.dataset.label;
+  const s = row.item;
+  const label = labelOf(s);
   if (!window.confirm(`Withdraw ${label}? Every row of their sessions is deleted.`)) return;
-  const response = await api(`/api/admin/participants/${row.dataset.participant}/withdraw`,
-    { method: "POST" });
+  const response = await api.post(`/api/admin/participants/${s.participant_id}/withdraw`);
   if (!response.ok) {
     $("app-error").textContent = await problemText(response);
     return;
@@ -300,30 +359,37 @@ async function withdrawParticipant(row) {
   const rows = Object.values(done.deleted).reduce((a, b) => a + b, 0);
   $("app-error").textContent = "";
   $("export-status").textContent = `${label} withdrawn: ${rows} rows deleted.`;
-  if ($("watch-view").dataset.session === row.dataset.session) stopWatching();
+  if ($("watch-view").dataset.session === s.session_id) stopWatching();
   row.remove();
 }
 
-async function refresh(full = false) {
-  if (!current) return;
+let refreshing = Promise.resolve();
+
+// One refresh at a time: a call waits for the one running (the poll, a study chosen,
+// a pilot started may all ask at once).
+function refresh(options = {}) {
+  refreshing = refreshing.then(() => refreshNow(options));
+  return refreshing;
+}
+
+async function refreshNow({ full = false } = {}) {
+  const study = current;
+  if (!study) return;
   try {
-    const response = await api(`/api/admin/studies/${current.id}/overview`);
+    const response = await api.get(`/api/admin/studies/${study.id}/overview`);
     if (!response.ok) throw new Error(await problemText(response));
     const o = await response.json();
+    if (study !== current) return;  // another study was chosen meanwhile
     $("study-title").textContent = o.name;
     $("join-url").textContent = o.join_url;
     $("join-url").href = o.join_url;
     $("counts").textContent = `${o.consented} consented · ${o.declined} declined · `
       + `${o.withdrawn} withdrawn · conditions: ${o.config.conditions.join(", ")}`;
-    const seen = new Set(o.sessions.map((s) => s.session_id));
-    for (const row of [...$("sessions").tBodies[0].rows]) {
-      if (!seen.has(row.dataset.session)) row.remove();
-    }
-    o.sessions.forEach(sessionRow);
+    renderRows($("sessions"), SESSION_COLUMNS, o.sessions, (s) => s.session_id);
     $("no-sessions").hidden = o.sessions.length > 0;
-    await refreshPilots();
+    await refreshPilots(study);
     ticks += 1;
-    if (full || ticks % 3 === 0) await refreshLearning();
+    if (full || ticks % 3 === 0) await refreshLearning(study);
     $("app-error").textContent = "";
   } catch (error) {
     if (token) $("app-error").textContent = `Could not refresh: ${error.message}`;
@@ -334,7 +400,7 @@ async function refresh(full = false) {
 
 async function exportAs(format) {
   $("export-status").textContent = "Preparing the export …";
-  const response = await api(`/api/studies/${current.id}/export?format=${format}`);
+  const response = await api.get(`/api/studies/${current.id}/export?format=${format}`);
   if (!response.ok) {
     $("export-status").textContent = await problemText(response);
     return;
@@ -354,23 +420,25 @@ $("export-jsonl").addEventListener("click", () => exportAs("jsonl"));
 
 $("pilot-form").addEventListener("submit", async (event) => {
   event.preventDefault();
-  const inputs = ["p-sessions", "p-speed", "p-queries"].map($);
-  const bad = inputs.find((i) => !i.checkValidity() || i.value === "");
+  const error = $("pilot-error");
+  const inputs = PILOT.map((name) => $(`p-${name}`));
+  for (const input of inputs) setFieldError(input, error, "");
+  const bad = inputs.find((i) => !withinBounds(i) || i.value === "");
   if (bad) {
-    $("pilot-error").textContent = `${bad.labels[0].textContent}: ${bad.validationMessage}`;
+    setFieldError(bad, error,
+      `${bad.labels[0].textContent}: ${bad.validationMessage || "Enter a number."}`);
     bad.focus();
     return;
   }
-  const body = { sessions: parseInt(inputs[0].value, 10), speed: parseFloat(inputs[1].value),
-    max_queries: parseInt(inputs[2].value, 10) };
-  const response = await api(`/api/admin/studies/${current.id}/pilot`,
-    { method: "POST", body: JSON.stringify(body) });
-  $("pilot-error").textContent = response.ok ? "" : await problemText(response);
+  const body = Object.fromEntries(PILOT.map((name, i) =>
+    [name, numberIn(inputs[i], words.pilot_form[name])]));
+  const response = await api.post(`/api/admin/studies/${current.id}/pilot`, body);
+  error.textContent = response.ok ? "" : await problemText(response);
   await refresh();
 });
 
-async function refreshPilots() {
-  const response = await api(`/api/admin/studies/${current.id}/pilots`);
+async function refreshPilots(study) {
+  const response = await api.get(`/api/admin/studies/${study.id}/pilots`);
   if (!response.ok) return;
   const pilots = await response.json();
   $("pilots").replaceChildren(...pilots.map((p) => {
@@ -382,34 +450,12 @@ async function refreshPilots() {
   }));
 }
 
-function fmt(value, digits = 1) {
-  return Number(value).toFixed(digits);
-}
-
-async function refreshLearning() {
-  const response = await api(`/api/admin/studies/${current.id}/learning`);
-  if (!response.ok) return;
+async function refreshLearning(study) {
+  const response = await api.get(`/api/admin/studies/${study.id}/learning`);
+  if (!response.ok || study !== current) return;
   const l = await response.json();
-  $("preferences").tBodies[0].replaceChildren(...l.preferences.map((p) => {
-    const row = document.createElement("tr");
-    row.innerHTML = `<td></td><td class="num">${p.n}</td>` + BEHAVIOURS.map((b) =>
-      `<td class="num">${fmt(p.mean[b], b === "formation" ? 2 : 1)} ± `
-      + `${fmt(Math.sqrt(p.var[b]), b === "formation" ? 2 : 1)}</td>`).join("");
-    row.cells[0].textContent = p.scene.replaceAll("_", " ");
-    return row;
-  }));
-  $("versions").tBodies[0].replaceChildren(...l.versions.slice().reverse().map((v) => {
-    const row = document.createElement("tr");
-    const error = v.metrics.error_before;
-    row.innerHTML = `<td class="num">${v.version}</td><td></td><td class="num">${v.num_data}</td>`
-      + `<td class="num">${error === undefined ? "–" : fmt(error, 4)}</td><td></td><td></td>`;
-    row.cells[1].textContent = v.kind;
-    row.cells[4].textContent = Object.entries(v.metrics)
-      .filter(([k]) => k !== "error_before" && k !== "num_data")
-      .map(([k, m]) => `${k} ${typeof m === "number" ? fmt(m, 4) : m}`).join(", ") || "–";
-    row.cells[5].textContent = v.created_at.replace("T", " ").slice(0, 19);
-    return row;
-  }));
+  renderRows($("preferences"), preferenceColumns(), l.preferences, (p) => p.scene);
+  renderRows($("versions"), VERSION_COLUMNS, l.versions.slice().reverse(), (v) => v.version);
   $("no-curve").hidden = l.curve_num_data.length > 0;
   const conditions = Object.keys(l.curve_error).sort();
   const data = [l.curve_num_data, ...conditions.map((c) => l.curve_error[c])];
@@ -437,4 +483,12 @@ async function refreshLearning() {
   }
 }
 
-if (token) enter().catch(() => logout());
+// The forms are built from the vocabulary before anyone can log in.
+const ready = vocabulary().then((served) => {
+  words = served;
+  buildForms();
+});
+ready.then(() => (token ? enter() : null)).catch(() => {
+  if (!words) $("login-error").textContent = "The console cannot be reached; please reload.";
+  else logout();
+});

@@ -1,19 +1,6 @@
-// Shared by the practice question and the dashboard: the prompt's fields and error text.
-
-export const RATINGS = [
-  ["quality", "Task quality"],
-  ["progress", "Task progress"],
-  ["safety", "Robot safety"],
-];
-
-// name, label, unit, min, max, step, current (what the swarm starts with)
-export const BEHAVIOURS = [
-  ["inner", "Spacing between drones", "m", 2, 25, 0.5, 8],
-  ["height", "Flying height", "m", 5, 80, 1, 20],
-  ["speed", "Speed limit", "m/s", 0.5, 12, 0.1, 4],
-  ["safety", "Distance to obstacles", "m", 1, 15, 0.5, 5],
-  ["formation", "Formation (0 column … 1 line abreast)", "", 0, 1, 0.05, 0.5],
-];
+// Form pieces shared by the practice question and the dashboard: the prompt's fields,
+// built from the console's vocabulary (GET /api/vocabulary), and field errors that
+// assistive technology reads with their field.
 
 function slider(container, id, label, min, max, step, value, describe) {
   const lab = document.createElement("label");
@@ -30,27 +17,61 @@ function slider(container, id, label, min, max, step, value, describe) {
   return input;
 }
 
-export function promptFields(container) {
+// The prompt's sliders in `container`: the ratings, then the behaviours at the values a
+// mission starts with. Returns the inputs by name.
+export function promptFields(container, words) {
   const inputs = {};
-  for (const [key, label] of RATINGS) {
-    inputs[key] = slider(container, `rating-${key}`, `${label} (1 very poor … 7 excellent)`,
-      1, 7, 1, 4, (v) => v);
+  const scale = words.ratings;
+  for (const rating of scale.items) {
+    inputs[rating.name] = slider(container, `rating-${rating.name}`, rating.field_label,
+      scale.low, scale.high, 1, scale.default, (v) => v);
   }
-  for (const [key, label, unit, min, max, step, value] of BEHAVIOURS) {
-    inputs[key] = slider(container, `pref-${key}`, unit ? `${label} (${unit})` : label,
-      min, max, step, value, (v) => (unit ? `${v} ${unit}` : v));
+  for (const b of words.behaviours) {
+    const unit = b.unit === "code" ? "" : b.unit;
+    inputs[b.name] = slider(container, `pref-${b.name}`, b.field_label, b.low, b.high,
+      b.step, b.default, (v) => (unit ? `${v} ${unit}` : v));
   }
   return inputs;
 }
 
-// A readable sentence from an error response: the fields a 422 names, else its detail.
-export async function problemText(response) {
-  let body = null;
-  try { body = await response.json(); } catch { /* not JSON */ }
-  if (response.status === 422 && body && Array.isArray(body.errors)) {
-    return "Please check: " + body.errors.map((e) => `${e.field} (${e.message})`).join("; ");
+// Shows `message` in `error` and links it to `field` (aria-describedby), marking an
+// input as invalid while there is a message; an empty message clears both.
+export function setFieldError(field, error, message) {
+  error.textContent = message;
+  if (!field) return;
+  if (!error.id) error.id = `${field.id}-error`;
+  const described = new Set((field.getAttribute("aria-describedby") || "").split(/\s+/));
+  described.delete("");
+  described.add(error.id);
+  field.setAttribute("aria-describedby", [...described].join(" "));
+  if (!["INPUT", "SELECT", "TEXTAREA"].includes(field.tagName)) return;
+  if (message) field.setAttribute("aria-invalid", "true");
+  else field.removeAttribute("aria-invalid");
+}
+
+// Gives a number input the bounds the server accepts (`bounds`: an entry of the
+// vocabulary's study_form or pilot_form). An exclusive minimum ("greater than 0"), which
+// HTML cannot say, is checked on every input.
+export function applyBounds(input, bounds) {
+  if (bounds.type === "string") {
+    if (bounds.max_length !== null) input.maxLength = bounds.max_length;
+    return;
   }
-  if (body && typeof body.detail === "string") return body.detail;
-  if (response.status >= 500) return "The console hit an internal error. Please try again.";
-  return `The request failed (${response.status}).`;
+  input.step = bounds.type === "integer" ? "1" : "any";
+  if (bounds.minimum !== null) input.min = String(bounds.minimum);
+  if (bounds.maximum !== null) input.max = String(bounds.maximum);
+  if (bounds.exclusive_minimum) {
+    const check = () => {
+      const above = input.value === "" || Number(input.value) > bounds.minimum;
+      input.setCustomValidity(above ? "" : `Enter a number greater than ${bounds.minimum}.`);
+    };
+    input.addEventListener("input", check);
+    input.checkExclusive = check;
+  }
+}
+
+// Whether `input` holds a value its bounds accept (see applyBounds).
+export function withinBounds(input) {
+  if (input.checkExclusive) input.checkExclusive();
+  return input.checkValidity();
 }

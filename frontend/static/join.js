@@ -1,32 +1,34 @@
 // The study link: consent, instructions with a practice question, then the session.
-import { problemText, promptFields } from "/static/form.js";
+import { client, problemText, vocabulary } from "/static/api.js";
+import { promptFields, setFieldError } from "/static/form.js";
 
 const studyId = decodeURIComponent(location.pathname.split("/")[2] || "");
+const base = `/api/join/${encodeURIComponent(studyId)}`;
 const query = new URLSearchParams(location.search);
 const who = {};
 for (const key of ["PROLIFIC_PID", "STUDY_ID", "SESSION_ID"]) {
   if (query.get(key)) who[key] = query.get(key);
 }
+const $ = (id) => document.getElementById(id);
+const api = client();
 let joined = null;
+let sessionApi = null;
 let shownAt = 0;
+let practice = null;
 
-function show(id) {
+// One section at a time. The page is no live region (it would read every change out):
+// a section that appears takes the focus, on its heading unless `focus` is given, so a
+// screen reader reads it from there.
+function show(id, focus = null) {
   for (const section of document.querySelectorAll("main > section")) {
     section.hidden = section.id !== id;
   }
+  (focus || $(id).querySelector("h1"))?.focus();
 }
 
 function problem(text) {
-  document.getElementById("problem-text").textContent = text;
+  $("problem-text").textContent = text;
   show("problem");
-}
-
-async function post(path, body) {
-  return fetch(path, {
-    method: "POST",
-    headers: { "Content-Type": "application/json" },
-    body: JSON.stringify(body),
-  });
 }
 
 function goToSession() {
@@ -35,29 +37,30 @@ function goToSession() {
 
 function instructions() {
   shownAt = performance.now();
-  show("instructions");
-  document.getElementById("practice-submit").focus();
+  show("instructions", $("practice-submit"));
 }
 
 function afterJoin(body) {
   joined = body;
+  sessionApi = client({ token: () => joined.token });
   if (body.practice_done) goToSession();
   else instructions();
 }
 
 async function start() {
-  const intro = await fetch(`/api/join/${encodeURIComponent(studyId)}`);
+  const [intro, words] = await Promise.all([api.get(base), vocabulary()]);
   if (!intro.ok) {
     problem(intro.status === 404 ? "This study link is not valid. Please check the link."
       : await problemText(intro));
     return;
   }
+  practice = promptFields($("practice-fields"), words);
   const study = await intro.json();
   document.title = `PLBA · ${study.name}`;
-  document.getElementById("study-name").textContent = study.name;
-  document.getElementById("consent-text").textContent = study.consent_text;
-  document.getElementById("timeout").textContent = Math.round(study.query_timeout_s);
-  const resumed = await post(`/api/join/${encodeURIComponent(studyId)}/resume`, who);
+  $("study-name").textContent = study.name;
+  $("consent-text").textContent = study.consent_text;
+  $("timeout").textContent = Math.round(study.query_timeout_s);
+  const resumed = await api.post(`${base}/resume`, who);
   if (resumed.ok) {
     afterJoin(await resumed.json());
     return;
@@ -70,77 +73,72 @@ async function start() {
 }
 
 // The console runs as many sessions as it allows: say so, count down, and agree again.
+// The countdown is no live region: it would be read out every second.
 function full(response) {
   let seconds = Number(response.headers.get("Retry-After")) || 30;
-  const counter = document.getElementById("full-seconds");
+  const counter = $("full-seconds");
   counter.textContent = seconds;
   show("full");
-  const tick = setInterval(() => {
+  const tick = () => {
     seconds = Math.max(0, seconds - 1);
     counter.textContent = seconds;
-    if (seconds === 0) {
-      clearInterval(tick);
-      agree();
-    }
-  }, 1000);
+    if (seconds === 0) agree();
+    else setTimeout(tick, 1000);
+  };
+  setTimeout(tick, 1000);
 }
 
 async function agree() {
-  const error = document.getElementById("agree-error");
-  const response = await post(`/api/join/${encodeURIComponent(studyId)}/consent`,
-    { ...who, agree: true });
+  const response = await api.post(`${base}/consent`, { ...who, agree: true });
   if (response.status === 503) {
     full(response);
     return;
   }
   if (!response.ok) {
-    show("consent");
-    error.textContent = await problemText(response);
+    setFieldError($("agree-box"), $("agree-error"), await problemText(response));
+    show("consent", $("agree-box"));
     return;
   }
   afterJoin(await response.json());
 }
 
-document.getElementById("consent-form").addEventListener("submit", async (event) => {
+$("consent-form").addEventListener("submit", async (event) => {
   event.preventDefault();
-  const box = document.getElementById("agree-box");
-  const error = document.getElementById("agree-error");
+  const box = $("agree-box");
   if (!box.checked) {
-    error.textContent = "Please tick the box to agree, or choose not to take part.";
+    setFieldError(box, $("agree-error"),
+      "Please tick the box to agree, or choose not to take part.");
     box.focus();
     return;
   }
-  error.textContent = "";
+  setFieldError(box, $("agree-error"), "");
   await agree();
 });
 
-document.getElementById("decline").addEventListener("click", async () => {
-  const response = await post(`/api/join/${encodeURIComponent(studyId)}/consent`,
-    { ...who, agree: false });
+$("decline").addEventListener("click", async () => {
+  const response = await api.post(`${base}/consent`, { ...who, agree: false });
   if (!response.ok) {
-    document.getElementById("agree-error").textContent = await problemText(response);
+    setFieldError($("agree-box"), $("agree-error"), await problemText(response));
     return;
   }
   show("declined");
 });
 
-const practice = promptFields(document.getElementById("practice-fields"));
-
-document.getElementById("practice").addEventListener("submit", async (event) => {
+$("practice").addEventListener("submit", async (event) => {
   event.preventDefault();
-  const error = document.getElementById("practice-error");
-  const bad = Object.values(practice).filter((input) => !input.checkValidity());
+  const error = $("practice-error");
+  const inputs = Object.values(practice);
+  const bad = inputs.filter((input) => !input.checkValidity());
+  for (const input of inputs) setFieldError(input, error, "");
   if (bad.length) {
-    error.textContent = `Please check: ${bad.map((i) => i.labels[0].textContent).join(", ")}`;
+    const text = `Please check: ${bad.map((i) => i.labels[0].textContent).join(", ")}`;
+    for (const input of bad) setFieldError(input, error, text);
     bad[0].focus();
     return;
   }
   const elapsed = (performance.now() - shownAt) / 1000;
-  const response = await fetch(`/api/sessions/${joined.session_id}/events`, {
-    method: "POST",
-    headers: { "Content-Type": "application/json", Authorization: `Bearer ${joined.token}` },
-    body: JSON.stringify({ kind: "practice_done", elapsed_s: elapsed }),
-  });
+  const response = await sessionApi.post(`/api/sessions/${joined.session_id}/events`,
+    { kind: "practice_done", elapsed_s: elapsed });
   if (!response.ok) {
     error.textContent = await problemText(response);
     return;

@@ -1,8 +1,8 @@
 // The participant's session page: status bar, page events, finish and debrief.
-import { problemText } from "/static/form.js";
+import { client, problemText, repeat } from "/static/api.js";
 
 const token = location.pathname.split("/")[2];
-const headers = { Authorization: `Bearer ${token}` };
+const api = client({ token: () => token });
 const $ = (id) => document.getElementById(id);
 let sessionId = null;
 let ended = false;
@@ -11,24 +11,21 @@ const POLL_MS = 1000;
 $("view").src = `/s/${token}/view/`;
 
 async function lookup() {
-  const response = await fetch(`/s/${token}/id`, { headers });
+  const response = await api.get(`/s/${token}/id`);
   if (!response.ok) throw new Error(`session lookup failed (${response.status})`);
   sessionId = (await response.json()).session_id;
 }
 
 function record(kind, keepalive = false) {
   if (sessionId === null) return;
-  fetch(`/api/sessions/${sessionId}/events`, {
-    method: "POST",
-    headers: { ...headers, "Content-Type": "application/json" },
-    body: JSON.stringify({ kind, elapsed_s: performance.now() / 1000 }),
-    keepalive,
-  }).catch(() => { /* the next poll reports a lost connection */ });
+  api.post(`/api/sessions/${sessionId}/events`,
+    { kind, elapsed_s: performance.now() / 1000 }, { keepalive })
+    .catch(() => { /* the next poll reports a lost connection */ });
 }
 
 async function showDebrief() {
   ended = true;
-  const response = await fetch(`/api/sessions/${sessionId}/debrief`, { headers });
+  const response = await api.get(`/api/sessions/${sessionId}/debrief`);
   if (!response.ok) throw new Error(await problemText(response));
   const debrief = await response.json();
   if (!debrief.completion_code) return false;
@@ -38,7 +35,7 @@ async function showDebrief() {
     $("return").hidden = false;
   }
   $("finish").disabled = true;
-  $("state").textContent = "finished";
+  put("state", "finished");
   showEnded("Thank you!", "Your answers are saved. You can close this page now.");
   for (const id of ["confirm", "failed"]) if ($(id).open) $(id).close();
   $("debrief").showModal();
@@ -48,8 +45,8 @@ async function showDebrief() {
 // The mission has ended (its 3D view is closed): a note in place of the view.
 function showEnded(title, text) {
   $("view").hidden = true;
-  $("ended-title").textContent = title;
-  $("ended-text").textContent = text;
+  put("ended-title", title);
+  put("ended-text", text);
   $("ended").hidden = false;
 }
 
@@ -57,7 +54,7 @@ async function finish(errorId, button) {
   $(button).disabled = true;
   $(errorId).textContent = "Saving your answers …";
   try {
-    const response = await fetch(`/api/sessions/${sessionId}/finish`, { method: "POST", headers });
+    const response = await api.post(`/api/sessions/${sessionId}/finish`);
     if (!response.ok) throw new Error(await problemText(response));
     await showDebrief();
   } catch (error) {
@@ -67,21 +64,28 @@ async function finish(errorId, button) {
   }
 }
 
+// Writes `text` into the element only when it changes: the scene, state and notice are
+// live regions, which a screen reader reads out on every write.
+function put(id, text) {
+  if ($(id).textContent !== String(text)) $(id).textContent = text;
+}
+
 function render(s) {
-  $("progress").textContent = `${Math.round(s.progress * 100)} %`;
-  $("elapsed").textContent = `${Math.round(s.sim_time_s)} s`;
-  $("scene").textContent = (s.scene || "–").replaceAll("_", " ");
-  $("answered").textContent = s.queries_answered;
-  $("state").textContent = s.state.replaceAll("_", " ");
-  $("notice").textContent = s.pending_query_id ? "The swarm is waiting for your answer"
-    : s.state === "mission_complete" ? "Mission complete: press Finish for your code" : "";
+  put("progress", `${Math.round(s.progress * 100)} %`);
+  put("elapsed", `${Math.round(s.sim_time_s)} s`);
+  put("scene", (s.scene || "–").replaceAll("_", " "));
+  put("answered", s.queries_answered);
+  put("state", s.state.replaceAll("_", " "));
+  put("notice", s.pending_query_id ? "The swarm is waiting for your answer"
+    : s.state === "mission_complete" ? "Mission complete: press Finish for your code"
+      : s.state === "aborted" ? "The session stopped early: press Finish for your code" : "");
 }
 
 async function poll() {
   let wait = POLL_MS;
   try {
     if (sessionId === null) await lookup();
-    const response = await fetch(`/api/sessions/${sessionId}`, { headers });
+    const response = await api.get(`/api/sessions/${sessionId}`);
     if (response.ok) {
       const s = await response.json();
       render(s);
@@ -93,7 +97,6 @@ async function poll() {
       if (s.state === "aborted" && !ended) {
         showEnded("The session stopped early", "Your answers so far are saved. Press "
           + "Finish to get your completion code.");
-        $("notice").textContent = "The session stopped early: press Finish for your code";
         if (!failureShown) {
           failureShown = true;
           $("failed").showModal();
@@ -102,16 +105,16 @@ async function poll() {
     } else if (response.status === 503) {
       // The console is full: this session is waiting for a free place.
       const seconds = Number(response.headers.get("Retry-After")) || 30;
-      $("state").textContent = "waiting";
-      $("notice").textContent = `The study is full right now; trying again in ${seconds} s`;
+      put("state", "waiting");
+      put("notice", `The study is full right now; trying again in ${seconds} s`);
       wait = seconds * 1000;
     } else {
-      $("notice").textContent = await problemText(response);
+      put("notice", await problemText(response));
     }
   } catch (error) {
-    $("state").textContent = "connection lost";
+    put("state", "connection lost");
   }
-  if (!ended) setTimeout(poll, wait);
+  return ended ? false : wait;
 }
 
 $("finish").addEventListener("click", () => {
@@ -134,4 +137,4 @@ document.addEventListener("visibilitychange", () =>
   record(document.visibilityState === "hidden" ? "page_hidden" : "page_visible"));
 window.addEventListener("pagehide", () => record("page_closed", true));
 
-poll();
+repeat(poll, POLL_MS);

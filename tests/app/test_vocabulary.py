@@ -32,6 +32,8 @@ from sim.formations import PROTOTYPE_CODES
 from sim.site import SCENE_TYPES
 from tests.app.test_openapi import assert_documented
 
+FRONTEND = Path(__file__).resolve().parents[2] / "frontend"
+
 
 def _served(client: TestClient) -> dict[str, Any]:
     response = client.get("/api/vocabulary")  # no token: the pages read it before a login
@@ -118,6 +120,20 @@ def test_the_forms_bounds_are_the_schemas(client: TestClient, form: str, model: 
         assert served["speed"]["exclusive_minimum"] and served["speed"]["minimum"] == 0.0
         assert served["name"]["max_length"] == 200
         assert served["consent_text"]["default"] == StudyConfig().consent_text
+
+
+def test_the_pages_write_no_range_of_their_own() -> None:
+    """The forms take their bounds from the vocabulary, so none is written in the pages:
+    no min or max on a field of the study or pilot forms, no behaviour range in the JS."""
+    admin = (FRONTEND / "admin.html").read_text(encoding="utf-8")
+    forms = re.findall(r'<form id="(?:study|pilot)-form".*?</form>', admin, flags=re.S)
+    assert len(forms) == 2
+    for form in forms:
+        assert re.findall(r"\b(?:min|max)=", form) == []
+    for script in ("form.js", "admin.js", "join.js"):
+        text = (FRONTEND / "static" / script).read_text(encoding="utf-8")
+        assert "line abreast" not in text and '"inner", "height"' not in text, script
+        assert "/api/vocabulary" in text or "vocabulary(" in text, script
 
 
 def test_models_copy_of_the_ranges_agrees(tmp_path: Path) -> None:

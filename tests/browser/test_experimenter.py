@@ -91,7 +91,7 @@ def test_experimenter_journey(console: LiveConsole, browser: Any, artifacts: Pat
         session_url = f"{console.base_url}/api/sessions/{created['session_id']}"
         assert httpx.get(session_url, headers=participant).status_code == 200
         row = page.locator("#sessions tr", has_text="watched")
-        row.get_by_role("button", name="Watch").click()
+        row.get_by_role("button", name="Watch watched").click()
         watch = page.frame_locator("#watch-view")
         watch.get_by_text("How should the swarm behave here?").wait_for(timeout=WAIT_MS)
         pending = httpx.get(f"{session_url}/queries/pending", headers=participant).json()
