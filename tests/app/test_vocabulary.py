@@ -32,6 +32,8 @@ from sim.formations import PROTOTYPE_CODES
 from sim.site import SCENE_TYPES
 from tests.app.test_openapi import assert_documented
 
+pytestmark = pytest.mark.fast
+
 FRONTEND = Path(__file__).resolve().parents[2] / "frontend"
 
 
