@@ -198,12 +198,16 @@ class PersonPoint:
             np.minimum(half_sq, 0.0, out=half_sq)
             k = kern.row(half_sq, dot, num_inputs)
             kc = corr.row(half_sq, dot, num_inputs)
-        sd = np.sqrt(np.maximum(pop_var, 0.0)) * (1.0 / math.sqrt(corr.diag(xx, num_inputs)))
-        cross = k + kc * (self.sd_scaled * sd[:, None])  # (d, m)
-        t = np.matmul(cross[:, None, :], self.inv_alpha)[:, 0, :]  # (d, m + 1)
-        reduce = (t[:, :m] * cross).sum(axis=1)
+        sd = np.sqrt(np.maximum(pop_var, 0.0))
+        sd *= 1.0 / math.sqrt(corr.diag(xx, num_inputs))
+        cross = np.multiply(self.sd_scaled, sd[:, None])  # (d, m)
+        cross *= kc
+        cross += k
+        t = np.matmul(cross[:, None, :], self.inv_alpha)  # (d, 1, m + 1)
+        reduce = np.matmul(t[:, :, :m], cross[:, :, None])[:, 0, 0]
         prior = kern.diag(xx, num_inputs) + pop_var
-        return t[:, m], np.maximum(prior - reduce, 1e-12)
+        prior -= reduce
+        return t[:, 0, m], np.maximum(prior, 1e-12, out=prior)
 
 
 @dataclass(frozen=True)
