@@ -3,25 +3,16 @@
 from __future__ import annotations
 
 import json
-import socket
-import threading
-import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import httpx
 import pytest
-import uvicorn
-from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from app.core.config import Settings
 from app.main import create_app
-
-ADMIN = "admin-token-for-tests-0123456789abcdef"
-ADMIN_HEADERS = {"Authorization": f"Bearer {ADMIN}"}
+from tests.conftest import ADMIN as ADMIN  # the names API tests import from here
+from tests.conftest import ADMIN_HEADERS, settings_for, wait_for
 
 FAST_STUDY: dict[str, Any] = {
     "scene_types": ["city_block", "park"],
@@ -34,49 +25,10 @@ FAST_STUDY: dict[str, Any] = {
 }
 
 
-def settings_for(tmp_path: Path, port: int = 8123) -> Settings:
-    """The console's settings for a test: a database in ``tmp_path``, on 127.0.0.1."""
-    return Settings(db_path=tmp_path / "plba.sqlite", admin_token=ADMIN, seed_demo=False, port=port)
-
-
 def make_client(tmp_path: Path, *, with_viewer: bool = False, **settings: Any) -> TestClient:
     """The app on a database in ``tmp_path``; ``settings`` override the test settings."""
     configured = settings_for(tmp_path).model_copy(update=settings)
     return TestClient(create_app(configured, with_viewer=with_viewer))
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-@contextmanager
-def serving(
-    tmp_path: Path, *, with_viewer: bool = False, **settings: Any
-) -> Iterator[tuple[str, FastAPI]]:
-    """The console under uvicorn in a thread on a free loopback port: its base URL and
-    app (``settings`` override the test settings)."""
-    port = free_port()
-    configured = settings_for(tmp_path, port=port).model_copy(update=settings)
-    app = create_app(configured, with_viewer=with_viewer)
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    base = f"http://127.0.0.1:{port}"
-
-    def up() -> bool:
-        try:
-            return httpx.get(f"{base}/api/health", timeout=2).status_code == 200
-        except httpx.HTTPError:
-            return False
-
-    try:
-        wait_for(up, 60.0, what="the console to start")
-        yield base, app
-    finally:
-        server.should_exit = True
-        thread.join(timeout=120)
 
 
 @pytest.fixture
@@ -102,17 +54,6 @@ def create_session(client: TestClient, study_id: str, **extra: Any) -> tuple[str
     assert response.status_code == 201, response.text
     body = response.json()
     return body["session_id"], {"Authorization": f"Bearer {body['token']}"}
-
-
-def wait_for(predicate: Callable[[], Any], timeout_s: float = 120.0, what: str = "") -> Any:
-    """Poll until ``predicate`` returns something truthy (generous: CI machines are loaded)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what or predicate}")
 
 
 def wait_pending(client: TestClient, session_id: str, headers: dict[str, str]) -> dict[str, Any]:

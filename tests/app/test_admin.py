@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import msgspec
+import pytest
 from fastapi.testclient import TestClient
 
 from app.api.routes.admin import watch_key
@@ -15,6 +16,8 @@ from tests.app.conftest import (
     create_study,
     wait_pending,
 )
+
+pytestmark = pytest.mark.fast
 
 
 def test_admin_routes_need_the_admin_token(client: TestClient) -> None:

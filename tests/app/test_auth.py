@@ -7,6 +7,8 @@ from fastapi.testclient import TestClient
 
 from tests.app.conftest import ADMIN_HEADERS, create_session, create_study
 
+pytestmark = pytest.mark.fast
+
 WRONG = {"Authorization": "Bearer not-a-token"}
 
 

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import pytest
 from fastapi.testclient import TestClient
 
 from app.bot import BotConfig, run_bot
 from tests.app.conftest import ADMIN, create_study
+
+pytestmark = pytest.mark.fast
 
 
 def test_bot_session_completes_without_errors(client: TestClient) -> None:

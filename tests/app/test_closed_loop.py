@@ -23,6 +23,8 @@ from models.participants import Population
 from sim.behaviour import Behaviour
 from sim.descriptors import DESCRIPTOR_NAMES
 
+pytestmark = pytest.mark.fast
+
 
 class _Constant:
     """A participant who always wants the same behaviour, exactly."""
@@ -56,6 +58,7 @@ def test_run_closed_loop_returns_the_records() -> None:
     assert 0.0 <= metrics["flown_error"] < 1.0
 
 
+@pytest.mark.slow
 def test_answers_hold_and_the_learner_carries_over() -> None:
     """A person who wants one behaviour everywhere: after they answer, it is flown; the
     next participant of the same condition starts closer to it than the first did."""

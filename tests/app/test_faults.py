@@ -7,12 +7,7 @@ stored twice)."""
 from __future__ import annotations
 
 import contextlib
-import os
-import signal
-import socket
 import sqlite3
-import subprocess
-import sys
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,9 +19,10 @@ import pytest
 
 from models.participants import Population
 from sim.behaviour import BEHAVIOUR_NAMES, RANGE_HIGH, RANGE_LOW
-from tests.app.conftest import wait_for
+from tests.conftest import ConsoleProcess, wait_for
 
-ROOT = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.slow
+
 ADMIN = "admin-token-for-the-fault-test-0123456789"
 ADMIN_HEADERS = {"Authorization": f"Bearer {ADMIN}"}
 BUDGET = 2
@@ -40,65 +36,6 @@ STUDY = {
     "speed": 10.0,
 }
 BOTS = 2
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-class Console:
-    """``python -m app`` on 127.0.0.1:``port`` with the database ``db_path``."""
-
-    def __init__(self, port: int, db_path: Path, log_path: Path) -> None:
-        self.base_url = f"http://127.0.0.1:{port}"
-        self.log_path = log_path
-        self._env = {
-            **os.environ,
-            "PLBA_HOST": "127.0.0.1",
-            "PLBA_PORT": str(port),
-            "PLBA_DB_PATH": str(db_path),
-            "PLBA_ADMIN_TOKEN": ADMIN,
-        }
-        self.process: subprocess.Popen[bytes] | None = None
-
-    def start(self) -> None:
-        with self.log_path.open("a") as log:
-            self.process = subprocess.Popen(
-                [sys.executable, "-m", "app", "--log-level", "warning"],
-                cwd=ROOT,
-                env=self._env,
-                stdout=log,
-                stderr=subprocess.STDOUT,
-            )
-
-        def healthy() -> bool:
-            assert self.process is not None and self.process.poll() is None, self.log()
-            try:
-                return httpx.get(f"{self.base_url}/api/health", timeout=2).status_code == 200
-            except httpx.HTTPError:
-                return False
-
-        wait_for(healthy, timeout_s=240.0, what="the console to come up")
-
-    def kill(self) -> None:
-        """``kill -9``: no shutdown, no last write."""
-        assert self.process is not None
-        os.kill(self.process.pid, signal.SIGKILL)
-        self.process.wait(60)
-
-    def stop(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            self.process.send_signal(signal.SIGINT)
-            try:
-                self.process.wait(60)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait(60)
-
-    def log(self) -> str:
-        return self.log_path.read_text(errors="replace")
 
 
 @dataclass
@@ -200,10 +137,9 @@ def _answered_in_db(db_path: Path) -> set[str]:
     return {str(r["query_id"]) for r in _read(db_path, "SELECT query_id FROM feedback")}
 
 
-@pytest.mark.slow
 def test_kill_9_keeps_every_acknowledged_answer_and_sessions_continue(tmp_path: Path) -> None:
     db_path = tmp_path / "plba.sqlite"
-    console = Console(_free_port(), db_path, tmp_path / "console.log")
+    console = ConsoleProcess(db_path, tmp_path / "console.log", admin_token=ADMIN)
     console.start()
     bots = [Bot(console.base_url, i) for i in range(BOTS)]
     threads: list[threading.Thread] = []

@@ -8,12 +8,13 @@ import time
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
 
 import httpx
 import pytest
 
-from tests.app.conftest import ADMIN_HEADERS, serving
+from tests.conftest import ADMIN_HEADERS, live_console
+
+pytestmark = pytest.mark.slow
 
 CAP = 4
 FLOOD = 200
@@ -26,10 +27,9 @@ def _sim_time(base: str, session_id: str, auth: dict[str, str]) -> float:
     return float(response.json()["sim_time_s"])
 
 
-@pytest.mark.slow
 def test_a_flood_of_consents_and_page_opens_stays_at_the_cap(tmp_path: Path) -> None:
-    with serving(tmp_path, with_viewer=True, max_running_sessions=CAP) as (base, app):
-        manager: Any = app.state.plba.manager
+    with live_console(tmp_path, with_viewer=True, max_running_sessions=CAP) as live:
+        base, manager = live.base_url, live.app.state.plba.manager
         study = httpx.post(
             f"{base}/api/studies",
             json={

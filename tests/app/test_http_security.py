@@ -5,17 +5,14 @@ from __future__ import annotations
 
 import logging
 import os
-import socket
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
-import uvicorn
 from fastapi.testclient import TestClient
 from pydantic import ValidationError
 from starlette.websockets import WebSocketDisconnect
@@ -23,7 +20,11 @@ from starlette.websockets import WebSocketDisconnect
 from app.api.routes.admin import watch_key
 from app.core.config import Settings
 from app.main import create_app
+from db import dashboard
 from tests.app.conftest import ADMIN, ADMIN_HEADERS, create_session, create_study, settings_for
+from tests.conftest import ConsoleProcess, live_console, wait_for
+
+pytestmark = pytest.mark.fast
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -91,7 +92,11 @@ def test_watch_links_expire_and_can_be_revoked(client: TestClient) -> None:
     )
     assert client.post(revoke, headers=ADMIN_HEADERS).status_code == 200
     assert client.get(f"/w/{fresh}/view/").status_code == 401, "revoked"
-    time.sleep(1.1)
+    # A link issued in the second of the revocation is revoked too: the next one is not.
+    database = client.app.state.plba.database  # type: ignore[attr-defined]
+    revoked_at = dashboard.watch_links_revoked_at(database, session_id)
+    assert revoked_at is not None
+    wait_for(lambda: int(time.time()) > revoked_at, what="the second after the revocation")
     overview = client.get(f"/api/admin/studies/{study_id}/overview", headers=ADMIN_HEADERS)
     (row,) = overview.json()["sessions"]
     assert client.get(row["watch_url"]).status_code == 404, "a link issued after it works"
@@ -149,43 +154,25 @@ class _Records(logging.Handler):
         self.lines.append(record.getMessage())
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def test_access_log_never_records_tokens_or_watch_keys(tmp_path: Path) -> None:
-    port = _free_port()
-    app = create_app(settings_for(tmp_path, port=port), with_viewer=False)
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="info"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    base = f"http://127.0.0.1:{port}"
     records = _Records()
-    try:
-        deadline = time.monotonic() + 60
-        while not server.started:
-            assert time.monotonic() < deadline
-            time.sleep(0.05)
+    with live_console(tmp_path, log_level="info") as console:
+        base = console.base_url
         logging.getLogger("uvicorn.access").addHandler(records)
-        study = httpx.post(
-            f"{base}/api/studies", json={"name": "s", "config": {}}, headers=ADMIN_HEADERS
-        ).json()
-        created = httpx.post(
-            f"{base}/api/sessions", json={"study_id": study["id"]}, headers=ADMIN_HEADERS
-        ).json()
-        token = created["token"]
-        key = watch_key(ADMIN, created["session_id"])
-        for path in (f"/s/{token}/id", f"/s/{token}/view/", f"/w/{key}/view/", "/s/guess/id"):
-            httpx.get(f"{base}{path}")
-        deadline = time.monotonic() + 10
-        while len(records.lines) < 6 and time.monotonic() < deadline:
-            time.sleep(0.05)
-    finally:
-        logging.getLogger("uvicorn.access").removeHandler(records)
-        server.should_exit = True
-        thread.join(timeout=60)
+        try:
+            study = httpx.post(
+                f"{base}/api/studies", json={"name": "s", "config": {}}, headers=ADMIN_HEADERS
+            ).json()
+            created = httpx.post(
+                f"{base}/api/sessions", json={"study_id": study["id"]}, headers=ADMIN_HEADERS
+            ).json()
+            token = created["token"]
+            key = watch_key(ADMIN, created["session_id"])
+            for path in (f"/s/{token}/id", f"/s/{token}/view/", f"/w/{key}/view/", "/s/guess/id"):
+                httpx.get(f"{base}{path}")
+            wait_for(lambda: len(records.lines) >= 6, timeout_s=30, what="six access log lines")
+        finally:
+            logging.getLogger("uvicorn.access").removeHandler(records)
     text = "\n".join(records.lines)
     assert "/s/…/id" in text and "/w/…/view/" in text, text
     assert token not in text and key not in text and "guess" not in text, text
@@ -194,6 +181,7 @@ def test_access_log_never_records_tokens_or_watch_keys(tmp_path: Path) -> None:
 # --- the admin token -------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_a_short_admin_token_is_refused_clearly(tmp_path: Path) -> None:
     with pytest.raises(ValidationError, match="at least 32 characters"):
         Settings(admin_token="short-token", db_path=tmp_path / "db.sqlite")
@@ -230,33 +218,14 @@ def test_pilots_talk_to_the_console_on_loopback_not_the_public_url(tmp_path: Pat
 
 @pytest.mark.slow
 def test_the_admin_token_is_printed_once_when_generated(tmp_path: Path) -> None:
-    env = {k: v for k, v in os.environ.items() if k != "PLBA_ADMIN_TOKEN"}
     outputs = []
-    for _ in range(2):
-        port = _free_port()
-        env.update({"PLBA_PORT": str(port), "PLBA_DB_PATH": str(tmp_path / "plba.sqlite")})
-        server = subprocess.Popen(
-            [sys.executable, "-m", "app", "--log-level", "warning"],
-            cwd=ROOT,
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
+    for run in range(2):
+        console = ConsoleProcess(
+            tmp_path / "plba.sqlite", tmp_path / f"{run}.log", admin_token=None
         )
-        try:
-            deadline = time.monotonic() + 120
-            while True:
-                try:
-                    if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=2).is_success:
-                        break
-                except httpx.HTTPError:
-                    pass
-                assert server.poll() is None and time.monotonic() < deadline
-                time.sleep(0.2)
-        finally:
-            server.terminate()
-            out, _ = server.communicate(timeout=60)
-        outputs.append(out)
+        with console:
+            pass
+        outputs.append(console.log())
     token = (tmp_path / "admin_token").read_text().strip()
     assert outputs[0].count(token) == 1, outputs[0]
     assert token not in outputs[1], outputs[1]

@@ -19,6 +19,8 @@ from db import Database, participation
 from tests.app.conftest import create_study, settings_for
 from tests.db.conftest import all_at_once, failing_consent
 
+pytestmark = pytest.mark.fast
+
 CONDITIONS = ["plba", "fixed", "linear"]
 
 

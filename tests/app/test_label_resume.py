@@ -6,10 +6,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from fastapi.testclient import TestClient
 
 from app.main import create_app
 from tests.app.conftest import create_study, settings_for
+
+pytestmark = pytest.mark.fast
 
 
 def _consent(client: TestClient, study_id: str, **who: str) -> dict[str, str]:

@@ -22,6 +22,8 @@ from tests.app.conftest import (
     wait_pending,
 )
 
+pytestmark = pytest.mark.fast
+
 LONG = {"mission_duration_s": 3600.0, "speed": 1.0}
 """Missions that keep running for the whole test."""
 

@@ -17,6 +17,8 @@ from fastapi.testclient import TestClient
 from app.api.openapi import build_openapi
 from tests.app.conftest import ADMIN_HEADERS, create_session, create_study
 
+pytestmark = pytest.mark.fast
+
 
 def _document(client: TestClient) -> dict[str, Any]:
     response = client.get("/openapi.json")

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import pytest
 from fastapi.testclient import TestClient
 
 from tests.app.conftest import ADMIN_HEADERS, create_study
+
+pytestmark = pytest.mark.fast
 
 
 def _consent(client: TestClient, study_id: str, **who: str) -> dict[str, str]:

@@ -4,20 +4,13 @@ pilot run started from the dashboard against the console listening on loopback."
 
 from __future__ import annotations
 
-import socket
-import threading
-from collections.abc import Iterator
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
-import uvicorn
 from fastapi.testclient import TestClient
 
 from app.bot import BotConfig, BotResult, run_bot
-from app.main import create_app
 from db import Database
 from db import learning as store
 from tests.app.conftest import (
@@ -25,9 +18,11 @@ from tests.app.conftest import (
     ADMIN_HEADERS,
     create_session,
     create_study,
-    settings_for,
     wait_for,
 )
+from tests.conftest import LiveConsole
+
+pytestmark = pytest.mark.fast
 
 
 def _database(client: TestClient) -> Database:
@@ -141,37 +136,7 @@ def test_pilot_answers_are_stored_but_train_no_model(client: TestClient) -> None
     assert max(r["num_data"] for r in database.query("SELECT num_data FROM model_versions")) == 2
 
 
-@dataclass
-class _Console:
-    base_url: str
-    database_path: Path
-
-
-@pytest.fixture
-def console(tmp_path: Path) -> Iterator[_Console]:
-    """The console served by uvicorn in a thread, on 127.0.0.1 and a port the OS picked
-    (the socket is bound before the server starts, so no other process can take it)."""
-    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    sock.bind(("127.0.0.1", 0))
-    port = int(sock.getsockname()[1])
-    settings = settings_for(tmp_path, port)
-    assert settings.host == "127.0.0.1"
-    server = uvicorn.Server(
-        uvicorn.Config(create_app(settings, with_viewer=False), log_level="warning")
-    )
-    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
-    thread.start()
-    try:
-        wait_for(lambda: server.started or not thread.is_alive(), what="the console to listen")
-        assert server.started, "the console did not start"
-        yield _Console(base_url=settings.base_url, database_path=settings.db_path)
-    finally:
-        server.should_exit = True
-        thread.join(120)
-        sock.close()
-
-
-def test_a_pilot_run_from_the_dashboard_makes_pilot_sessions(console: _Console) -> None:
+def test_a_pilot_run_from_the_dashboard_makes_pilot_sessions(console: LiveConsole) -> None:
     with httpx.Client(base_url=console.base_url, headers=ADMIN_HEADERS, timeout=60.0) as http:
         study = http.post(
             "/api/studies",
@@ -210,7 +175,7 @@ def test_a_pilot_run_from_the_dashboard_makes_pilot_sessions(console: _Console) 
         session = http.get(f"/api/sessions/{created.json()['session_id']}").json()
         assert session["condition"] == "linear", "the first real participant's turn is the first"
 
-    database = Database(console.database_path)
+    database = Database(console.settings.db_path)
     try:
         assert database.query("SELECT COUNT(*) AS n FROM feedback")[0]["n"] == 2
         assert database.query("SELECT * FROM model_versions") == []

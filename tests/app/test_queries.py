@@ -18,6 +18,8 @@ from tests.app.conftest import (
     wait_pending,
 )
 
+pytestmark = pytest.mark.fast
+
 
 def _feedback_count(client: TestClient) -> int:
     database = client.app.state.plba.database  # type: ignore[attr-defined]

@@ -22,6 +22,8 @@ from tests.app.conftest import (
     wait_for,
 )
 
+pytestmark = pytest.mark.fast
+
 LONG = {"mission_duration_s": 3600.0, "speed": 1.0}
 IDLE_S = 2.0
 """How long a participant may be away in these tests before their session pauses."""
@@ -49,6 +51,7 @@ def _state(client: TestClient, session_id: str) -> str:
     return str(client.get(f"/api/sessions/{session_id}", headers=ADMIN_HEADERS).json()["state"])
 
 
+@pytest.mark.slow
 def test_an_idle_session_is_paused_and_resumes_when_its_participant_returns(
     tmp_path: Path,
 ) -> None:
@@ -74,6 +77,7 @@ def test_an_idle_session_is_paused_and_resumes_when_its_participant_returns(
         assert events_of(client, session_id, "session_resumed")[0] == {"after": "pause"}
 
 
+@pytest.mark.slow
 def test_a_connected_view_keeps_its_session_from_pausing(tmp_path: Path) -> None:
     with make_client(tmp_path, with_viewer=True, idle_pause_s=IDLE_S) as client:
         manager = _manager(client)
@@ -96,6 +100,7 @@ def test_a_connected_view_keeps_its_session_from_pausing(tmp_path: Path) -> None
         wait_for(lambda: events_of(client, watched, "session_paused"), 60.0)
 
 
+@pytest.mark.slow
 def test_a_mission_that_ends_releases_its_thread_and_viewer(tmp_path: Path) -> None:
     with make_client(tmp_path, with_viewer=True) as client:
         manager = _manager(client)

@@ -18,17 +18,17 @@ import json
 import socket
 import subprocess
 import sys
-import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
-import uvicorn
 
-from app.main import create_app
-from tests.app.conftest import ADMIN, ADMIN_HEADERS, FAST_STUDY, settings_for, wait_for
+from tests.app.conftest import ADMIN, ADMIN_HEADERS, FAST_STUDY, wait_for
+from tests.conftest import live_console
+
+pytestmark = pytest.mark.slow
 
 MAX_EXAMPLES = 15
 """Test cases per operation and phase (the stateful phase: scenarios); about 40 s here."""
@@ -44,24 +44,14 @@ def _bound_socket() -> socket.socket:
 
 @pytest.fixture
 def console(tmp_path: Path) -> Iterator[tuple[str, dict[str, str]]]:
-    """The console's base URL, served by uvicorn in a thread, and the ids of its live
-    session (:func:`_live_session`)."""
-    listening, nowhere = _bound_socket(), _bound_socket()
-    settings = settings_for(tmp_path, port=int(nowhere.getsockname()[1]))
-    server = uvicorn.Server(
-        uvicorn.Config(create_app(settings, with_viewer=False), log_level="warning")
-    )
-    thread = threading.Thread(target=server.run, kwargs={"sockets": [listening]}, daemon=True)
-    thread.start()
+    """The console's base URL (:func:`tests.conftest.live_console`) and the ids of its
+    live session (:func:`_live_session`); its pilots' bots are sent to a port that is
+    bound but not listening."""
+    nowhere = _bound_socket()
     try:
-        wait_for(lambda: server.started or not thread.is_alive(), what="the console to listen")
-        assert server.started, "the console did not start"
-        base_url = f"http://127.0.0.1:{listening.getsockname()[1]}"
-        yield base_url, _live_session(base_url)
+        with live_console(tmp_path, port=int(nowhere.getsockname()[1])) as live:
+            yield live.base_url, _live_session(live.base_url)
     finally:
-        server.should_exit = True
-        thread.join(120)
-        listening.close()
         nowhere.close()
 
 
@@ -168,7 +158,6 @@ def run_schemathesis(
     return result, json.loads(report.read_text()) if report.exists() else None
 
 
-@pytest.mark.slow
 def test_schemathesis_finds_nothing_with_every_check(
     console: tuple[str, dict[str, str]], tmp_path: Path
 ) -> None:

@@ -10,6 +10,8 @@ from fastapi.testclient import TestClient
 
 from tests.app.conftest import ADMIN_HEADERS, create_session, create_study
 
+pytestmark = pytest.mark.fast
+
 
 @pytest.mark.parametrize(
     "url", ["javascript:alert(1)", "data:text/html,x", "ftp://example.org/x", "//evil.org", "x"]

@@ -4,57 +4,27 @@ from __future__ import annotations
 
 import io
 import json
-import os
-import socket
 import subprocess
 import sys
-import time
 import zipfile
 from pathlib import Path
 
 import httpx
 import pytest
 
+from tests.conftest import ConsoleProcess
+
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[2]
 ADMIN = "admin-token-for-the-server-test-0123456789"
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-@pytest.mark.slow
 def test_server_bot_and_export(tmp_path: Path) -> None:
-    port = _free_port()
-    env = {
-        **os.environ,
-        "PLBA_HOST": "127.0.0.1",
-        "PLBA_PORT": str(port),
-        "PLBA_DB_PATH": str(tmp_path / "plba.sqlite"),
-        "PLBA_ADMIN_TOKEN": ADMIN,
-    }
-    log = (tmp_path / "server.log").open("w")
-    server = subprocess.Popen(
-        [sys.executable, "-m", "app", "--log-level", "warning"],
-        cwd=ROOT,
-        env=env,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-    )
-    base = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 120
-        while True:
-            try:
-                if httpx.get(f"{base}/api/health", timeout=2).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert server.poll() is None, (tmp_path / "server.log").read_text()
-            assert time.monotonic() < deadline, "server did not come up"
-            time.sleep(0.3)
+    with ConsoleProcess(
+        tmp_path / "plba.sqlite", tmp_path / "server.log", admin_token=ADMIN
+    ) as server:
+        base = server.base_url
         admin = {"Authorization": f"Bearer {ADMIN}"}
         study = httpx.post(
             f"{base}/api/studies",
@@ -108,10 +78,3 @@ def test_server_bot_and_export(tmp_path: Path) -> None:
             if name.endswith(".csv"):
                 header = archive.read(name).decode().splitlines()[0].split(",")
                 assert set(header) == set(codebook[name.removesuffix(".csv")]), name
-    finally:
-        server.terminate()
-        try:
-            server.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            server.kill()
-        log.close()

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import pytest
 from fastapi.testclient import TestClient
 
 from tests.app.conftest import ADMIN_HEADERS, create_study
+
+pytestmark = pytest.mark.fast
 
 
 def test_create_and_list_studies(client: TestClient) -> None:

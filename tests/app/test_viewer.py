@@ -10,6 +10,8 @@ from starlette.websockets import WebSocketDisconnect
 
 from tests.app.conftest import ADMIN_HEADERS, create_study, make_client, wait_for
 
+pytestmark = pytest.mark.fast
+
 
 def test_view_page_and_websocket_relay(tmp_path: Path) -> None:
     with make_client(tmp_path, with_viewer=True) as client:

@@ -3,7 +3,6 @@ tunnel cannot be opened through them; answers from the view are validated like R
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -125,9 +124,9 @@ def test_share_button_hidden_and_share_request_never_reaches_viser(live: dict[st
             ws.send_bytes(encode({"type": "ShareUrlRequest"}))
             ws.send_text("not a viser message")
             ws.send_bytes(encode(CAMERA))
-            # Messages reach viser in order: once the camera arrived, so would the share.
+            # viser runs each message's handlers in a task of its own, started in the order
+            # the messages came: once the camera arrived, a share would have been handled.
             wait_for(lambda: 123.0 in _camera_z(server), timeout_s=30, what="the camera")
-            time.sleep(0.3)
     assert live["shares"] == [], "viser was asked to open a share tunnel"
 
 

@@ -1,24 +1,20 @@
-"""Browser tests: the real console in a thread on a free loopback port, driven by
-Playwright through Debian's Chromium (``/usr/bin/chromium``)."""
+"""Browser tests: the real console in a thread on a loopback port
+(:func:`tests.conftest.live_console`), driven by Playwright through Debian's Chromium
+(``/usr/bin/chromium``)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
-import socket
-import threading
-import time
-from collections.abc import Iterator
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-import httpx
+import msgspec
 import pytest
-import uvicorn
 
-from app.core.config import Settings
-from app.main import create_app
+from tests.conftest import LiveConsole, live_console, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "test-artifacts" / "browser"
@@ -34,51 +30,13 @@ CHROMIUM_ARGS = [
     "--use-gl=swiftshader",
     "--enable-unsafe-swiftshader",
 ]
-ADMIN = "admin-token-for-browser-tests-0123456789"
-
-
-@dataclass(frozen=True)
-class LiveConsole:
-    base_url: str
-    admin_token: str
-    app: object
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 @pytest.fixture
 def console(tmp_path: Path) -> Iterator[LiveConsole]:
-    port = _free_port()
-    settings = Settings(
-        host="127.0.0.1",
-        port=port,
-        db_path=tmp_path / "plba.sqlite",
-        admin_token=ADMIN,
-        seed_demo=False,
-    )
-    app = create_app(settings)
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    base = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 60
-    while True:
-        try:
-            if httpx.get(f"{base}/api/health", timeout=2).status_code == 200:
-                break
-        except httpx.HTTPError:
-            pass
-        assert time.monotonic() < deadline, "console did not start"
-        time.sleep(0.1)
-    try:
-        yield LiveConsole(base_url=base, admin_token=ADMIN, app=app)
-    finally:
-        server.should_exit = True
-        thread.join(timeout=60)
+    """The console with its viser servers (:func:`tests.conftest.live_console`)."""
+    with live_console(tmp_path, with_viewer=True) as live:
+        yield live
 
 
 @pytest.fixture(scope="session")
@@ -125,3 +83,35 @@ def csp_violations(page: Any) -> list[str]:
         except Exception:  # a frame navigating away
             continue
     return found
+
+
+def record_viser_messages(page: Any) -> list[dict[str, Any]]:
+    """Remember every viser message the 3D views of ``page`` send from now on (decoded;
+    Playwright delivers them while it waits: :func:`wait_until`)."""
+    sent: list[dict[str, Any]] = []
+
+    def on_frame(payload: str | bytes) -> None:
+        if isinstance(payload, bytes):
+            with contextlib.suppress(msgspec.DecodeError):
+                message = msgspec.msgpack.decode(payload)
+                if isinstance(message, dict):
+                    sent.append(message)
+
+    page.on("websocket", lambda socket: socket.on("framesent", on_frame))
+    return sent
+
+
+def wait_until(page: Any, predicate: Callable[[], Any], timeout_ms: float, what: str) -> Any:
+    """Let ``page`` run (its events delivered) until ``predicate`` returns something truthy."""
+    return wait_for(
+        predicate, timeout_ms / 1000, what, pause=lambda s: page.wait_for_timeout(s * 1000)
+    )
+
+
+def sent_gui_values(sent: list[dict[str, Any]]) -> list[object]:
+    """The values of the GUI updates among ``sent`` (:func:`record_viser_messages`)."""
+    return [
+        m["updates"].get("value")
+        for m in sent
+        if m.get("type") == "GuiUpdateMessage" and isinstance(m.get("updates"), dict)
+    ]

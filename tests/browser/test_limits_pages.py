@@ -11,9 +11,9 @@ import httpx
 import pytest
 
 from sim.mission import Mission
-from tests.app.conftest import ADMIN_HEADERS, serving
+from tests.conftest import ADMIN_HEADERS, live_console
 
-pytestmark = [pytest.mark.browser, pytest.mark.slow]
+pytestmark = pytest.mark.browser
 
 WAIT_MS = 120_000
 LONG = {"mission_duration_s": 3600.0, "speed": 1.0, "query_budget": 0}
@@ -38,7 +38,8 @@ def _started_session(base: str, study_id: str) -> tuple[str, dict[str, str]]:
 def test_a_full_study_says_so_and_lets_the_visitor_in_once_there_is_room(
     tmp_path: Path, browser: Any
 ) -> None:
-    with serving(tmp_path, max_running_sessions=1) as (base, _):
+    with live_console(tmp_path, max_running_sessions=1) as live:
+        base = live.base_url
         study_id = _study(base, **LONG)
         running, auth = _started_session(base, study_id)
         page = browser.new_page()
@@ -64,7 +65,8 @@ def test_a_failed_mission_shows_what_happened_and_gives_a_code(
         raise RuntimeError("the simulator broke")
 
     monkeypatch.setattr(Mission, "step", broken)
-    with serving(tmp_path) as (base, _):
+    with live_console(tmp_path) as live:
+        base = live.base_url
         study_id = _study(base)
         created = httpx.post(
             f"{base}/api/sessions", json={"study_id": study_id}, headers=ADMIN_HEADERS

@@ -16,7 +16,14 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.browser.conftest import LiveConsole, csp_violations, record_csp_violations
+from tests.browser.conftest import (
+    LiveConsole,
+    csp_violations,
+    record_csp_violations,
+    record_viser_messages,
+    sent_gui_values,
+    wait_until,
+)
 
 pytestmark = pytest.mark.browser
 logger = logging.getLogger(__name__)
@@ -70,6 +77,7 @@ def test_participant_journey(console: LiveConsole, browser: Any, artifacts: Path
     link = f"{console.base_url}/join/{study_id}?PROLIFIC_PID=pid42&STUDY_ID=s1&SESSION_ID=x9"
     page = browser.new_page(viewport={"width": 1100, "height": 760})
     record_csp_violations(page)
+    sent = record_viser_messages(page)
     started = time.monotonic()
     try:
         page.goto(link)
@@ -116,9 +124,14 @@ def test_participant_journey(console: LiveConsole, browser: Any, artifacts: Path
         assert after[0] == 7.0 and after[2] == 3.0
         height = after[4]
         assert height == pytest.approx(before[4] + 2.0)
-        # viser sends slider changes on a short client-side throttle; give them time to
-        # reach the server before Submit (a person takes longer than that anyway).
-        page.wait_for_timeout(2000)
+        # viser sends slider changes on a short client-side throttle: Submit goes on the
+        # same websocket once the last of them has left the page.
+        wait_until(
+            page,
+            lambda: {7.0, 3.0, height} <= set(sent_gui_values(sent)),
+            WAIT_MS,
+            "the sliders' values to be sent",
+        )
         submit = view.get_by_role("button", name="Submit")
         submit.focus()
         page.keyboard.press("Enter")

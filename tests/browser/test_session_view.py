@@ -9,6 +9,7 @@ import httpx
 import pytest
 
 from tests.browser.conftest import LiveConsole, csp_violations, record_csp_violations
+from tests.conftest import wait_for
 
 pytestmark = pytest.mark.browser
 
@@ -46,8 +47,7 @@ def test_participant_link_shows_the_moving_swarm(
             return float(httpx.get(url, headers=auth).json()["sim_time_s"])
 
         start = sim_time()
-        page.wait_for_timeout(3000)
-        assert sim_time() > start, "the mission advances while the page is open"
+        wait_for(lambda: sim_time() > start, timeout_s=60, what="the mission to advance")
         page.screenshot(path=str(artifacts / "session-view.png"))
         status = page.locator("#state").inner_text()
         assert status in ("running", "mission complete")

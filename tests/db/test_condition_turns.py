@@ -15,6 +15,8 @@ import pytest
 from db import Database, NotFound, records
 from tests.db.conftest import all_at_once
 
+pytestmark = pytest.mark.fast
+
 CONDITIONS = ("plba", "fixed", "linear")
 TIMEOUT_S = 120.0
 """Generous: the barrier and the joins only guard against a hang on a loaded machine."""
@@ -89,6 +91,7 @@ def _process_work(
         db.close()
 
 
+@pytest.mark.slow
 def test_processes_sharing_the_file_take_turns(tmp_path: Path) -> None:
     path = tmp_path / "plba.sqlite"
     _database(path).close()

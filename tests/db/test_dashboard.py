@@ -11,6 +11,8 @@ from db import Database, NotFound, dashboard, participation, records
 from db import learning as store
 from tests.db.conftest import answered
 
+pytestmark = pytest.mark.fast
+
 
 def _session(db: Database, session_id: str, participant_id: str, label: str) -> None:
     records.create_session(

@@ -16,6 +16,8 @@ from db.export import export_study
 from tests.db.conftest import answer as _answer
 from tests.db.conftest import open_query as _open
 
+pytestmark = pytest.mark.fast
+
 
 @pytest.fixture
 def database() -> Database:

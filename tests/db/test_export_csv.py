@@ -7,8 +7,12 @@ import io
 import zipfile
 from pathlib import Path
 
+import pytest
+
 from db import Database, records
 from db.export import export_study
+
+pytestmark = pytest.mark.fast
 
 
 def _rows(archive: bytes, table: str) -> list[dict[str, str]]:

@@ -10,6 +10,8 @@ import pytest
 from db import Database, records
 from db.failures import record_failure, session_failures
 
+pytestmark = pytest.mark.fast
+
 
 @pytest.fixture
 def database() -> Database:

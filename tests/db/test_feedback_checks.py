@@ -11,6 +11,8 @@ import pytest
 from db import Database, participation
 from db.database import SCHEMA_VERSION_TABLE, _migrations
 
+pytestmark = pytest.mark.fast
+
 RANGES = {
     "pref_inner": (2.0, 25.0),
     "pref_height": (5.0, 80.0),

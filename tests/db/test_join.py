@@ -14,6 +14,8 @@ import pytest
 from db import Database, NotFound, participation, records
 from tests.db.conftest import ConsentFailed, all_at_once, failing_consent
 
+pytestmark = pytest.mark.fast
+
 CONDITIONS = ("plba", "fixed", "linear")
 
 

@@ -14,6 +14,8 @@ from db import mission_state as saved
 from db.database import SCHEMA_VERSION_TABLE, _migrations, utc_now
 from tests.db.conftest import open_query
 
+pytestmark = pytest.mark.fast
+
 
 def _sample(sim_time_s: float, drone: int, x_m: float = 1.0) -> dict[str, float | int]:
     return {

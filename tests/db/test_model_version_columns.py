@@ -14,6 +14,8 @@ from db import Database, export, records
 from db import learning as store
 from tests.db.conftest import BEHAVIOUR, open_query
 
+pytestmark = pytest.mark.fast
+
 
 @pytest.fixture
 def database() -> Database:

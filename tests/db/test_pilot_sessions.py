@@ -19,6 +19,8 @@ from db import learning as store
 from db.export import export_study
 from tests.db.conftest import answer, answered
 
+pytestmark = pytest.mark.fast
+
 
 def _session(db: Database, session_id: str, *, pilot: bool, label: str | None = None) -> None:
     records.create_session(

@@ -13,6 +13,8 @@ import pytest
 
 from db import Database, export, participation, records
 
+pytestmark = pytest.mark.fast
+
 CONDITIONS = ("A", "B")
 
 

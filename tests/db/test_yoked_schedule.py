@@ -8,6 +8,8 @@ from db import Database, records
 from db import learning as store
 from tests.db.conftest import open_query
 
+pytestmark = pytest.mark.fast
+
 
 @pytest.fixture
 def db() -> Database:

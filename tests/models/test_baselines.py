@@ -10,6 +10,8 @@ import pytest
 from models import LinearPreference, NeuralPreference, NotFittedError
 from tests.models.conftest import make_problem
 
+pytestmark = pytest.mark.fast
+
 Factory = type[LinearPreference] | type[NeuralPreference]
 
 
@@ -19,7 +21,9 @@ def _make(cls: Factory) -> LinearPreference | NeuralPreference:
     return LinearPreference()
 
 
-@pytest.mark.parametrize("cls", [LinearPreference, NeuralPreference])
+@pytest.mark.parametrize(
+    "cls", [LinearPreference, pytest.param(NeuralPreference, marks=pytest.mark.slow)]
+)
 def test_fit_update_predict_save_load(cls: Factory, tmp_path: Path) -> None:
     X, Y, F, _ = make_problem(120, seed=1)
     model = _make(cls)

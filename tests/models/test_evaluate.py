@@ -14,6 +14,8 @@ from models.evaluate import METHODS, Settings, evaluate, main, simulator_descrip
 from models.experiments import Protocol
 from models.participants import DISSENTER_DIGITS
 
+pytestmark = pytest.mark.fast
+
 TINY = Settings(
     participants=1,
     targets=("park",),
@@ -100,6 +102,7 @@ def _check(out: Path, participants: int = 1) -> dict[str, Any]:
     return metrics
 
 
+@pytest.mark.slow
 def test_evaluate_with_a_sim_dataset_file(tmp_path: Path) -> None:
     path = _dataset(tmp_path / "dataset.npz")
     out = tmp_path / "out"
@@ -110,6 +113,7 @@ def test_evaluate_with_a_sim_dataset_file(tmp_path: Path) -> None:
     assert set(summary(metrics)["loss_after_0_1_5_10"]) == {"logit", "misspecified"}
 
 
+@pytest.mark.slow
 def test_simulator_descriptor_hook_runs_the_same_methods_on_a_dataset(tmp_path: Path) -> None:
     path = _dataset(tmp_path / "sim.npz")
     section = simulator_descriptors(path, settings=TINY)

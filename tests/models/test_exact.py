@@ -11,12 +11,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 import torch
 
 from models._cache import build_cache
 from models._checks import Standardiser
 from models._core import LatentGPs, elbo, refresh_posterior
 from models.likelihood import HeteroscedasticMixingLikelihood
+
+pytestmark = pytest.mark.fast
 
 LENGTHSCALE, OUTPUTSCALE, NOISE = 0.7, 1.3, 0.05
 
@@ -86,6 +89,7 @@ def test_elbo_is_below_exact_marginal_likelihood() -> None:
     assert loose < tight < float(lml)
 
 
+@pytest.mark.slow
 def test_closed_form_refresh_is_a_maximum_of_the_elbo() -> None:
     """Adam on q(u) alone cannot improve on the refreshed q (multi-latent, mixed, masked)."""
     rng = np.random.default_rng(1)

@@ -23,6 +23,8 @@ from models.experiments import (
 )
 from models.participants import Population
 
+pytestmark = pytest.mark.fast
+
 
 def test_synthetic_pool_and_similarity() -> None:
     pool = synthetic_pool(30, seed=0)

@@ -12,6 +12,8 @@ import pytest
 from models import NotFittedError, PreferenceGP
 from tests.models.conftest import Problem, make_problem
 
+pytestmark = pytest.mark.fast
+
 
 def test_predict_before_fit_raises_not_fitted() -> None:
     model = PreferenceGP()
@@ -53,6 +55,7 @@ def test_cached_predictor_matches_gpytorch(fitted_gp: PreferenceGP) -> None:
         np.testing.assert_allclose(fast.var_y, ref.var_y, rtol=1e-4)
 
 
+@pytest.mark.slow
 def test_update_is_warm_and_moves_towards_new_data() -> None:
     X, Y, _, _ = make_problem(80, seed=2)
     model = PreferenceGP(num_inducing=24, iterations=60, update_steps=5)
@@ -112,6 +115,7 @@ def test_concurrent_predict_during_update() -> None:
     assert model.num_data == 64
 
 
+@pytest.mark.slow
 def test_update_grows_inducing_points_where_they_do_not_reach(tmp_path: Path) -> None:
     X, Y, _, _ = make_problem(60, seed=6)
     model = PreferenceGP(num_inducing=12, iterations=30, grow_inducing=2)
@@ -141,6 +145,7 @@ def test_update_grows_inducing_points_where_they_do_not_reach(tmp_path: Path) ->
     assert loaded.num_inducing == 14
 
 
+@pytest.mark.slow
 def test_grown_inducing_point_lets_one_answer_correct_a_new_region() -> None:
     X, Y, _, _ = make_problem(80, seed=7)
     far = np.array([[5.0, 5.0, -5.0]])
@@ -159,6 +164,7 @@ def test_grow_inducing_must_not_be_negative() -> None:
         PreferenceGP(grow_inducing=-1)
 
 
+@pytest.mark.slow
 def test_output_scale_floors_the_output_standardisation() -> None:
     X, Y, _, _ = make_problem(40, seed=8)
     narrow = Y[:, :2] * 0.01 + 3.0  # one environment's answers: hardly any spread

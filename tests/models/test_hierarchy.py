@@ -12,6 +12,8 @@ from models import HierarchicalPreference, LinearPreference
 from models.base import behaviour_bounds
 from models.hierarchy import PERSON_PRIOR, POPULATION_PRIOR, FixedGP, uncertainty
 
+pytestmark = pytest.mark.fast
+
 BOUNDS = behaviour_bounds()
 PRIOR = np.array([8.0, 20.0, 4.0, 5.0, 0.5])
 D = 6

@@ -10,6 +10,8 @@ import pytest
 from models import LinearPreference, NeuralPreference, PreferenceGP
 from tests.models.conftest import make_problem
 
+pytestmark = pytest.mark.fast
+
 Model = PreferenceGP | LinearPreference | NeuralPreference
 FACTORIES: list[Callable[[], Model]] = [
     lambda: PreferenceGP(num_inducing=8, iterations=3, update_steps=1),

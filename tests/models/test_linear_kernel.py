@@ -5,9 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from models import PreferenceGP
 from tests.models.conftest import make_problem
+
+pytestmark = pytest.mark.slow
 
 
 def test_linear_kernel_cache_matches_gpytorch_and_round_trips(tmp_path: Path) -> None:

@@ -12,6 +12,8 @@ from models import LinearPreference, PreferenceGP
 from models._link import MARGIN, from_link, to_link
 from tests.models.conftest import make_problem
 
+pytestmark = pytest.mark.fast
+
 BOUNDS = np.array([[0.0, 20.0], [0.0, 80.0], [0.0, 12.0], [0.0, 15.0], [0.0, 1.0]])
 Bounded = PreferenceGP | LinearPreference
 FACTORIES: list[Callable[..., Bounded]] = [
@@ -124,6 +126,7 @@ def test_gp_with_link_cached_predictor_and_save_load(tmp_path: Path) -> None:
     )
 
 
+@pytest.mark.slow
 def test_link_model_follows_answers_that_crowd_at_a_bound() -> None:
     """A behaviour everyone sets near its top: the link model predicts inside, near the top."""
     X, Y = _bounded_problem(60, seed=5)

@@ -10,6 +10,8 @@ import pytest
 from models.base import NotFittedError
 from models.naive import PopulationPrior, SceneMean
 
+pytestmark = pytest.mark.fast
+
 
 def _data() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(0)

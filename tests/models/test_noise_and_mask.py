@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from models import PreferenceGP
 from tests.models.conftest import make_problem
+
+pytestmark = pytest.mark.slow
 
 
 def _nlpd(model: PreferenceGP, X: np.ndarray, Y: np.ndarray) -> float:

@@ -16,6 +16,8 @@ from models.hierarchy import (
     PersonalPrediction,
 )
 
+pytestmark = pytest.mark.fast
+
 BOUNDS = behaviour_bounds()
 PRIOR = BOUNDS.mean(axis=1)
 D = 6

@@ -22,6 +22,8 @@ from models.participants import (
     raw_noise_sd,
 )
 
+pytestmark = pytest.mark.fast
+
 
 def test_population_is_indexable_and_seeded() -> None:
     pop = Population.sample(size=20, seed=0, variant="complex")

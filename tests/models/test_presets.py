@@ -18,6 +18,8 @@ from models.presets import (
 )
 from models.search import Spec
 
+pytestmark = pytest.mark.fast
+
 BOUNDS = behaviour_bounds()
 
 
@@ -105,6 +107,7 @@ def test_hierarchical_plba_checks_its_input() -> None:
         model.predict(np.zeros((1, 12)))
 
 
+@pytest.mark.slow
 def test_the_console_preset_matches_the_consoles_model() -> None:
     """``console_hierarchy`` with the console's numbers flies what the console flies."""
     learner = pytest.importorskip("app.services.learner")

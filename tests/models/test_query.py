@@ -7,6 +7,8 @@ import pytest
 
 from models import QueryPolicy, calibrate_threshold
 
+pytestmark = pytest.mark.fast
+
 
 def test_threshold_interval_and_budget() -> None:
     policy = QueryPolicy(threshold=0.5, min_interval_s=10.0, budget=2)

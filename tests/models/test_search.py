@@ -12,6 +12,8 @@ from models.naive import PopulationPrior, SceneMean
 from models.presets import HierarchicalPLBA
 from models.search import GRID_SIZE, KINDS, Spec, defaults, describe, grids
 
+pytestmark = pytest.mark.fast
+
 
 def test_every_tuned_method_gets_the_same_budget_and_the_defaults_are_in_it() -> None:
     grid = grids(300, 500)

@@ -12,6 +12,8 @@ from sim.descriptors import DESCRIPTOR_NAMES
 from sim.features import FEATURE_MEANINGS, FEATURE_NAMES, FEATURE_UNITS
 from sim.site import SCENE_TYPES
 
+pytestmark = pytest.mark.fast
+
 
 def test_cli_writes_the_agreed_npz(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "features.npz"

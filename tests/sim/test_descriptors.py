@@ -19,6 +19,8 @@ from sim.protocols import FixedPreference, NoGuidance
 from sim.records import DecisionRecord, MissionConfig
 from sim.site import SCENE_TYPES, SceneTile, generate_site
 
+pytestmark = pytest.mark.fast
+
 
 def test_every_descriptor_has_a_unit_and_a_meaning() -> None:
     assert 16 <= len(DESCRIPTOR_NAMES) <= 32 and len(set(DESCRIPTOR_NAMES)) == len(DESCRIPTOR_NAMES)

@@ -11,6 +11,8 @@ from sim.behaviour import RANGE_HIGH, RANGE_LOW, Behaviour
 from sim.flocking import FlockingParams, braking_curve, cap_speed, flocking_velocity
 from sim.world import DroneDynamics
 
+pytestmark = pytest.mark.fast
+
 finite = st.floats(-50.0, 50.0, allow_nan=False)
 
 

@@ -22,6 +22,8 @@ from sim.formations import (
 )
 from sim.regions import largest_free_region
 
+pytestmark = pytest.mark.fast
+
 SQUARE = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
 
 

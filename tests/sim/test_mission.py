@@ -13,6 +13,8 @@ from sim.mission import Mission
 from sim.protocols import FixedPreference, GuidanceQuery, NoGuidance, PreferenceEstimate
 from sim.records import DecisionRecord, MissionConfig
 
+pytestmark = pytest.mark.fast
+
 
 class AlwaysAsk:
     """Guidance that asks every time and answers with a fixed behaviour (or expires)."""
@@ -205,6 +207,7 @@ def test_an_answer_is_flown_for_the_rest_of_its_segment() -> None:
     assert {r.segment_index for r in records} == {0}
 
 
+@pytest.mark.slow
 def test_a_new_segment_releases_the_answer() -> None:
     """On a site of two scene types the held answer ends when the swarm's scene changes."""
     wanted = Behaviour(inner_m=6.0, height_m=25.0, speed_mps=6.0, safety_m=4.0, formation=1.0)

@@ -15,6 +15,8 @@ from sim.mission_state import MissionState
 from sim.protocols import FixedPreference, GuidanceQuery, NoGuidance
 from sim.records import DecisionRecord, MissionConfig
 
+pytestmark = pytest.mark.fast
+
 CONFIG = MissionConfig(seed=3, scene_types=("park",), max_duration_s=40.0)
 ANSWER = Behaviour(9.0, 22.0, 3.0, 6.0, 0.7)
 ASK_AT = 6

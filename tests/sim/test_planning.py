@@ -12,6 +12,8 @@ from hypothesis import strategies as st
 from sim.occupancy import OccupancyGrid
 from sim.planning import NoPathError, astar, coverage_route, line_is_free, plan
 
+pytestmark = pytest.mark.fast
+
 
 def _grid(seed: int, n_rects: int) -> OccupancyGrid:
     rng = np.random.default_rng(seed)

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim.occupancy import ObstacleSet
 from sim.proximity import ProximityIndex
 from sim.site import generate_site
+
+pytestmark = pytest.mark.fast
 
 SITE = generate_site(3)
 OBSTACLES = ObstacleSet.from_site(SITE)

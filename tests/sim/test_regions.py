@@ -16,6 +16,8 @@ from sim.regions import (
 )
 from sim.regions_reference import cvxpy_inscribed_ellipsoid, reference_free_region
 
+pytestmark = pytest.mark.fast
+
 BOUNDS = (-30.0, -30.0, 30.0, 30.0)
 SQUARE = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
 

@@ -9,6 +9,8 @@ from hypothesis import strategies as st
 
 from sim.site import SCENE_TYPES, generate_site
 
+pytestmark = pytest.mark.fast
+
 
 def test_site_has_all_scene_types_and_classes() -> None:
     site = generate_site(0)

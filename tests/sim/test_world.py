@@ -8,6 +8,8 @@ import pytest
 from sim.site import generate_site
 from sim.world import World
 
+pytestmark = pytest.mark.fast
+
 SITE = generate_site(0, scene_types=("city_block",))
 
 

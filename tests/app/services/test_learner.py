@@ -17,6 +17,8 @@ from sim.behaviour import DEFAULT, RANGE_HIGH, RANGE_LOW, Behaviour
 from sim.descriptors import DESCRIPTOR_NAMES
 from sim.site import SCENE_TYPES
 
+pytestmark = pytest.mark.fast
+
 D = len(DESCRIPTOR_NAMES)
 
 

@@ -23,6 +23,8 @@ from models import LinearPreference, PreferenceGP
 from sim.behaviour import Behaviour
 from tests.app.services.test_learner import _answers, _place
 
+pytestmark = pytest.mark.slow
+
 LEARN_AFTER = 6
 ANSWERS_PER_SESSION = 2
 

@@ -15,6 +15,8 @@ from app.services.manager import SessionManager
 from db import Database, NotFound, records
 from tests.db.conftest import all_at_once
 
+pytestmark = pytest.mark.fast
+
 CONDITIONS = ["plba", "fixed", "linear"]
 
 

@@ -25,6 +25,8 @@ from db import mission_state as saved_missions
 from sim.behaviour import Behaviour
 from tests.app.conftest import wait_for
 
+pytestmark = pytest.mark.fast
+
 STUDY = {
     "scene_types": ["city_block", "park"],
     "query_threshold": 0.05,

@@ -16,6 +16,8 @@ from tests.app.conftest import (
     wait_for,
 )
 
+pytestmark = pytest.mark.fast
+
 
 def test_the_overview_counts_failures_and_names_the_latest(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
