@@ -24,7 +24,7 @@ from app.schemas import AnswerCreate
 from app.services.types import PendingQuery
 from app.viewer.overlays import SwarmOverlays
 from app.vocabulary import RATING_LABELS, vocabulary
-from sim.behaviour import BEHAVIOUR_TERMS, BEHAVIOURS, Behaviour
+from sim.behaviour import BEHAVIOUR_TERMS, BEHAVIOURS, FORMATION_PROTOTYPES, Behaviour
 from sim.records import SwarmSnapshot
 from sim.site import Site, SiteBody
 
@@ -40,6 +40,7 @@ _COLOURS: dict[str, tuple[int, int, int]] = {
     "trunk": (100, 70, 40),
     "canopy": (50, 130, 60),
 }
+_FORMATION_LABELS = {p.name: p.label for p in FORMATION_PROTOTYPES}
 
 
 @dataclass(frozen=True)
@@ -272,7 +273,8 @@ class SessionViewer:
                 self._path.points = segments
         self._overlays.update(snapshot, time.monotonic())
         self._status.content = (
-            f"**Scene** {snapshot.scene.replace('_', ' ')} · **formation** {snapshot.formation}"
+            f"**Scene** {snapshot.scene.replace('_', ' ')} · "
+            f"**formation** {_FORMATION_LABELS.get(snapshot.formation, snapshot.formation)}"
             f" · **t** {snapshot.sim_time_s:.0f} s"
         )
 

@@ -170,6 +170,8 @@ def test_the_databases_columns_and_checks_agree(tmp_path: Path) -> None:
     scale = vocabulary().ratings
     for rating in scale.items:
         assert f"{rating.name} BETWEEN {scale.low} AND {scale.high}" in sql
+    decisions = codebook_for({"decisions": ["formation"]})["decisions"]
+    assert decisions["formation"]["range"] == "|".join(p.name for p in FORMATION_PROTOTYPES)
     columns = codebook_for({"feedback": [f"pref_{n}" for n in BEHAVIOUR_NAMES]})["feedback"]
     for term in BEHAVIOURS:
         entry = columns[f"pref_{term.name}"]
