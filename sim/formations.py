@@ -31,20 +31,15 @@ from cvxpy.reductions.solvers.conic_solvers import clarabel_conif as _clarabel_c
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
+from sim.behaviour import FORMATION_PROTOTYPES
 from sim.regions import ConvexRegion
 
 cp: Any = _cvxpy  # cvxpy's own annotations are partial
 clarabel: Any = _clarabel  # no annotations
 clarabel_conif: Any = _clarabel_conif
 
-PROTOTYPE_CODES: Final[dict[str, float]] = {
-    "column": 0.0,
-    "diamond": 0.3,
-    "wedge": 0.5,
-    "ring": 0.7,
-    "line": 1.0,
-}
-"""Formation code of each prototype (DESIGN §2.1)."""
+PROTOTYPE_CODES: Final[dict[str, float]] = {p.name: p.code for p in FORMATION_PROTOTYPES}
+"""Formation code of each prototype (:data:`sim.behaviour.FORMATION_PROTOTYPES`)."""
 
 MAX_PLANES: Final = 40
 """Planes a compiled program accepts; regions with more are trimmed to the nearest."""

@@ -102,7 +102,10 @@ def learned_population(kind: Literal["plba", "linear"], seed: int = 0) -> SavedM
     used by the console and by :mod:`app.closed_loop`)."""
     if kind == "plba":
         return PreferenceGP(
-            seed=seed, iterations=300, output_scale=behaviour_prior_sd(), output_bounds=_BOUNDS
+            seed=seed,
+            iterations=300,
+            output_scale=behaviour_prior_sd(_BOUNDS),
+            output_bounds=_BOUNDS,
         )
     return LinearPreference(seed=seed, output_bounds=_BOUNDS)
 
