@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import io
+import logging
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -14,7 +15,14 @@ import httpx
 import pytest
 
 from app.bot import BotConfig, run_bot
-from tests.browser.conftest import LiveConsole, csp_violations, record_csp_violations
+from tests.browser.conftest import (
+    LiveConsole,
+    csp_violations,
+    record_csp_violations,
+    record_viser_messages,
+    sent_gui_values,
+    wait_until,
+)
 
 pytestmark = pytest.mark.browser
 
@@ -57,11 +65,14 @@ def _create_study_from_form(page: Any) -> None:
     page.get_by_role("heading", name="Admin journey").wait_for(timeout=WAIT_MS)
 
 
-def test_experimenter_journey(console: LiveConsole, browser: Any, artifacts: Path) -> None:
+def test_experimenter_journey(
+    console: LiveConsole, browser: Any, artifacts: Path, caplog: pytest.LogCaptureFixture
+) -> None:
     admin = {"Authorization": f"Bearer {console.admin_token}"}
     context = browser.new_context(viewport={"width": 1280, "height": 900}, accept_downloads=True)
     page = context.new_page()
     record_csp_violations(page)
+    sent = record_viser_messages(page)
     page.on("dialog", lambda dialog: dialog.accept())
     try:
         page.goto(f"{console.base_url}/admin")
@@ -97,8 +108,21 @@ def test_experimenter_journey(console: LiveConsole, browser: Any, artifacts: Pat
         pending = httpx.get(f"{session_url}/queries/pending", headers=participant).json()
         submit = watch.get_by_role("button", name="Submit")
         submit.focus()
+        caplog.set_level(logging.WARNING, logger="app.viewer.proxy")
         page.keyboard.press("Enter")
-        page.wait_for_timeout(2000)
+        # The watcher's Submit leaves the page and the relay drops it before viser sees it.
+        wait_until(
+            page,
+            lambda: any(v is True for v in sent_gui_values(sent)),
+            WAIT_MS,
+            "the Submit to be sent",
+        )
+        wait_until(
+            page,
+            lambda: any("watcher's 'GuiUpdateMessage'" in r.getMessage() for r in caplog.records),
+            WAIT_MS,
+            "the relay to drop the watcher's Submit",
+        )
         again = httpx.get(f"{session_url}/queries/pending", headers=participant)
         assert again.status_code == 200 and again.json()["query_id"] == pending["query_id"], (
             "a watcher cannot answer"
