@@ -1,4 +1,4 @@
-"""The five preferred behaviours H of PLBA (paper §III-C, DESIGN §2.1), and their words.
+"""The five preferred behaviours H of PLBA (paper §III-C, docs/method.md §1), and their words.
 
 A :class:`Behaviour` is what the preference model predicts, what a person
 corrects and what the behaviour adjuster turns into a safe formation. The order
@@ -45,7 +45,7 @@ FORMATION_PROTOTYPES: Final[tuple[FormationPrototype, ...]] = (
     FormationPrototype("ring", "ring", 0.7),
     FormationPrototype("line", "line abreast", 1.0),
 )
-"""The prototypes in order of their code (DESIGN §2.1)."""
+"""The prototypes in order of their code (docs/method.md §1)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -214,7 +214,7 @@ CONSERVATIVE: Final[Behaviour] = Behaviour(
     safety_m=BEHAVIOUR_RANGES["safety"][1],
     formation=BEHAVIOUR_RANGES["formation"][0],
 )
-"""The fallback when a query expires: the safest end of every range (DESIGN §2.4):
+"""The fallback when a query expires: the safest end of every range (docs/method.md §4):
 widest spacing, highest flight, slowest speed, largest obstacle margin, column."""
 
 DEFAULT: Final[Behaviour] = Behaviour(

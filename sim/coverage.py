@@ -1,4 +1,4 @@
-"""Mission progress and task quality (DESIGN §2.6): area seen and victims found.
+"""Mission progress and task quality (docs/method.md §6): area seen and victims found.
 
 Each drone's downward camera sees a disc of radius ``h tan(FOV/2)`` (capped);
 progress is the share of coverage cells seen. A victim inside a footprint is

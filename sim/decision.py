@@ -1,4 +1,4 @@
-"""Steps 2–3 of a decision point (DESIGN §2.5): local free region and behaviour adjustment."""
+"""Steps 2–3 of a decision point (docs/method.md §5): local free region and behaviour adjustment."""
 
 from __future__ import annotations
 

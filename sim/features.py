@@ -1,4 +1,4 @@
-"""Environment features x (DESIGN §2.2, paper §IV-B).
+"""Environment features x (docs/method.md §2, paper §IV-B).
 
 Three groups, concatenated in :data:`FEATURE_NAMES` order:
 

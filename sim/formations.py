@@ -1,4 +1,4 @@
-"""Formation prototypes and the behaviour adjustment (DESIGN §2.1, §2.5 step 3).
+"""Formation prototypes and the behaviour adjustment (docs/method.md §1, §5 step 3).
 
 A prototype is a set of unit-spaced slot offsets in the formation frame (x along
 the direction of travel, y to the left); scaled by ``s`` its nearest slots are

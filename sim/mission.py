@@ -1,4 +1,4 @@
-"""The PLBA mission loop (paper Algorithm 1, DESIGN §2.5) against two protocols.
+"""The PLBA mission loop (paper Algorithm 1, docs/method.md §5) against two protocols.
 
 A :class:`Mission` owns a site, a pybullet :class:`~sim.world.World` and the
 swarm. :meth:`Mission.step` advances one control period; when a decision is due

@@ -1,5 +1,5 @@
 """The two small protocols through which the mission talks to the learner and to
-people (DESIGN §1), so that ``sim`` runs headless with no model, web server or
+people (docs/architecture.md §1), so that ``sim`` runs headless with no model, web server or
 database present.
 """
 

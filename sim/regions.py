@@ -1,4 +1,4 @@
-"""Largest obstacle-free convex region in 2D by IRIS (Deits & Tedrake 2015; DESIGN §2.5).
+"""Largest obstacle-free convex region in 2D by IRIS (Deits & Tedrake 2015; docs/method.md §5).
 
 IRIS alternates two steps until the ellipsoid's area grows by less than 2 %:
 
@@ -59,7 +59,7 @@ EllipsoidSolver = Callable[
 ]
 
 GROWTH_TOL = 0.02
-"""Stop when the ellipsoid area grows by less than this fraction (DESIGN §2.5)."""
+"""Stop when the ellipsoid area grows by less than this fraction (docs/method.md §5)."""
 MAX_ITERATIONS = 12
 ELLIPSE_GAP = 0.25
 """Barrier duality gap at which the ellipse step leaves the central path for its end game

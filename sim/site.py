@@ -1,4 +1,4 @@
-"""The flood site (DESIGN §2.6): a seeded 400 m × 400 m layout of eight scene types.
+"""The flood site (docs/method.md §6): a seeded 400 m × 400 m layout of eight scene types.
 
 World frame: x east, y north, z up, metres; the flood is a water plane at
 ``water_level_m`` and the origin is the south-west corner of the site. Every

@@ -1,4 +1,4 @@
-"""Spawning the swarm and watching its safety (the metrics of DESIGN §2.6)."""
+"""Spawning the swarm and watching its safety (the measures of docs/method.md §6)."""
 
 from __future__ import annotations
 

@@ -16,7 +16,7 @@ def test_compose_file_declares_the_console_service() -> None:
     compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
     service = compose["services"]["console"]
     assert "python" in service["command"] and "app" in service["command"]
-    assert "--workers" not in " ".join(service["command"])  # one worker (DESIGN §3)
+    assert "--workers" not in " ".join(service["command"])  # one worker (docs/architecture.md §4)
     assert any(str(p).endswith(":8000") for p in service["ports"])
     volume, target = service["volumes"][0].split(":")
     assert volume in compose["volumes"] and target.endswith("/var")
