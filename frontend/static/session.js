@@ -7,13 +7,24 @@ const $ = (id) => document.getElementById(id);
 let sessionId = null;
 let ended = false;
 let failureShown = false;
+let started = false;
 const POLL_MS = 1000;
-$("view").src = `/s/${token}/view/`;
 
 async function lookup() {
   const response = await api.get(`/s/${token}/id`);
   if (!response.ok) throw new Error(`session lookup failed (${response.status})`);
   sessionId = (await response.json()).session_id;
+}
+
+// Starting the mission is the page's explicit call (a paused one resumes); the 3D view
+// opens once it runs. It answers with the session's state, as a poll does.
+async function start() {
+  const response = await api.post(`/api/sessions/${sessionId}/start`);
+  if (response.ok) {
+    started = true;
+    if (!$("view").getAttribute("src")) $("view").src = `/s/${token}/view/`;
+  }
+  return response;
 }
 
 function record(kind, keepalive = false) {
@@ -85,7 +96,7 @@ async function poll() {
   let wait = POLL_MS;
   try {
     if (sessionId === null) await lookup();
-    const response = await api.get(`/api/sessions/${sessionId}`);
+    const response = started ? await api.get(`/api/sessions/${sessionId}`) : await start();
     if (response.ok) {
       const s = await response.json();
       render(s);
@@ -133,8 +144,12 @@ window.addEventListener("blur", () => {
     if (document.activeElement !== $("view")) record("page_blur");
   }, 0);
 });
-document.addEventListener("visibilitychange", () =>
-  record(document.visibilityState === "hidden" ? "page_hidden" : "page_visible"));
+document.addEventListener("visibilitychange", () => {
+  const visible = document.visibilityState === "visible";
+  record(visible ? "page_visible" : "page_hidden");
+  // Back after a long absence the mission may have been paused: the next poll starts it.
+  if (visible) started = false;
+});
 window.addEventListener("pagehide", () => record("page_closed", true));
 
 repeat(poll, POLL_MS);
