@@ -144,16 +144,6 @@ def preference_table(database: Database, study_id: str) -> list[dict[str, Any]]:
     return table
 
 
-def recent_events(database: Database, study_id: str, limit: int = 50) -> list[dict[str, Any]]:
-    """The study's newest audit events, newest first."""
-    rows = database.query(
-        "SELECT id, at, session_id, kind, payload FROM events WHERE study_id = ? "
-        "ORDER BY id DESC LIMIT ?",
-        (study_id, limit),
-    )
-    return [{**r, "payload": json.loads(r["payload"])} for r in rows]
-
-
 def revoke_watch_links(database: Database, session_id: str, revoked_at: int) -> None:
     """End every watch link of the session issued at or before ``revoked_at`` (Unix s).
 

@@ -138,12 +138,6 @@ class Participant:
             u = u + noise_sd(za)[:, None] * rng.standard_normal(u.shape)
         return _squash(u)
 
-    def answer_noise_sd(self, z: ArrayLike) -> Array:
-        """``(n,)`` logit-space answer-noise sd at ``z (n, 6)`` (zero for "simple")."""
-        za = np.atleast_2d(np.asarray(z, dtype=np.float64))
-        scale = 1.0 if self.variant == "complex" else 0.0
-        return scale * noise_sd(za)
-
     def true_preference(self, scene: str) -> Array:
         """``(5,)`` noiseless preferred behaviour at ``scene``'s archetype, raw units."""
         out: Array = self.preference_at(archetype(scene))[0]
@@ -207,12 +201,6 @@ class MisspecifiedParticipant(Participant):
         noise = raw_noise_sd(za)[:, None] * (HIGH - LOW) * rng.standard_normal(pref.shape)
         out: Array = np.clip(pref + noise, LOW, HIGH)
         return out
-
-    def answer_noise_sd(self, z: ArrayLike) -> Array:
-        """``(n,)`` raw answer-noise sd as a fraction of the range (zero for "simple")."""
-        za = np.atleast_2d(np.asarray(z, dtype=np.float64))
-        scale = 1.0 if self.variant == "complex" else 0.0
-        return scale * raw_noise_sd(za)
 
 
 def _misspecify(p: Participant, rng: np.random.Generator) -> MisspecifiedParticipant:

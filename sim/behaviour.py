@@ -194,15 +194,6 @@ class Behaviour:
         """This behaviour clipped into :data:`BEHAVIOUR_RANGES`."""
         return Behaviour.from_array(np.clip(self.to_array(), RANGE_LOW, RANGE_HIGH))
 
-    def out_of_range(self) -> list[str]:
-        """Names of the behaviours outside :data:`BEHAVIOUR_RANGES`."""
-        arr = self.to_array()
-        return [
-            n
-            for n, v, lo, hi in zip(BEHAVIOUR_NAMES, arr, RANGE_LOW, RANGE_HIGH, strict=True)
-            if not lo <= v <= hi
-        ]
-
 
 RANGE_LOW: Final[NDArray[np.float64]] = np.array([BEHAVIOUR_RANGES[n][0] for n in BEHAVIOUR_NAMES])
 RANGE_HIGH: Final[NDArray[np.float64]] = np.array([BEHAVIOUR_RANGES[n][1] for n in BEHAVIOUR_NAMES])

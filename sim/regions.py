@@ -101,10 +101,6 @@ class ConvexRegion:
         """Area of the polytope, square metres (computed once)."""
         return self._area_m2
 
-    @property
-    def ellipse_area_m2(self) -> float:
-        return float(np.pi * abs(np.linalg.det(self.C)))
-
 
 _BOUNDS_A = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
 

@@ -58,12 +58,6 @@ class SiteBody:
     radius_m: float
     height_m: float
 
-    @property
-    def z_range_m(self) -> tuple[float, float]:
-        """Lowest and highest z of the body, metres."""
-        half = self.height_m / 2.0
-        return float(self.center_m[2] - half), float(self.center_m[2] + half)
-
 
 @dataclass(frozen=True, eq=False)
 class SceneTile:

@@ -86,9 +86,3 @@ class PilotRunner:
         with self._lock:
             runs = list(self._runs.values())
         return [r for r in runs if study_id is None or r.study_id == study_id]
-
-    def join(self, timeout_s: float = 30.0) -> None:
-        """Wait for every bot (at shutdown)."""
-        for run in self.runs():
-            for thread in run.threads:
-                thread.join(timeout_s)
