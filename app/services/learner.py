@@ -56,7 +56,7 @@ from db.learning import (
     withdrawn_participants,
 )
 from db.records import BEHAVIOUR_COLUMNS, add_study_event
-from models import LinearPreference, PreferenceGP
+from models import LinearPreference, PreferenceGP, presets
 from models.base import behaviour_prior_sd
 from models.hierarchy import (
     POPULATION_PRIOR,
@@ -78,7 +78,7 @@ REFIT_EVERY = 10
 """Population answers between background refits of a learned population model."""
 HOLDOUT_FRACTION = 0.2
 """Share of the most recent population answers held out to validate a refit."""
-LEARN_AFTER_ROWS = 40
+LEARN_AFTER_ROWS = presets.LEARN_AFTER_ROWS
 """Population answers from which the population model learns its hyperparameters."""
 
 _UNIFORM_VAR = (RANGE_HIGH - RANGE_LOW) ** 2 / 12.0
@@ -101,11 +101,8 @@ def learned_population(kind: Literal["plba", "linear"], seed: int = 0) -> SavedM
     """The console's population model that learns its hyperparameters (one preset,
     used by the console and by :mod:`app.closed_loop`)."""
     if kind == "plba":
-        return PreferenceGP(
-            seed=seed,
-            iterations=300,
-            output_scale=behaviour_prior_sd(_BOUNDS),
-            output_bounds=_BOUNDS,
+        return presets.learned_gp(
+            bounds=_BOUNDS, output_scale=behaviour_prior_sd(_BOUNDS), seed=seed
         )
     return LinearPreference(seed=seed, output_bounds=_BOUNDS)
 
@@ -116,17 +113,14 @@ condition's kind and a seed (:func:`learned_population` in the console; a test h
 a tiny one)."""
 
 
-PLACE_WEIGHT = 0.5
+PLACE_WEIGHT = presets.PLACE_WEIGHT
 """Relevance of the place descriptors against the scene indicators (weight 1) in the
-fixed kernels: a lengthscale twice as long along them, so predictions vary little
-inside a scene segment and mostly between scene types."""
+fixed kernels (:data:`models.presets.PLACE_WEIGHT`)."""
 
 
 def input_weights() -> NDArray[np.float64]:
     """``(D,)`` the fixed kernels' input weights (:data:`PLACE_WEIGHT`; scenes 1)."""
-    weights = np.full(len(DESCRIPTOR_NAMES), PLACE_WEIGHT)
-    weights[_SCENE_COLUMNS] = 1.0
-    return weights
+    return presets.input_weights(len(DESCRIPTOR_NAMES), _SCENE_COLUMNS)
 
 
 def hierarchical_model(
@@ -138,12 +132,14 @@ def hierarchical_model(
 ) -> HierarchicalPreference:
     """The console's model of a ``plba`` or ``linear`` condition (one preset);
     ``make_learned`` replaces :func:`learned_population` (a restored checkpoint)."""
-    return HierarchicalPreference(
-        input_weights=input_weights(),
+    return presets.console_hierarchy(
         bounds=_BOUNDS,
         prior_mean=DEFAULT.to_array(),
-        population_prior=POPULATION_PRIOR if kind == "plba" else POPULATION_PRIOR_LINEAR,
+        weights=input_weights(),
+        output_scale=behaviour_prior_sd(_BOUNDS),
+        seed=seed,
         make_learned=make_learned or (lambda: learned_population(kind, seed)),
+        population_prior=POPULATION_PRIOR if kind == "plba" else POPULATION_PRIOR_LINEAR,
         learn_after_rows=learn_after_rows,
     )
 
