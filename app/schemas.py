@@ -43,7 +43,7 @@ def _range(name: str, unit: str) -> object:
 
 
 class BehaviourIn(_Request):
-    """A preferred behaviour H' (DESIGN §2.1), each value within its range."""
+    """A preferred behaviour H' (docs/method.md §1), each value within its range."""
 
     inner: Annotated[float, _range("inner", "m")]
     height: Annotated[float, _range("height", "m")]

@@ -1,4 +1,4 @@
-"""The hot-path predictor: a few cached numpy matrices (DESIGN §2.3).
+"""The hot-path predictor: a few cached numpy matrices (docs/method.md §3).
 
 Predictive equations of the whitened SVGP (Hensman et al. 2013), per latent:
 

@@ -1,6 +1,6 @@
 """The eight environment archetypes and a feature generator that mirrors them.
 
-Each scene type of the flood site (DESIGN §2.6) is described by six
+Each scene type of the flood site (docs/method.md §6) is described by six
 interpretable descriptors in [0, 1]. **The numbers below are synthetic**: chosen
 by hand to order the scenes from cluttered to open as the paper describes
 (§IV-A), not measured and not the paper's data.

@@ -1,4 +1,4 @@
-"""PLBA's preference model: heteroscedastic multi-output SVGP (paper §III-B, DESIGN §2.3).
+"""PLBA's preference model: heteroscedastic multi-output SVGP (paper §III-B, docs/method.md §3).
 
 Use it when the console needs a preference prediction with calibrated
 epistemic variance: ``f(x) = W g(x)`` with ``L`` latent SE-ARD GPs (linear

@@ -1,6 +1,6 @@
 """Heteroscedastic Gaussian likelihood with the LMC mixing f = W g inside it.
 
-Paper §III-B, eq. (4)-(8); DESIGN §2.3. The latent GPs ``g_l`` are independent
+Paper §III-B, eq. (4)-(8); docs/method.md §3. The latent GPs ``g_l`` are independent
 under the variational posterior, so at one input the mixed output
 ``f_i = Σ_l W_il g_l`` has mean ``Σ_l W_il μ_l`` and variance ``Σ_l W_il² v_l``,
 and the expected log-likelihood under a diagonal Gaussian noise is closed form:

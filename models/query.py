@@ -1,4 +1,4 @@
-"""Active query policy (paper Algorithm 1, DESIGN §2.4).
+"""Active query policy (paper Algorithm 1, docs/method.md §4).
 
 Ask a person for guidance when the epistemic uncertainty of any behaviour
 exceeds a threshold, on one scale for every model: the epistemic sd in the

@@ -1,4 +1,4 @@
-"""One session's mission, run in its own thread (DESIGN §3).
+"""One session's mission, run in its own thread (docs/architecture.md §4).
 
 The runner is the mission's :class:`sim.protocols.Guidance`: when the query
 policy says so it raises a query (stored in the database, shown in the session's
