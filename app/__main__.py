@@ -19,10 +19,9 @@ from db.records import get_study
 
 def _participant_link(settings: Settings, database: Database, study_id: str) -> str:
     """A fresh session of the demo study, so the first link printed just works."""
-    from app.services.manager import SessionManager
+    from app.services.sessions import Sessions
 
-    manager = SessionManager(database, settings, with_viewer=False)
-    _, token = manager.create_session(study_id, "demo", None)
+    _, token = Sessions(database).create(study_id, "demo")
     return f"{settings.base_url}/s/{token}"
 
 

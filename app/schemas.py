@@ -33,7 +33,10 @@ Whole = Annotated[int, BeforeValidator(_whole)]
 """An integer field of a request: 3 or 3.0, never "3" or true."""
 
 
-class _Request(BaseModel):
+class RequestBody(BaseModel):
+    """A request body of the console: unknown fields, NaN and coerced types are
+    refused (a 422 naming the field)."""
+
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
 
@@ -42,7 +45,7 @@ def _range(name: str, unit: str) -> object:
     return Field(ge=low, le=high, description=f"{name} in {unit}, {low} to {high}")
 
 
-class BehaviourIn(_Request):
+class BehaviourIn(RequestBody):
     """A preferred behaviour H' (docs/method.md §1), each value within its range."""
 
     inner: Annotated[float, _range("inner", "m")]
@@ -63,7 +66,7 @@ class BehaviourOut(BaseModel):
 Rating = Annotated[int, Field(ge=1, le=7), BeforeValidator(_whole)]
 
 
-class Ratings(_Request):
+class Ratings(RequestBody):
     """Ratings on a 1–7 scale (1 very poor … 7 excellent)."""
 
     quality: Rating
@@ -71,7 +74,7 @@ class Ratings(_Request):
     safety: Rating
 
 
-class AnswerCreate(_Request):
+class AnswerCreate(RequestBody):
     ratings: Ratings
     preferred: BehaviourIn
 
@@ -81,7 +84,7 @@ class AnswerPublic(BaseModel):
     state: Literal["answered"]
 
 
-class StudyConfig(_Request):
+class StudyConfig(RequestBody):
     """A study's configuration. Times of the query policy are simulated seconds,
     except ``query_timeout_s``, which is wall-clock time a person has to answer."""
 
@@ -148,7 +151,7 @@ class StudyConfig(_Request):
         return url
 
 
-class StudyCreate(_Request):
+class StudyCreate(RequestBody):
     name: str = Field(min_length=1, max_length=200)
     config: StudyConfig = Field(default_factory=StudyConfig)
 
@@ -160,7 +163,7 @@ class StudyPublic(BaseModel):
     created_at: str
 
 
-class SessionCreate(_Request):
+class SessionCreate(RequestBody):
     study_id: str = Field(min_length=1, max_length=64)
     participant_label: str | None = Field(default=None, min_length=1, max_length=200)
     speed: float | None = Field(default=None, gt=0.0, le=500.0)

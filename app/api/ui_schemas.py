@@ -4,22 +4,14 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, JsonValue
+from pydantic import BaseModel, Field, JsonValue
 
-from app.schemas import BehaviourOut, StudyConfig, Whole
-
-
-class PageRequest(BaseModel):
-    """A request body of the pages: strict as every request body of the console
-    (unknown fields, NaN and coerced types are refused)."""
-
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
-
+from app.schemas import BehaviourOut, RequestBody, StudyConfig, Whole
 
 ProlificId = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
 
 
-class JoinIn(PageRequest):
+class JoinIn(RequestBody):
     """Who is joining: the Prolific-style parameters of the study link, when present."""
 
     PROLIFIC_PID: ProlificId | None = None
@@ -59,7 +51,7 @@ PageEventKind = Literal[
 ]
 
 
-class PageEventIn(PageRequest):
+class PageEventIn(RequestBody):
     kind: PageEventKind
     elapsed_s: float | None = Field(default=None, ge=0.0, le=86400.0)
 
@@ -144,7 +136,7 @@ class WithdrawOut(BaseModel):
     deleted: dict[str, int]
 
 
-class PilotIn(PageRequest):
+class PilotIn(RequestBody):
     sessions: Whole = Field(default=2, ge=1, le=20)
     speed: float = Field(default=20.0, gt=0.0, le=500.0)
     max_queries: Whole = Field(default=3, ge=0, le=100)
