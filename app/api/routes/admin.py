@@ -136,6 +136,9 @@ def overview(study_id: str, state: StateDep, _: AdminDep) -> Overview:
     failures recorded for each (how many, and the latest causes)."""
     study = records.get_study(state.database, study_id)
     counts = dashboard.participant_counts(state.database, study_id)
+    # Sessions first: a failure is recorded before its session turns aborted, so
+    # failures read after the rows include every failure of an aborted row.
+    rows = dashboard.session_rows(state.database, study_id)
     failures = session_failures(state.database, study_id)
     return Overview(
         study_id=study_id,
@@ -145,10 +148,7 @@ def overview(study_id: str, state: StateDep, _: AdminDep) -> Overview:
         consented=counts["consented"],
         declined=counts["declined"],
         withdrawn=counts["withdrawn"],
-        sessions=[
-            _session_row(state, r, failures.get(r.id, SessionFailures()))
-            for r in dashboard.session_rows(state.database, study_id)
-        ],
+        sessions=[_session_row(state, r, failures.get(r.id, SessionFailures())) for r in rows],
     )
 
 
