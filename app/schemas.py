@@ -201,6 +201,10 @@ class SessionPublic(BaseModel):
     pending_query_id: str | None
     queries_answered: int
     queries_expired: int
+    mission_running: bool = Field(
+        description="whether the mission runs in the console now; false before "
+        "`POST /api/sessions/{id}/start`, while paused, after a restart and once ended"
+    )
 
 
 class QueryPublic(BaseModel):

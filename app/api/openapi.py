@@ -35,9 +35,9 @@ ROUTE_ERRORS: dict[str, tuple[int, ...]] = {
     "POST /api/sessions": (404,),
     # A session route answers 404 to the experimenter naming a session that does not
     # exist (a participant's token for another session is a 401).
-    "GET /api/sessions/{session_id}": (404, 503),
-    "POST /api/sessions/{session_id}/start": (404, 503),
-    "GET /api/sessions/{session_id}/queries/pending": (404, 503),
+    "GET /api/sessions/{session_id}": (404,),
+    "POST /api/sessions/{session_id}/start": (404, 409, 503),
+    "GET /api/sessions/{session_id}/queries/pending": (404,),
     "POST /api/sessions/{session_id}/queries/{query_id}/answer": (404, 409),
     "POST /api/sessions/{session_id}/finish": (404,),
     "POST /api/sessions/{session_id}/events": (404, 429),
@@ -54,8 +54,9 @@ ROUTE_ERRORS: dict[str, tuple[int, ...]] = {
 }
 """The errors of each operation (``"METHOD path"``) beyond 400, 401, 413 and 422 (see
 :func:`errors_of`): 404 an unknown study, session or participant, 409 a conflict (the
-query is not open, the label already has a session), 429 a client over a rate limit,
-503 the console running as many sessions as it allows."""
+query is not open, the label already has a session, the session to start has ended or
+is ending), 429 a client over a rate limit, 503 the console running as many sessions as
+it allows (only consent and start: a ``GET`` never starts a mission)."""
 
 _DESCRIPTIONS = {
     400: "the body could not be read: JSON must be UTF-8 text",

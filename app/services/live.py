@@ -8,11 +8,18 @@ Limits: at most ``PLBA_MAX_RUNNING_SESSIONS`` missions run at once; a participan
 session that would pass the cap is refused with :class:`StudyFull` (counted and
 started under one lock, so simultaneous arrivals never pass it). Pilot sessions count
 towards the cap but are never refused: the experimenter starts them on purpose, a
-bounded number at a time. A session whose participant has been away (no poll, no view
-client) for ``PLBA_IDLE_PAUSE_S`` is paused by a background reaper: its mission thread
-and viser server are released, its state stays ``running``, and the participant's next
-poll or page starts it again (events ``session_paused`` / ``session_resumed``). A
-mission that ends, however it ends, releases its thread and viser server at once.
+bounded number at a time.
+
+Starting is explicit: :meth:`LiveRuns.start` (``POST /api/sessions/{id}/start``) is the
+only way a mission starts, or a paused session or one stopped by a restart resumes.
+Everything else only reads: a participant's poll marks them present
+(:meth:`LiveRuns.seen`, in memory) and :meth:`LiveRuns.check_room_for` tells a page
+whether its session could start now, but neither starts a runner or a view or writes a
+row. A session whose participant has been away (no poll, no view client) for
+``PLBA_IDLE_PAUSE_S`` is paused by a background reaper: its mission thread and viser
+server are released, its state stays ``running``, and it resumes when the participant's
+page calls start again (events ``session_paused`` / ``session_resumed``). A mission
+that ends, however it ends, releases its thread and viser server at once.
 """
 
 from __future__ import annotations
@@ -24,7 +31,6 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from typing import Any, Literal
 
 from app.core.config import Settings
@@ -62,6 +68,34 @@ class StudyFull(RuntimeError):
         self.running = running
         self.limit = limit
         self.retry_after_s = RETRY_WHEN_FULL_S
+
+
+ENDED_BECAUSE = {
+    "mission_complete": "its mission reached its end",
+    "finished": "its participant finished it",
+    "aborted": "its mission failed",
+}
+"""Why a session in each ended state cannot start again (the 409's sentence)."""
+
+
+class SessionEnded(RuntimeError):
+    """The session's mission cannot start: the session has ended, or is being finished
+    or withdrawn.
+
+    Attributes:
+        session_id: the session.
+        state: its state (``mission_complete``, ``finished``, ``aborted``), or
+            ``ending`` while it is being finished or withdrawn.
+    """
+
+    def __init__(self, session_id: str, state: str) -> None:
+        if state in ENDED_BECAUSE:
+            why = f"has ended ({state}: {ENDED_BECAUSE[state]})"
+        else:
+            why = "is being finished or withdrawn"
+        super().__init__(f"session {session_id!r} {why}: its mission cannot start again")
+        self.session_id = session_id
+        self.state = state
 
 
 @dataclass(frozen=True)
@@ -143,30 +177,36 @@ class LiveRuns:
 
     # --- starting ------------------------------------------------------------------------
 
-    def ensure_running(self, session_id: str) -> None:
-        """The participant is here: start the session's mission unless it runs or has
-        ended (a paused one resumes).
+    def start(self, session_id: str) -> None:
+        """Start the session's mission and view, or resume a paused one or one stopped
+        by a restart; a mission that runs here is left as it is (calling again is
+        harmless). The only way a mission starts.
 
         Raises:
-            StudyFull: a participant's session would pass ``PLBA_MAX_RUNNING_SESSIONS``.
+            db.NotFound: no such session.
+            SessionEnded: the session has ended, or is being finished or withdrawn.
+            StudyFull: a participant's session would pass ``PLBA_MAX_RUNNING_SESSIONS``
+                (nothing is started or written).
         """
-        self._presence.seen(session_id)
         while True:
             with self._lock:
-                if self._closed or session_id in self._ending:
-                    return
+                row = records.get_session(self._database, session_id)
+                if row["state"] not in ACTIVE_STATES:
+                    raise SessionEnded(session_id, str(row["state"]))
+                if session_id in self._ending:
+                    raise SessionEnded(session_id, "ending")
+                if self._closed:
+                    return  # shutting down: nothing starts any more
                 runner = self._runners.get(session_id)
                 if runner is not None and runner.alive:
+                    self._presence.seen(session_id)
                     return
                 stopping = self._stopping.get(session_id)
                 if stopping is None:
-                    row = records.get_session(self._database, session_id)
-                    if row["state"] not in ACTIVE_STATES:
-                        return
-                    if runner is not None:  # its thread died without ending the session
-                        self._runners.pop(session_id)
                     if not row["pilot"]:
                         self._check_room_locked()
+                    if runner is not None:  # its thread died without ending the session
+                        self._runners.pop(session_id)
                     self._start_locked(row)
                     self._start_reaper_locked()
                     return
@@ -174,10 +214,32 @@ class LiveRuns:
             if not stopping.wait(STOP_WAIT_S):
                 return
 
+    def running_here(self, session_id: str) -> bool:
+        """Whether the session's mission runs in this process now."""
+        runner = self._runners.get(session_id)
+        return runner is not None and runner.alive
+
+    def seen(self, session_id: str) -> None:
+        """The participant's page polled: while their mission runs it is not idle.
+        Memory only: nothing starts and nothing is written."""
+        if session_id in self._runners:
+            self._presence.seen(session_id)
+
     def check_room(self) -> None:
         """Raise :class:`StudyFull` when a participant's new session could not start now."""
         with self._lock:
             self._check_room_locked()
+
+    def check_room_for(self, row: dict[str, Any]) -> None:
+        """Raise :class:`StudyFull` when the session ``row`` (a participant's, active, not
+        running here) would be refused by :meth:`start` now; reads only.
+
+        A page uses it to show "the study is full" at once; :meth:`start` decides."""
+        if row["pilot"] or row["state"] not in ACTIVE_STATES:
+            return
+        with self._lock:
+            if not self.running_here(str(row["id"])):
+                self._check_room_locked()
 
     def _running_locked(self) -> int:
         return sum(1 for r in self._runners.values() if r.alive) + len(self._stopping)
@@ -274,19 +336,7 @@ class LiveRuns:
             if view is not None:
                 view.show_ratings(ratings)
             return
-        try:
-            asked = datetime.fromisoformat(store.get_query(self._database, query_id)["asked_at"])
-        except NotFound as exc:
-            raise store.QueryConflict(f"query {query_id!r} is not a query of this session") from exc
-        record_answer(
-            self._database,
-            session_id,
-            query_id,
-            ratings,
-            preferred,
-            source,
-            (datetime.now(UTC) - asked).total_seconds(),
-        )
+        record_answer(self._database, session_id, query_id, ratings, preferred, source)
 
     def _answer_from_viewer(
         self, session_id: str, query_id: str, ratings: dict[str, int], preferred: Behaviour

@@ -40,6 +40,7 @@ class SessionStatus:
     pending_query_id: str | None
     answered: int
     expired: int
+    mission_running: bool
 
 
 class SessionManager:
@@ -69,8 +70,10 @@ class SessionManager:
         self.learners = Learners(database, services.learner)
         self.live = LiveRuns(database, settings, self.learners, services=services, clock=clock)
         # What the routes ask of the live runs and the learners, under the same names.
-        self.ensure_running = self.live.ensure_running
+        self.start = self.live.start
+        self.seen = self.live.seen
         self.check_room = self.live.check_room
+        self.check_room_for = self.live.check_room_for
         self.viewer_client = self.live.viewer_client
         self.viewer_port = self.live.viewer_port
         self.answer = self.live.answer
@@ -125,6 +128,12 @@ class SessionManager:
         return self.sessions.for_token(token)
 
     def status(self, session_id: str) -> SessionStatus:
+        """The session's state and where its mission is; reads only (a status never
+        starts a mission: :meth:`LiveRuns.start` does).
+
+        Raises:
+            db.NotFound: no such session.
+        """
         row = records.get_session(self._database, session_id)
         live = self.live.figures(session_id)
         counts = store.query_counts(self._database, session_id)
@@ -138,6 +147,7 @@ class SessionManager:
             pending_query_id=None if pending is None else pending["id"],
             answered=counts.answered,
             expired=counts.expired,
+            mission_running=self.live.running_here(session_id),
         )
 
     # --- ending --------------------------------------------------------------------------

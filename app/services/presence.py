@@ -1,7 +1,7 @@
 """Whether a running session's participant is still there, and a periodic worker.
 
 A participant is *present* while their session page polls (any call that starts or
-keeps the mission, :meth:`~app.services.live.LiveRuns.ensure_running`) or
+keeps the mission, :meth:`~app.services.live.LiveRuns.seen`) or
 while their 3D view has a websocket client. The live runs pause a session
 whose participant has been absent for ``PLBA_IDLE_PAUSE_S``.
 """

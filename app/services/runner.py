@@ -35,7 +35,7 @@ from app.core.ids import new_id
 from app.services.learner import StudyLearner
 from app.services.recorder import SessionRecorder
 from app.services.types import MissionEnd, PendingQuery, SessionView
-from db import Database, records
+from db import Database, NotFound, records
 from db import learning as store
 from db import mission_state as saved_missions
 from db.failures import record_failure
@@ -75,6 +75,32 @@ class RunnerConfig:
     learn: bool = True
 
 
+def response_time_s(asked_at: str, answered_at: datetime) -> float:
+    """The participant's response time to a question, in seconds of wall time.
+
+    From the moment the question was shown to the participant (the query's ``asked_at``,
+    stored as it opens: the prompt appears in the 3D view and over REST at that moment)
+    to the moment the answer arrived (``answered_at``, when the console received it),
+    whichever way it came (REST or the 3D view) and whether or not the mission that
+    asked still runs. Never negative (a wall clock set back counts as 0).
+
+    Args:
+        asked_at: the query's ``asked_at``, ISO 8601 with its UTC offset.
+        answered_at: when the answer arrived (timezone-aware).
+
+    Raises:
+        ValueError: ``asked_at`` is not an ISO 8601 time with an offset, or
+            ``answered_at`` has none.
+    """
+    try:
+        asked = datetime.fromisoformat(asked_at)
+    except ValueError as exc:
+        raise ValueError(f"asked_at ({asked_at!r}) is not an ISO 8601 time") from exc
+    if asked.tzinfo is None or answered_at.tzinfo is None:
+        raise ValueError(f"asked_at ({asked_at!r}) and answered_at must carry a UTC offset")
+    return max(0.0, (answered_at - asked).total_seconds())
+
+
 def record_answer(
     database: Database,
     session_id: str,
@@ -82,13 +108,18 @@ def record_answer(
     ratings: dict[str, int],
     preferred: Behaviour,
     source: Literal["rest", "viewer"],
-    response_time_s: float,
 ) -> None:
-    """Store an answer (feedback row, query answered) in one transaction.
+    """Store an answer arriving now (feedback row with its :func:`response_time_s`, query
+    answered) in one transaction: what both answer paths call.
 
     Raises:
         db.learning.QueryConflict: the query is not pending in this session.
     """
+    arrived = datetime.now(UTC)
+    try:
+        asked_at = str(store.get_query(database, query_id)["asked_at"])
+    except NotFound as exc:
+        raise store.QueryConflict(f"query {query_id!r} is not a query of this session") from exc
     store.answer_query(
         database,
         session_id=session_id,
@@ -96,7 +127,7 @@ def record_answer(
         ratings=ratings,
         preferred=preferred.as_tuple(),
         source=source,
-        response_time_s=response_time_s,
+        response_time_s=response_time_s(asked_at, arrived),
     )
 
 
@@ -382,7 +413,6 @@ class SessionRunner:
             query_id=query_id,
             query=query,
             deadline_monotonic=now + self._config.query_timeout_s,
-            asked_monotonic=now,
         )
         with self._pending_lock:
             self._pending = pending
@@ -479,20 +509,7 @@ class SessionRunner:
         """
         with self._pending_lock:
             pending = self._pending
-            response_time_s = (
-                time.monotonic() - pending.asked_monotonic
-                if pending is not None and pending.query_id == query_id
-                else 0.0
-            )
-            record_answer(
-                self._database,
-                self.session_id,
-                query_id,
-                ratings,
-                preferred,
-                source,
-                response_time_s,
-            )
+            record_answer(self._database, self.session_id, query_id, ratings, preferred, source)
             if pending is not None and pending.query_id == query_id:
                 pending.preferred = preferred
                 pending.answered.set()

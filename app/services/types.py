@@ -35,7 +35,6 @@ class PendingQuery:
     query_id: str
     query: GuidanceQuery
     deadline_monotonic: float
-    asked_monotonic: float
     answered: threading.Event = field(default_factory=threading.Event)
     preferred: Behaviour | None = None
 

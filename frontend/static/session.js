@@ -7,8 +7,8 @@ const $ = (id) => document.getElementById(id);
 let sessionId = null;
 let ended = false;
 let failureShown = false;
-let started = false;
 const POLL_MS = 1000;
+const ACTIVE = new Set(["created", "running"]);
 
 async function lookup() {
   const response = await api.get(`/s/${token}/id`);
@@ -16,14 +16,18 @@ async function lookup() {
   sessionId = (await response.json()).session_id;
 }
 
-// Starting the mission is the page's explicit call (a paused one resumes); the 3D view
-// opens once it runs. It answers with the session's state, as a poll does.
+// Starting the mission is the page's explicit call: polls only read. The page calls it
+// once it has loaded and again whenever a poll finds the mission not running while the
+// session is active (paused after an absence, or stopped by a restart), but only while
+// the page is visible: a hidden tab does not resume a mission nobody watches. It answers
+// with the session's state, as a poll does; the 3D view opens once the mission runs.
+function wantsStart(s) {
+  return ACTIVE.has(s.state) && !s.mission_running && document.visibilityState === "visible";
+}
+
 async function start() {
   const response = await api.post(`/api/sessions/${sessionId}/start`);
-  if (response.ok) {
-    started = true;
-    if (!$("view").getAttribute("src")) $("view").src = `/s/${token}/view/`;
-  }
+  if (response.ok && !$("view").getAttribute("src")) $("view").src = `/s/${token}/view/`;
   return response;
 }
 
@@ -96,30 +100,39 @@ async function poll() {
   let wait = POLL_MS;
   try {
     if (sessionId === null) await lookup();
-    const response = started ? await api.get(`/api/sessions/${sessionId}`) : await start();
+    let response = await api.get(`/api/sessions/${sessionId}`);
     if (response.ok) {
-      const s = await response.json();
-      render(s);
-      if (s.state === "finished" && !ended) await showDebrief();
-      if (s.state === "mission_complete") {
-        showEnded("The mission is complete", "Press Finish at the top to get your "
-          + "completion code.");
+      let s = await response.json();
+      if (wantsStart(s)) {
+        const started = await start();
+        // 409: it ended meanwhile (the poll's state below says how); 503: full.
+        if (started.ok) s = await started.json();
+        else if (started.status !== 409) response = started;
       }
-      if (s.state === "aborted" && !ended) {
-        showEnded("The session stopped early", "Your answers so far are saved. Press "
-          + "Finish to get your completion code.");
-        if (!failureShown) {
-          failureShown = true;
-          $("failed").showModal();
+      if (response.ok) {
+        render(s);
+        if (s.state === "finished" && !ended) await showDebrief();
+        if (s.state === "mission_complete") {
+          showEnded("The mission is complete", "Press Finish at the top to get your "
+            + "completion code.");
+        }
+        if (s.state === "aborted" && !ended) {
+          showEnded("The session stopped early", "Your answers so far are saved. Press "
+            + "Finish to get your completion code.");
+          if (!failureShown) {
+            failureShown = true;
+            $("failed").showModal();
+          }
         }
       }
-    } else if (response.status === 503) {
+    }
+    if (response.status === 503) {
       // The console is full: this session is waiting for a free place.
       const seconds = Number(response.headers.get("Retry-After")) || 30;
       put("state", "waiting");
       put("notice", `The study is full right now; trying again in ${seconds} s`);
       wait = seconds * 1000;
-    } else {
+    } else if (!response.ok) {
       put("notice", await problemText(response));
     }
   } catch (error) {
@@ -147,8 +160,8 @@ window.addEventListener("blur", () => {
 document.addEventListener("visibilitychange", () => {
   const visible = document.visibilityState === "visible";
   record(visible ? "page_visible" : "page_hidden");
-  // Back after a long absence the mission may have been paused: the next poll starts it.
-  if (visible) started = false;
+  // Back after a long absence the mission may have been paused: the next poll finds it
+  // not running and starts it.
 });
 window.addEventListener("pagehide", () => record("page_closed", true));
 

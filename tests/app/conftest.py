@@ -56,6 +56,21 @@ def create_session(client: TestClient, study_id: str, **extra: Any) -> tuple[str
     return body["session_id"], {"Authorization": f"Bearer {body['token']}"}
 
 
+def start_session(client: TestClient, session_id: str, headers: dict[str, str]) -> dict[str, Any]:
+    """``POST /api/sessions/{id}/start`` (the only call that starts a mission); its body."""
+    response = client.post(f"/api/sessions/{session_id}/start", headers=headers)
+    assert response.status_code == 200, response.text
+    body: dict[str, Any] = response.json()
+    return body
+
+
+def started_session(client: TestClient, study_id: str, **extra: Any) -> tuple[str, dict[str, str]]:
+    """:func:`create_session`, then its mission started by its participant's token."""
+    session_id, headers = create_session(client, study_id, **extra)
+    start_session(client, session_id, headers)
+    return session_id, headers
+
+
 def wait_pending(client: TestClient, session_id: str, headers: dict[str, str]) -> dict[str, Any]:
     def poll() -> dict[str, Any] | None:
         response = client.get(f"/api/sessions/{session_id}/queries/pending", headers=headers)
@@ -63,6 +78,18 @@ def wait_pending(client: TestClient, session_id: str, headers: dict[str, str]) -
 
     result: dict[str, Any] = wait_for(poll, what="a pending query")
     return result
+
+
+def row_counts(client: TestClient) -> dict[str, int]:
+    """How many rows each table of the console's database holds."""
+    database = client.app.state.plba.database  # type: ignore[attr-defined]
+    tables = database.query(
+        "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%'"
+    )
+    return {
+        str(t["name"]): int(database.query(f'SELECT COUNT(*) AS n FROM "{t["name"]}"')[0]["n"])
+        for t in tables
+    }
 
 
 def events_of(client: TestClient, session_id: str, kind: str) -> list[dict[str, Any]]:

@@ -14,6 +14,7 @@ from tests.app.conftest import (
     VALID_ANSWER,
     create_session,
     create_study,
+    started_session,
     wait_pending,
 )
 
@@ -56,7 +57,7 @@ def test_edit_study_validates_and_records(client: TestClient) -> None:
 
 def test_withdraw_deletes_rows_keeps_an_audit_event_and_relearns(client: TestClient) -> None:
     study_id = create_study(client)
-    session_id, auth = create_session(client, study_id, participant_label="leaver")
+    session_id, auth = started_session(client, study_id, participant_label="leaver")
     query = wait_pending(client, session_id, auth)
     answer = client.post(
         f"/api/sessions/{session_id}/queries/{query['query_id']}/answer",

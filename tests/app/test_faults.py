@@ -73,7 +73,15 @@ class Bot:
                 self.stop.wait(0.1)
 
     def _poll(self, client: httpx.Client, participant: Any, rng: np.random.Generator) -> None:
-        client.get(f"/api/sessions/{self.session_id}")  # the participant's page polls
+        # As the participant's page does: poll, and start the mission when it is not
+        # running (before the first start, and after the console restarted).
+        status = client.get(f"/api/sessions/{self.session_id}")
+        if (
+            status.status_code == 200
+            and not status.json()["mission_running"]
+            and status.json()["state"] in ("created", "running")
+        ):
+            client.post(f"/api/sessions/{self.session_id}/start")
         pending = client.get(f"/api/sessions/{self.session_id}/queries/pending")
         if pending.status_code != 200:
             return
@@ -174,7 +182,7 @@ def test_kill_9_keeps_every_acknowledged_answer_and_sessions_continue(tmp_path: 
             assert figures["questions"] == BUDGET
         assert _duplicate_samples(db_path) == []
 
-        console.start()  # the bots' next polls start their sessions again
+        console.start()  # the bots' next polls find their missions stopped and start them
         for bot in bots:
             saved = before[bot.session_id]
             status = wait_for(

@@ -44,6 +44,8 @@ def test_a_flood_of_consents_and_page_opens_stays_at_the_cap(tmp_path: Path) -> 
         joined = httpx.post(f"{base}/api/join/{study_id}/consent", json={"agree": True}).json()
         real, auth = joined["session_id"], {"Authorization": f"Bearer {joined['token']}"}
         assert httpx.get(f"{base}{joined['session_url']}").status_code == 200
+        # Its page starts its mission (opening the page only reads).
+        assert httpx.post(f"{base}/api/sessions/{real}/start", headers=auth).status_code == 200
 
         highest = 0
         flooding = threading.Event()
@@ -55,18 +57,27 @@ def test_a_flood_of_consents_and_page_opens_stays_at_the_cap(tmp_path: Path) -> 
                 highest = max(highest, manager.running_count)
                 time.sleep(0.005)
 
-        def visit(i: int) -> tuple[int, int | None]:
+        def visit(i: int) -> tuple[int, int | None, int | None]:
             # httpx's module functions keep no cookies: every visit is a new browser,
-            # all from the same address.
+            # all from the same address. Each does what the pages do: consent, open the
+            # session page, and (when the page is not "the study is full") start.
             consent = httpx.post(
                 f"{base}/api/join/{study_id}/consent",
                 json={"agree": True, "PROLIFIC_PID": f"flood{i}"},
                 timeout=60,
             )
             if consent.status_code != 200:
-                return consent.status_code, None
-            page = httpx.get(f"{base}{consent.json()['session_url']}", timeout=60)
-            return consent.status_code, page.status_code
+                return consent.status_code, None, None
+            joined = consent.json()
+            page = httpx.get(f"{base}{joined['session_url']}", timeout=60)
+            if page.status_code != 200:
+                return consent.status_code, page.status_code, None
+            start = httpx.post(
+                f"{base}/api/sessions/{joined['session_id']}/start",
+                headers={"Authorization": f"Bearer {joined['token']}"},
+                timeout=60,
+            )
+            return consent.status_code, page.status_code, start.status_code
 
         watcher = threading.Thread(target=watch_count, daemon=True)
         watcher.start()
@@ -77,13 +88,15 @@ def test_a_flood_of_consents_and_page_opens_stays_at_the_cap(tmp_path: Path) -> 
         flooding.clear()
         watcher.join()
 
-        consents = Counter(c for c, _ in outcomes)
-        pages = Counter(p for _, p in outcomes if p is not None)
+        consents = Counter(c for c, _, _ in outcomes)
+        pages = Counter(p for _, p, _ in outcomes if p is not None)
+        starts = Counter(s for _, _, s in outcomes if s is not None)
         # Consents while full are refused (503, nothing written); the others count
-        # against the client's PLBA_CONSENT_PER_HOUR.
+        # against the client's PLBA_CONSENT_PER_HOUR. A page shows "full" when its
+        # session could not start; a start that loses the race to the cap is a 503.
         assert set(consents) <= {200, 429, 503} and consents[503] > 0, consents
-        assert set(pages) <= {200, 503}, pages
-        assert pages[200] == CAP - 1 and pages[503] > 0, pages
+        assert set(pages) <= {200, 503} and set(starts) <= {200, 503}, (pages, starts)
+        assert starts[200] == CAP - 1 and pages[503] + starts[503] > 0, (pages, starts)
         assert highest <= CAP and manager.running_count == CAP
         health = httpx.get(f"{base}/api/health").json()
         assert health["sessions_running"] == CAP

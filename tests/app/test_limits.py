@@ -47,30 +47,40 @@ def _assert_full_json(response: httpx.Response) -> None:
 # --- the cap on running sessions ---------------------------------------------------------
 
 
+def _start(client: TestClient, session_id: str, auth: dict[str, str]) -> httpx.Response:
+    return client.post(f"/api/sessions/{session_id}/start", headers=auth)
+
+
 def test_a_participant_beyond_the_cap_gets_503_and_a_page_that_retries(tmp_path: Path) -> None:
     with make_client(tmp_path, max_running_sessions=2) as client:
         study_id = create_study(client, **LONG)
         sessions = [create_session(client, study_id) for _ in range(3)]
         for session_id, auth in sessions[:2]:
-            assert client.get(f"/api/sessions/{session_id}", headers=auth).status_code == 200
+            assert _start(client, session_id, auth).status_code == 200
         third, auth = sessions[2]
-        _assert_full_json(client.get(f"/api/sessions/{third}", headers=auth))
-        _assert_full_json(client.get(f"/api/sessions/{third}/queries/pending", headers=auth))
+        database = client.app.state.plba.database  # type: ignore[attr-defined]
+        events_before = database.query("SELECT COUNT(*) AS n FROM events")[0]["n"]
+        _assert_full_json(_start(client, third, auth))
+        # Reads are never refused: they start nothing.
+        status = client.get(f"/api/sessions/{third}", headers=auth)
+        assert status.status_code == 200 and status.json()["state"] == "created"
+        assert client.get(f"/api/sessions/{third}/queries/pending", headers=auth).status_code == 204
         page = client.get(f"/s/{_token(auth)}")
         assert page.status_code == 503 and int(page.headers["retry-after"]) > 0
         assert "The study is full right now" in page.text
         assert '<meta http-equiv="refresh" content="' in page.text
-        view = client.get(f"/s/{_token(auth)}/view/")
-        assert view.status_code == 503 and "full" in view.text
+        # A participant whose mission runs still gets their page.
+        assert client.get(f"/s/{_token(sessions[0][1])}").status_code == 200
         assert _manager(client).running_count == 2
-        # The experimenter still reads the waiting session (and starts nothing).
-        admin = client.get(f"/api/sessions/{third}", headers=ADMIN_HEADERS)
-        assert admin.status_code == 200 and admin.json()["state"] == "created"
+        assert database.query("SELECT COUNT(*) AS n FROM events")[0]["n"] == events_before
+        assert client.get(f"/api/sessions/{third}", headers=ADMIN_HEADERS).json()["state"] == (
+            "created"
+        )
         # A place frees up: the one who waited gets in.
         first, first_auth = sessions[0]
         assert client.post(f"/api/sessions/{first}/finish", headers=first_auth).status_code == 200
-        assert client.get(f"/api/sessions/{third}", headers=auth).status_code == 200
         assert client.get(f"/s/{_token(auth)}").status_code == 200
+        assert _start(client, third, auth).status_code == 200
         assert _manager(client).running_count == 2
 
 
@@ -85,7 +95,7 @@ def test_simultaneous_arrivals_never_pass_the_cap(tmp_path: Path) -> None:
         def arrive(i: int) -> None:
             session_id, auth = sessions[i]
             barrier.wait()
-            codes[i] = client.get(f"/api/sessions/{session_id}", headers=auth).status_code
+            codes[i] = _start(client, session_id, auth).status_code
 
         threads = [threading.Thread(target=arrive, args=(i,)) for i in range(arrivals)]
         for thread in threads:
@@ -104,7 +114,7 @@ def test_consent_while_full_is_refused_and_writes_nothing(tmp_path: Path) -> Non
     with make_client(tmp_path, max_running_sessions=1, consent_per_hour=1) as client:
         study_id = create_study(client, **LONG)
         session_id, auth = create_session(client, study_id)
-        assert client.get(f"/api/sessions/{session_id}", headers=auth).status_code == 200
+        assert _start(client, session_id, auth).status_code == 200
         database = client.app.state.plba.database  # type: ignore[attr-defined]
         before = database.query("SELECT COUNT(*) AS n FROM participants")[0]["n"]
         response = client.post(
@@ -128,10 +138,10 @@ def test_pilot_sessions_count_towards_the_cap_but_are_never_refused(tmp_path: Pa
         study_id = create_study(client, **LONG)
         pilots = [create_session(client, study_id, pilot=True) for _ in range(2)]
         for session_id, auth in pilots:
-            assert client.get(f"/api/sessions/{session_id}", headers=auth).status_code == 200
+            assert _start(client, session_id, auth).status_code == 200
         assert _manager(client).running_count == 2
         real, auth = create_session(client, study_id)
-        _assert_full_json(client.get(f"/api/sessions/{real}", headers=auth))
+        _assert_full_json(_start(client, real, auth))
 
 
 # --- per-client rate limits --------------------------------------------------------------
@@ -222,9 +232,11 @@ def test_a_participant_never_sees_the_condition(tmp_path: Path) -> None:
         body = joined.json()
         session_id, token = body["session_id"], body["token"]
         auth = {"Authorization": f"Bearer {token}"}
+        started = _start(client, session_id, auth)
         query = wait_pending(client, session_id, auth)
         seen = [
             joined,
+            started,
             client.post(f"/api/join/{study_id}/resume", json={}),
             client.get(f"/api/join/{study_id}"),
             client.get(f"/api/sessions/{session_id}", headers=auth),
@@ -236,7 +248,7 @@ def test_a_participant_never_sees_the_condition(tmp_path: Path) -> None:
         for response in seen:
             assert response.status_code == 200, response.text
             assert "linear" not in response.text, response.url
-        status = seen[3].json()
+        status = seen[4].json()
         assert status["condition"] is None
         assert query["predicted_mean"] is None and query["predicted_variance"] is None
         assert query["current"] is not None
@@ -260,7 +272,7 @@ def test_a_participant_whose_mission_failed_finishes_with_a_code(
     with make_client(tmp_path) as client:
         study_id = create_study(client)
         session_id, auth = create_session(client, study_id)
-        assert client.get(f"/api/sessions/{session_id}", headers=auth).status_code == 200
+        assert _start(client, session_id, auth).status_code == 200
 
         def aborted() -> bool:
             response = client.get(f"/api/sessions/{session_id}", headers=ADMIN_HEADERS)

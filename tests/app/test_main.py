@@ -21,9 +21,9 @@ from sim.behaviour import RANGE_HIGH, RANGE_LOW
 from tests.app.conftest import (
     ADMIN_HEADERS,
     VALID_ANSWER,
-    create_session,
     create_study,
     settings_for,
+    started_session,
     wait_for,
     wait_pending,
 )
@@ -58,7 +58,7 @@ def test_create_app_builds_its_learners_with_the_model_preset_it_is_given(
     with TestClient(app) as client:
         study_id = create_study(client, conditions=["plba"])
         for _ in range(TINY_AFTER_ROWS):
-            session_id, auth = create_session(client, study_id)
+            session_id, auth = started_session(client, study_id)
             query = wait_pending(client, session_id, auth)
             answer = client.post(
                 f"/api/sessions/{session_id}/queries/{query['query_id']}/answer",

@@ -124,11 +124,16 @@ def test_429_and_503_are_documented_with_retry_after(client: TestClient) -> None
         ("/api/join/{study_id}/consent", {"429", "503"}),
         ("/api/join/{study_id}/resume", {"429"}),
         ("/api/sessions/{session_id}/events", {"429"}),
-        ("/api/sessions/{session_id}", {"503"}),
+        ("/api/sessions/{session_id}/start", {"503"}),
     ):
         operation = next(iter(document["paths"][path].values()))
         for status in statuses:
             assert operation["responses"][status]["headers"]["Retry-After"]["required"], path
+    # Only consent and start can be refused for fullness: a GET never starts a mission.
+    for path in ("/api/sessions/{session_id}", "/api/sessions/{session_id}/queries/pending"):
+        assert "503" not in document["paths"][path]["get"]["responses"], path
+    start = document["paths"]["/api/sessions/{session_id}/start"]["post"]["responses"]
+    assert {"404", "409", "503"} <= set(start)
     consent = document["paths"]["/api/join/{study_id}/consent"]["post"]["responses"]["503"]
     assert consent["content"]["application/json"]["schema"] == {
         "$ref": "#/components/schemas/StudyFullProblem"

@@ -14,6 +14,8 @@ from tests.app.conftest import (
     create_session,
     create_study,
     make_client,
+    start_session,
+    started_session,
     wait_for,
     wait_pending,
 )
@@ -37,7 +39,7 @@ def _with(path: tuple[str, ...], value: Any) -> dict[str, Any]:
 
 def test_query_is_raised_answered_and_learned(client: TestClient) -> None:
     study_id = create_study(client)
-    session_id, auth = create_session(client, study_id)
+    session_id, auth = started_session(client, study_id)
     query = wait_pending(client, session_id, auth)
     assert set(query["current"]) == {"inner", "height", "speed", "safety", "formation"}
     assert query["features"], "the query carries the environment features"
@@ -87,7 +89,7 @@ def test_bad_answers_are_422_naming_the_field(
     client: TestClient, path: tuple[str, ...], value: Any, field: str
 ) -> None:
     study_id = create_study(client)
-    session_id, auth = create_session(client, study_id)
+    session_id, auth = started_session(client, study_id)
     query = wait_pending(client, session_id, auth)
     response = client.post(
         f"/api/sessions/{session_id}/queries/{query['query_id']}/answer",
@@ -109,7 +111,7 @@ def test_bad_answers_are_422_naming_the_field(
 @pytest.mark.parametrize("literal", ["NaN", "Infinity", "-Infinity"])
 def test_non_finite_preferences_are_422(client: TestClient, literal: str) -> None:
     study_id = create_study(client)
-    session_id, auth = create_session(client, study_id)
+    session_id, auth = started_session(client, study_id)
     query = wait_pending(client, session_id, auth)
     raw = (
         '{"ratings": {"quality": 5, "progress": 4, "safety": 6}, "preferred": '
@@ -127,7 +129,7 @@ def test_non_finite_preferences_are_422(client: TestClient, literal: str) -> Non
 
 def test_unanswered_query_expires_and_cannot_be_answered(client: TestClient) -> None:
     study_id = create_study(client, query_timeout_s=0.5, query_budget=1)
-    session_id, auth = create_session(client, study_id)
+    session_id, auth = started_session(client, study_id)
     query = wait_pending(client, session_id, auth)
     wait_for(
         lambda: (
@@ -154,7 +156,7 @@ def test_unanswered_query_expires_and_cannot_be_answered(client: TestClient) -> 
 def test_other_sessions_query_is_409(client: TestClient) -> None:
     study_id = create_study(client)
     first, first_auth = create_session(client, study_id)
-    second, second_auth = create_session(client, study_id)
+    second, second_auth = started_session(client, study_id)
     query = wait_pending(client, second, second_auth)
     response = client.post(
         f"/api/sessions/{first}/queries/{query['query_id']}/answer",
@@ -167,7 +169,7 @@ def test_other_sessions_query_is_409(client: TestClient) -> None:
 
 def test_finish_returns_a_code_once_and_for_all(client: TestClient) -> None:
     study_id = create_study(client)
-    session_id, auth = create_session(client, study_id)
+    session_id, auth = started_session(client, study_id)
     wait_pending(client, session_id, auth)
     first = client.post(f"/api/sessions/{session_id}/finish", headers=auth)
     assert first.status_code == 200
@@ -189,12 +191,15 @@ def test_restart_expires_the_open_query_and_resumes_the_session(tmp_path: Path) 
     saved state, the old query is expired and its question asked again."""
     with make_client(tmp_path) as first:
         study_id = create_study(first)
-        session_id, auth = create_session(first, study_id)
+        session_id, auth = started_session(first, study_id)
         old = wait_pending(first, session_id, auth)
     with make_client(tmp_path) as second:
-        status = second.get(f"/api/sessions/{session_id}", headers=auth)
-        assert status.status_code == 200
-        assert status.json()["queries_expired"] >= 1
+        # Nothing resumes it until its page calls start: a status poll only reads.
+        before = second.get(f"/api/sessions/{session_id}", headers=auth).json()
+        assert before["state"] == "running" and not before["mission_running"]
+        assert second.app.state.plba.manager.live.runner(session_id) is None  # type: ignore[attr-defined]
+        status = start_session(second, session_id, auth)
+        assert status["mission_running"] and status["queries_expired"] >= 1
         late = second.post(
             f"/api/sessions/{session_id}/queries/{old['query_id']}/answer",
             json=VALID_ANSWER,
@@ -213,7 +218,7 @@ def test_restart_expires_the_open_query_and_resumes_the_session(tmp_path: Path) 
 
 def test_unknown_query_of_a_finished_session_is_409(client: TestClient) -> None:
     study_id = create_study(client)
-    session_id, auth = create_session(client, study_id)
+    session_id, auth = started_session(client, study_id)
     wait_pending(client, session_id, auth)
     assert client.post(f"/api/sessions/{session_id}/finish", headers=auth).status_code == 200
     response = client.post(
@@ -224,7 +229,7 @@ def test_unknown_query_of_a_finished_session_is_409(client: TestClient) -> None:
 
 def test_no_question_before_the_swarm_has_flown(client: TestClient) -> None:
     study_id = create_study(client, first_query_after_s=8.0)
-    session_id, auth = create_session(client, study_id)
+    session_id, auth = started_session(client, study_id)
     query = wait_pending(client, session_id, auth)
     assert query["sim_time_s"] >= 8.0
 
@@ -246,7 +251,7 @@ def test_finish_while_a_query_is_being_opened_does_not_wait_for_its_timeout(
     monkeypatch.setattr(runner_module.store, "open_query", stop_then_open)
     study_id = create_study(client, query_timeout_s=600.0)
     session_id, auth = create_session(client, study_id)
-    assert client.get(f"/api/sessions/{session_id}", headers=auth).status_code == 200
+    start_session(client, session_id, auth)
     runner = wait_for(lambda: manager.live.runner(session_id), what="the mission to start")
     wait_for(lambda: runner._stop.is_set(), what="the policy to ask")
     # Only that one stop request (runner.stop() would send another, after the query

@@ -47,6 +47,10 @@ def _closed(port: int) -> bool:
         return True
 
 
+def _start(client: TestClient, session_id: str, auth: dict[str, str]) -> int:
+    return client.post(f"/api/sessions/{session_id}/start", headers=auth).status_code
+
+
 def _state(client: TestClient, session_id: str) -> str:
     return str(client.get(f"/api/sessions/{session_id}", headers=ADMIN_HEADERS).json()["state"])
 
@@ -59,7 +63,7 @@ def test_an_idle_session_is_paused_and_resumes_when_its_participant_returns(
         manager = _manager(client)
         study_id = create_study(client, **LONG)
         session_id, auth = create_session(client, study_id)
-        assert client.get(f"/s/{_token(auth)}").status_code == 200
+        assert _start(client, session_id, auth) == 200
         runner = manager.live.runner(session_id)
         port = manager.viewer_port(session_id)
         assert port is not None and runner.alive
@@ -71,10 +75,16 @@ def test_an_idle_session_is_paused_and_resumes_when_its_participant_returns(
         wait_for(lambda: _closed(port), what="the paused viser server to stop")
         assert _state(client, session_id) == "running", "a paused session stays resumable"
         assert manager.running_count == 0
-        # The participant's page polls again: the mission starts again.
+        # The participant's page polls again: a poll only reads, and says the mission
+        # is not running, so the page calls start, which resumes it.
         status = client.get(f"/api/sessions/{session_id}", headers=auth)
         assert status.status_code == 200 and status.json()["state"] == "running"
-        assert events_of(client, session_id, "session_resumed")[0] == {"after": "pause"}
+        assert not status.json()["mission_running"] and manager.live.runner(session_id) is None
+        assert client.get(f"/s/{_token(auth)}").status_code == 200
+        assert manager.running_count == 0 and events_of(client, session_id, "session_resumed") == []
+        assert _start(client, session_id, auth) == 200
+        assert manager.live.runner(session_id).alive and manager.viewer_port(session_id)
+        assert events_of(client, session_id, "session_resumed") == [{"after": "pause"}]
 
 
 @pytest.mark.slow
@@ -84,8 +94,8 @@ def test_a_connected_view_keeps_its_session_from_pausing(tmp_path: Path) -> None
         study_id = create_study(client, **LONG)
         watched, watched_auth = create_session(client, study_id)
         away, away_auth = create_session(client, study_id)
-        assert client.get(f"/s/{_token(watched_auth)}").status_code == 200
-        assert client.get(f"/s/{_token(away_auth)}").status_code == 200
+        assert _start(client, watched, watched_auth) == 200
+        assert _start(client, away, away_auth) == 200
         with client.websocket_connect(
             f"/s/{_token(watched_auth)}/view", subprotocols=[PROTOCOL]
         ) as ws:
@@ -107,7 +117,7 @@ def test_a_mission_that_ends_releases_its_thread_and_viewer(tmp_path: Path) -> N
         # 3 s of wall time at the least: the viewer is there when the test looks.
         study_id = create_study(client, mission_duration_s=60.0, speed=20.0, query_budget=0)
         session_id, auth = create_session(client, study_id)
-        assert client.get(f"/s/{_token(auth)}").status_code == 200
+        assert _start(client, session_id, auth) == 200
         port = manager.viewer_port(session_id)
         assert port is not None
         wait_for(lambda: _state(client, session_id) == "mission_complete", what="the end")
@@ -138,7 +148,7 @@ def test_a_mission_that_fails_releases_its_thread_and_viewer(
         manager = _manager(client)
         study_id = create_study(client)
         session_id, auth = create_session(client, study_id)
-        assert client.get(f"/s/{_token(auth)}").status_code == 200
+        assert _start(client, session_id, auth) == 200
         port = manager.viewer_port(session_id)
         assert port is not None
         fail.set()
@@ -153,14 +163,15 @@ def test_starting_again_after_a_mission_died_closes_its_old_viewer(tmp_path: Pat
         manager = _manager(client)
         study_id = create_study(client, **LONG)
         session_id, auth = create_session(client, study_id)
-        assert client.get(f"/s/{_token(auth)}").status_code == 200
+        assert _start(client, session_id, auth) == 200
         runner = manager.live.runner(session_id)
         old_port = manager.viewer_port(session_id)
         # The mission's thread ends without ending the session (as a crash between
         # the mission and the manager would leave it).
         runner.stop()
         assert not runner.alive and _state(client, session_id) == "running"
-        assert client.get(f"/api/sessions/{session_id}", headers=auth).status_code == 200
+        assert not client.get(f"/api/sessions/{session_id}", headers=auth).json()["mission_running"]
+        assert _start(client, session_id, auth) == 200
         new_port = wait_for(lambda: manager.viewer_port(session_id), what="the new viewer")
         restarted = manager.live.runner(session_id)
         assert restarted is not runner and restarted.alive

@@ -6,10 +6,11 @@ The console runs for real (uvicorn on a loopback port, the SQLite file, the sess
 manager, a mission) without viser servers. Before the fuzzer starts, one participant's
 mission runs until it asks its first question, so the fuzzer (following the links from
 the study list) finds a live session with an open query to read, answer, finish and
-withdraw. The fuzzer calls every route with the admin token, so it starts no mission
-itself; a pilot it starts sends its bots to a port that is bound but not listening (the
-bots are tested in ``test_pilot``), so they fail at once instead of flying missions of
-whatever study the fuzzer made up.
+withdraw. The fuzzer calls every route with the admin token: it starts missions only
+through ``POST /api/sessions/{id}/start`` (no ``GET`` starts one); a pilot it starts
+sends its bots to a port that is bound but not listening (the bots are tested in
+``test_pilot``), so they fail at once instead of flying missions of whatever study the
+fuzzer made up.
 """
 
 from __future__ import annotations
@@ -73,7 +74,7 @@ def _live_session(base_url: str) -> dict[str, str]:
         other = _created(http, "/api/sessions", {"study_id": study_id})
         participant = {"Authorization": f"Bearer {session['token']}"}
         path = f"/api/sessions/{session['session_id']}"
-        assert http.get(path, headers=participant).status_code == 200
+        assert http.post(f"{path}/start", headers=participant).status_code == 200
 
         def open_query() -> dict[str, Any] | None:
             response = http.get(f"{path}/queries/pending", headers=participant)

@@ -43,7 +43,8 @@ def test_return_url_http_and_https_accepted(client: TestClient) -> None:
 def test_simultaneous_finishes_give_one_code(client: TestClient) -> None:
     study_id = create_study(client)
     session_id, auth = create_session(client, study_id)
-    assert client.get(f"/api/sessions/{session_id}", headers=auth).status_code == 200
+    start = client.post(f"/api/sessions/{session_id}/start", headers=auth)
+    assert start.status_code == 200, start.text
     count = 8
     barrier = threading.Barrier(count)
     codes: list[str] = []

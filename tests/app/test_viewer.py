@@ -25,8 +25,19 @@ def test_view_page_and_websocket_relay(tmp_path: Path) -> None:
         view = client.get(f"/s/{token}/view/")
         assert view.status_code == 200 and '<div id="root">' in view.text
         manager = client.app.state.plba.manager  # type: ignore[attr-defined]
-        wait_for(lambda: manager.viewer_port(created["session_id"]), what="the viewer")
         protocol = f"viser-v{viser.__version__}"
+        # Opening the page and the view starts nothing: the socket has no server yet.
+        assert manager.viewer_port(created["session_id"]) is None
+        with (
+            pytest.raises(WebSocketDisconnect) as closed,
+            client.websocket_connect(f"/s/{token}/view", subprotocols=[protocol]) as ws,
+        ):
+            ws.receive_bytes()
+        assert closed.value.code == 4404
+        participant = {"Authorization": f"Bearer {token}"}
+        start = client.post(f"/api/sessions/{created['session_id']}/start", headers=participant)
+        assert start.status_code == 200, start.text
+        wait_for(lambda: manager.viewer_port(created["session_id"]), what="the viewer")
         with client.websocket_connect(f"/s/{token}/view", subprotocols=[protocol]) as ws:
             assert ws.accepted_subprotocol == protocol
             first = ws.receive_bytes()

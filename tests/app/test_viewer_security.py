@@ -78,7 +78,9 @@ def live(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[dict[str, 
             "/api/sessions", json={"study_id": study_id}, headers=ADMIN_HEADERS
         ).json()
         manager = client.app.state.plba.manager  # type: ignore[attr-defined]
-        client.get(f"/s/{created['token']}")
+        participant = {"Authorization": f"Bearer {created['token']}"}
+        started = client.post(f"/api/sessions/{created['session_id']}/start", headers=participant)
+        assert started.status_code == 200, started.text
         wait_for(lambda: manager.viewer_port(created["session_id"]), what="the viewer")
         yield {
             "client": client,

@@ -1,18 +1,53 @@
-"""Helpers shared by the database tests: raising and answering a query of study ``st1``,
-running many calls at the same moment, and a consent write that fails."""
+"""Helpers shared by the database tests: a database with study ``st1``, a session of it,
+raising and answering a query, running many calls at the same moment, and a consent write
+that fails."""
 
 from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from typing import TypeVar
+from typing import Any, TypeVar
 
-from db import Database, participation
+from db import Database, participation, records
 from db import learning as store
 
 BEHAVIOUR = (8.0, 20.0, 4.0, 5.0, 0.5)
 
 T = TypeVar("T")
+
+
+def study_database(config: dict[str, Any] | None = None) -> Database:
+    """A migrated in-memory database holding study ``st1`` (its configuration ``config``)."""
+    db = Database(":memory:")
+    db.migrate()
+    records.create_study(db, "st1", "study", config or {})
+    return db
+
+
+def add_session(
+    db: Database,
+    session_id: str = "s1",
+    *,
+    participant_id: str | None = None,
+    label: str | None = None,
+    condition: str = "plba",
+    seed: int = 1,
+    pilot: bool = False,
+) -> str:
+    """Create ``session_id`` of study ``st1`` for ``participant_id`` (default
+    ``p-<session_id>``), its token hash ``hash-<session_id>``; returns its id."""
+    records.create_session(
+        db,
+        session_id=session_id,
+        participant_id=participant_id or f"p-{session_id}",
+        study_id="st1",
+        participant_label=label,
+        condition=condition,
+        seed=seed,
+        token_hash=f"hash-{session_id}",
+        pilot=pilot,
+    )
+    return session_id
 
 
 def open_query(

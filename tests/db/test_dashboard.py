@@ -9,31 +9,16 @@ import pytest
 
 from db import Database, NotFound, dashboard, participation, records
 from db import learning as store
-from tests.db.conftest import answered
+from tests.db.conftest import add_session, answered, study_database
 
 pytestmark = pytest.mark.fast
 
 
-def _session(db: Database, session_id: str, participant_id: str, label: str) -> None:
-    records.create_session(
-        db,
-        session_id=session_id,
-        participant_id=participant_id,
-        study_id="st1",
-        participant_label=label,
-        condition="plba",
-        seed=1,
-        token_hash=f"hash-{session_id}",
-    )
-
-
 @pytest.fixture
 def database() -> Database:
-    db = Database(":memory:")
-    db.migrate()
-    records.create_study(db, "st1", "study", {})
-    _session(db, "s1", "p1", "P-1")
-    _session(db, "s2", "p2", "P-2")
+    db = study_database()
+    add_session(db, "s1", participant_id="p1", label="P-1")
+    add_session(db, "s2", participant_id="p2", label="P-2")
     answered(db, "q1", "s1", scene="park", height=20.0)
     answered(db, "q2", "s2", scene="park", height=40.0)
     answered(db, "q3", "s2", scene="river", height=60.0)

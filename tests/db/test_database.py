@@ -13,6 +13,7 @@ from db import Database, NotFound, records
 from db import learning as store
 from db.database import _migrations
 from db.export import export_study
+from tests.db.conftest import add_session, study_database
 from tests.db.conftest import answer as _answer
 from tests.db.conftest import open_query as _open
 
@@ -21,19 +22,8 @@ pytestmark = pytest.mark.fast
 
 @pytest.fixture
 def database() -> Database:
-    db = Database(":memory:")
-    db.migrate()
-    records.create_study(db, "st1", "study", {"query_budget": 3})
-    records.create_session(
-        db,
-        session_id="s1",
-        participant_id="p1",
-        study_id="st1",
-        participant_label="P-1",
-        condition="plba",
-        seed=3,
-        token_hash="hash1",
-    )
+    db = study_database({"query_budget": 3})
+    add_session(db, "s1", participant_id="p1", label="P-1", seed=3)
     return db
 
 
@@ -66,16 +56,7 @@ def test_expired_query_cannot_be_answered(database: Database) -> None:
 
 
 def test_other_sessions_query_conflicts(database: Database) -> None:
-    records.create_session(
-        database,
-        session_id="s2",
-        participant_id="p2",
-        study_id="st1",
-        participant_label=None,
-        condition="plba",
-        seed=3,
-        token_hash="hash2",
-    )
+    add_session(database, "s2", participant_id="p2", seed=3)
     _open(database, "q2", "s2")
     with pytest.raises(store.QueryConflict, match="not a query of this session"):
         _answer(database, "q2", session_id="s1")

@@ -9,26 +9,16 @@ import pytest
 
 from db import Database, records
 from db.failures import record_failure, session_failures
+from tests.db.conftest import add_session, study_database
 
 pytestmark = pytest.mark.fast
 
 
 @pytest.fixture
 def database() -> Database:
-    db = Database(":memory:")
-    db.migrate()
-    records.create_study(db, "st1", "study", {})
+    db = study_database()
     for sid in ("s1", "s2"):
-        records.create_session(
-            db,
-            session_id=sid,
-            participant_id=f"p-{sid}",
-            study_id="st1",
-            participant_label=None,
-            condition="plba",
-            seed=3,
-            token_hash=f"hash-{sid}",
-        )
+        add_session(db, sid, seed=3)
     return db
 
 

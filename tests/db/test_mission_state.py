@@ -12,7 +12,7 @@ from db import Database, participation, records
 from db import learning as store
 from db import mission_state as saved
 from db.database import SCHEMA_VERSION_TABLE, _migrations, utc_now
-from tests.db.conftest import open_query
+from tests.db.conftest import add_session, open_query, study_database
 
 pytestmark = pytest.mark.fast
 
@@ -30,25 +30,10 @@ def _sample(sim_time_s: float, drone: int, x_m: float = 1.0) -> dict[str, float 
     }
 
 
-def _session(db: Database, session_id: str = "s1", participant_id: str = "p1") -> None:
-    records.create_session(
-        db,
-        session_id=session_id,
-        participant_id=participant_id,
-        study_id="st1",
-        participant_label=None,
-        condition="plba",
-        seed=3,
-        token_hash=f"hash-{session_id}",
-    )
-
-
 @pytest.fixture
 def database() -> Database:
-    db = Database(":memory:")
-    db.migrate()
-    records.create_study(db, "st1", "study", {})
-    _session(db)
+    db = study_database()
+    add_session(db, "s1", participant_id="p1", seed=3)
     return db
 
 
@@ -81,7 +66,7 @@ def test_the_migration_keeps_the_first_of_duplicate_samples(tmp_path: Path) -> N
                     {"version": number, "name": name, "applied_at": utc_now()}
                 )
     records.create_study(db, "st1", "study", {})
-    _session(db)
+    add_session(db, "s1", participant_id="p1", seed=3)
     # a mission restarted from t = 0 stored the same samples again, before version 5
     with db.transaction() as tx:
         tx.table("trajectories").insert_all(
@@ -115,7 +100,7 @@ def test_the_saved_state_is_one_row_per_session_replaced(database: Database) -> 
 
 
 def test_the_saved_state_goes_with_its_session(database: Database) -> None:
-    _session(database, "s2", "p2")
+    add_session(database, "s2", participant_id="p2", seed=3)
     saved.save(database, "s1", decisions=1, sim_time_s=1.0, progress=0.0, state=b"one")
     saved.save(database, "s2", decisions=1, sim_time_s=1.0, progress=0.0, state=b"two")
     participation.withdraw_participant(database, "p1")

@@ -10,28 +10,17 @@ import zipfile
 
 import pytest
 
-from db import Database, export, records
+from db import Database, export
 from db import learning as store
-from tests.db.conftest import BEHAVIOUR, open_query
+from tests.db.conftest import BEHAVIOUR, add_session, open_query, study_database
 
 pytestmark = pytest.mark.fast
 
 
 @pytest.fixture
 def database() -> Database:
-    db = Database(":memory:")
-    db.migrate()
-    records.create_study(db, "st1", "study", {})
-    records.create_session(
-        db,
-        session_id="s1",
-        participant_id="p1",
-        study_id="st1",
-        participant_label=None,
-        condition="plba",
-        seed=1,
-        token_hash="h1",
-    )
+    db = study_database()
+    add_session(db, "s1", participant_id="p1")
     return db
 
 
@@ -96,16 +85,7 @@ def test_the_version_that_served_is_stored(database: Database, served: int) -> N
 
 
 def test_the_prior_serves_as_no_version(database: Database) -> None:
-    records.create_session(
-        database,
-        session_id="s9",
-        participant_id="p9",
-        study_id="st1",
-        participant_label=None,
-        condition="fixed",
-        seed=1,
-        token_hash="h9",
-    )
+    add_session(database, "s9", participant_id="p9", condition="fixed")
     open_query(database, "q9", "s9")
     assert database.query("SELECT model_version FROM queries WHERE id = 'q9'") == [
         {"model_version": None}

@@ -17,32 +17,16 @@ from db import Database, dashboard, participation, records
 from db import database as database_module
 from db import learning as store
 from db.export import export_study
-from tests.db.conftest import answer, answered
+from tests.db.conftest import add_session, answer, answered, study_database
 
 pytestmark = pytest.mark.fast
 
 
-def _session(db: Database, session_id: str, *, pilot: bool, label: str | None = None) -> None:
-    records.create_session(
-        db,
-        session_id=session_id,
-        participant_id=f"p-{session_id}",
-        study_id="st1",
-        participant_label=label,
-        condition="plba",
-        seed=1,
-        token_hash=f"hash-{session_id}",
-        pilot=pilot,
-    )
-
-
 @pytest.fixture
 def database() -> Database:
-    db = Database(":memory:")
-    db.migrate()
-    records.create_study(db, "st1", "study", {})
-    _session(db, "real", pilot=False, label="P-1")
-    _session(db, "bot", pilot=True, label="bot-0")
+    db = study_database()
+    add_session(db, "real", label="P-1")
+    add_session(db, "bot", pilot=True, label="bot-0")
     answered(db, "q-real", "real", height=30.0)
     answered(db, "q-bot", "bot", height=70.0)
     return db

@@ -6,17 +6,14 @@ import pytest
 
 from db import Database, records
 from db import learning as store
-from tests.db.conftest import open_query
+from tests.db.conftest import open_query, study_database
 
 pytestmark = pytest.mark.fast
 
 
 @pytest.fixture
 def db() -> Database:
-    database = Database(":memory:")
-    database.migrate()
-    records.create_study(database, "st1", "study", {})
-    return database
+    return study_database()
 
 
 def _session(db: Database, n: int, conditions: list[str]) -> str:

@@ -1,4 +1,9 @@
-"""Sessions: create (experimenter), and everything a participant does over REST."""
+"""Sessions: create (experimenter), and everything a participant does over REST.
+
+``POST /api/sessions/{id}/start`` is the only route that starts a mission (or resumes a
+paused one); every ``GET`` only reads. A participant's ``GET`` marks them present, so
+their running mission is not paused as idle (memory only, no row is written).
+"""
 
 from __future__ import annotations
 
@@ -17,7 +22,7 @@ from app.schemas import (
     SessionCreated,
     SessionPublic,
 )
-from app.services.live import StudyFull
+from app.services.live import SessionEnded, StudyFull
 from db import learning as store
 from db.records import BEHAVIOUR_COLUMNS, behaviour_values
 from sim.behaviour import BEHAVIOUR_UNITS, Behaviour
@@ -47,16 +52,10 @@ def create_session(body: SessionCreate, state: StateDep, _: AdminDep) -> Session
     )
 
 
-def _participant_here(access: SessionAccess, state: StateDep) -> JSONResponse | None:
-    """A participant's call keeps their mission running (and starts or resumes it);
-    the 503 to answer when the console is full."""
-    if access.is_admin:
-        return None
-    try:
-        state.manager.ensure_running(access.session["id"])
-    except StudyFull as exc:
-        return full_json(exc)
-    return None
+def _seen(access: SessionAccess, state: StateDep) -> None:
+    """A participant's poll: their running mission is not idle (nothing starts)."""
+    if not access.is_admin:
+        state.manager.seen(access.session["id"])
 
 
 def _public(access: SessionAccess, state: StateDep) -> SessionPublic:
@@ -76,32 +75,37 @@ def _public(access: SessionAccess, state: StateDep) -> SessionPublic:
         pending_query_id=status_.pending_query_id,
         queries_answered=status_.answered,
         queries_expired=status_.expired,
+        mission_running=status_.mission_running,
     )
 
 
 @router.post("/{session_id}/start", response_model=SessionPublic)
 def start_session(access: SessionDep, state: StateDep) -> SessionPublic | JSONResponse:
-    """Start the session's mission, or resume it where it was paused or stopped by a
-    restart; a mission that runs or a session that has ended is left as it is (calling
-    again is harmless). What the participant's page calls once it has loaded, and what
-    a scripted participant calls after creating its session. 503 with ``Retry-After``
-    while the console runs as many sessions as it allows (a pilot session is never
-    refused). Returns the session's state as ``GET`` does."""
+    """Start the session's mission and its 3D view, or resume it where it was paused or
+    stopped by a restart: the only way a mission starts. A mission that runs is left as
+    it is (calling again is harmless). What the participant's page calls once it has
+    loaded and whenever it finds its mission not running, and what a scripted
+    participant calls after creating its session. Returns the session's state as
+    ``GET`` does.
+
+    409 when the session has ended (``mission_complete``, ``finished``, ``aborted``) or
+    is being finished or withdrawn (``detail`` says which); 503 with ``Retry-After``
+    while the console runs as many sessions as it allows (nothing is started or
+    written; a pilot session is never refused)."""
     try:
-        state.manager.ensure_running(access.session["id"])
+        state.manager.start(access.session["id"])
+    except SessionEnded as exc:
+        raise HTTPException(status_code=status.HTTP_409_CONFLICT, detail=str(exc)) from exc
     except StudyFull as exc:
         return full_json(exc)
     return _public(access, state)
 
 
 @router.get("/{session_id}", response_model=SessionPublic)
-def get_session(access: SessionDep, state: StateDep) -> SessionPublic | JSONResponse:
-    """The session's state; a participant's call starts (or resumes) the mission, or
-    gets 503 with ``Retry-After`` while the console runs as many sessions as it allows.
+def get_session(access: SessionDep, state: StateDep) -> SessionPublic:
+    """The session's state; reads only (``mission_running`` false: call ``start``).
     Only the experimenter sees the condition."""
-    full = _participant_here(access, state)
-    if full is not None:
-        return full
+    _seen(access, state)
     return _public(access, state)
 
 
@@ -112,11 +116,9 @@ def get_session(access: SessionDep, state: StateDep) -> SessionPublic | JSONResp
 )
 def pending_query(access: SessionDep, state: StateDep) -> QueryPublic | Response:
     """The open query, or 204 when there is none (the model's prediction for the
-    experimenter only)."""
+    experimenter only); reads only."""
     session_id = access.session["id"]
-    full = _participant_here(access, state)
-    if full is not None:
-        return full
+    _seen(access, state)
     row = store.pending_query(state.database, session_id)
     if row is None:
         return Response(status_code=status.HTTP_204_NO_CONTENT)

@@ -1,9 +1,13 @@
 """The participant's page and the session's 3D view, behind the session token.
 
-Opening the page (or the view) starts the session's mission, or resumes a paused
-one; while the console runs as many sessions as it allows the page is "the study is
-full right now", reloading itself after ``Retry-After``. A connected view keeps the
-session from being paused as idle.
+These only read: opening the page or the view never starts a mission or writes a row.
+The page's script starts the mission (``POST /api/sessions/{id}/start``) once it has
+loaded, and again when it finds it not running (after a pause or a restart). A
+participant whose session could not start now (the console runs as many sessions as it
+allows) gets "the study is full right now" instead of the page, reloading itself after
+``Retry-After``. The view's websocket reaches the session's viser server while its
+mission runs (closed with 4404 otherwise; the viser client tries again); a connected
+view keeps the session from being paused as idle.
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ def participant_page(token: str, state: StateDep) -> HTMLResponse:
             status_code=status.HTTP_401_UNAUTHORIZED,
         )
     try:
-        state.manager.ensure_running(str(row["id"]))
+        state.manager.check_room_for(row)
     except StudyFull as exc:
         return full_page(exc)
     page = (FRONTEND / "session.html").read_text(encoding="utf-8")
@@ -64,23 +68,21 @@ def view_redirect(token: str) -> RedirectResponse:
 
 @router.get("/s/{token}/view/", response_class=HTMLResponse, include_in_schema=False)
 def view_page(token: str, state: StateDep) -> HTMLResponse:
-    """The viser client page of the session's 3D view."""
-    session_id = _session_for(state, token)
-    try:
-        state.manager.ensure_running(session_id)
-    except StudyFull as exc:
-        return full_page(exc)
+    """The viser client page of the session's 3D view (it connects once the mission
+    runs)."""
+    _session_for(state, token)
     return HTMLResponse(view_html())
 
 
-TRY_AGAIN_LATER = 1013
-"""Websocket close code: the console is full (the viser client reconnects later)."""
+NOT_RUNNING = 4404
+"""Websocket close code: the session's mission does not run now (the viser client
+reconnects later)."""
 
 
 @router.websocket("/s/{token}/view")
 async def view_socket(websocket: WebSocket, token: str) -> None:
-    """The viser websocket, relayed to the session's own viser server (a paused
-    session is started again first)."""
+    """The viser websocket, relayed to the session's own viser server while its
+    mission runs."""
     state = websocket.app.state.plba
     manager = state.manager
     row = await run_in_threadpool(manager.session_for_token, token)
@@ -88,14 +90,9 @@ async def view_socket(websocket: WebSocket, token: str) -> None:
         await websocket.close(code=4401)
         return
     session_id = str(row["id"])
-    try:
-        await run_in_threadpool(manager.ensure_running, session_id)
-    except StudyFull:
-        await websocket.close(code=TRY_AGAIN_LATER)
-        return
     port = manager.viewer_port(session_id)
     if port is None:
-        await websocket.close(code=4404)
+        await websocket.close(code=NOT_RUNNING)
         return
     with manager.viewer_client(session_id):
         await relay(websocket, port, host=state.settings.viser_host, forward=participant_may_send)

@@ -70,7 +70,7 @@ def console(path: Path) -> Iterator[Console]:
 
 def _start(console: Console) -> str:
     session_id, _ = console.manager.create_session("st1", "P-1", None)
-    console.manager.ensure_running(session_id)
+    console.manager.start(session_id)
     return session_id
 
 
@@ -126,7 +126,7 @@ def test_a_restarted_console_continues_the_mission(console: Console, path: Path)
     assert saved is not None and saved.sim_time_s > query["sim_time_s"]
     second = Console(path)
     try:
-        second.manager.ensure_running(session_id)
+        second.manager.start(session_id)
         # the status reports the saved time at once, not 0
         assert second.manager.status(session_id).sim_time_s == saved.sim_time_s
         wait_for(
@@ -189,7 +189,7 @@ def test_an_answer_stored_just_before_a_crash_is_flown_after_it(
         assert (
             max(d["idx"] for d in _decisions(second.database, session_id)) < (query["decision_idx"])
         )
-        second.manager.ensure_running(session_id)
+        second.manager.start(session_id)
         asked = wait_for(
             lambda: [
                 d
@@ -218,7 +218,7 @@ def test_a_question_open_at_a_crash_is_asked_again_and_counted_once(
     _crash_copy(console.database, crashed)
     second = Console(crashed)
     try:
-        second.manager.ensure_running(session_id)
+        second.manager.start(session_id)
         again = wait_for(
             lambda: (
                 (p := store.pending_query(second.database, session_id)) is not None
@@ -327,7 +327,7 @@ def test_an_unusable_saved_state_is_recorded_and_the_mission_starts_over(
         stored_decisions = len(_decisions(stored, session_id))
     second = Console(path)
     try:
-        second.manager.ensure_running(session_id)
+        second.manager.start(session_id)
         failure = wait_for(
             lambda: _events(second.database, session_id, "mission_state_unusable"),
             what="the failure",
@@ -351,7 +351,7 @@ def test_a_continued_mission_keeps_the_configuration_it_started_with(
         dashboard.update_study(stored, "st1", "study", {**STUDY, "mission_duration_s": 300.0})
     second = Console(path)
     try:
-        second.manager.ensure_running(session_id)
+        second.manager.start(session_id)
         wait_for(
             lambda: _events(second.database, session_id, "mission_restored"), what="the restore"
         )

@@ -13,6 +13,7 @@ from tests.app.conftest import (
     create_session,
     create_study,
     make_client,
+    start_session,
     wait_for,
 )
 
@@ -30,7 +31,7 @@ def test_the_overview_counts_failures_and_names_the_latest(
         study_id = create_study(client)
         failed, auth = create_session(client, study_id, participant_label="failed")
         create_session(client, study_id, participant_label="fine")
-        client.get(f"/api/sessions/{failed}", headers=auth)  # starts the mission
+        start_session(client, failed, auth)
 
         def rows() -> dict[str, dict[str, Any]] | None:
             body = client.get(
