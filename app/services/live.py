@@ -237,8 +237,10 @@ class LiveRuns:
         A page uses it to show "the study is full" at once; :meth:`start` decides."""
         if row["pilot"] or row["state"] not in ACTIVE_STATES:
             return
+        session_id = str(row["id"])
         with self._lock:
-            if not self.running_here(str(row["id"])):
+            # Running here, or being paused (its place is still its own): it has room.
+            if not self.running_here(session_id) and session_id not in self._stopping:
                 self._check_room_locked()
 
     def _running_locked(self) -> int:

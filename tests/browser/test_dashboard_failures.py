@@ -36,7 +36,10 @@ def test_the_sessions_table_shows_a_failure_and_its_cause(
         headers=admin,
     ).json()
     participant = {"Authorization": f"Bearer {created['token']}"}
-    httpx.get(f"{console.base_url}/api/sessions/{created['session_id']}", headers=participant)
+    started = httpx.post(
+        f"{console.base_url}/api/sessions/{created['session_id']}/start", headers=participant
+    )
+    assert started.status_code == 200, started.text
     context = browser.new_context(viewport={"width": 1280, "height": 900})
     page = context.new_page()
     try:

@@ -100,7 +100,7 @@ def test_experimenter_journey(
         ).json()
         participant = {"Authorization": f"Bearer {created['token']}"}
         session_url = f"{console.base_url}/api/sessions/{created['session_id']}"
-        assert httpx.get(session_url, headers=participant).status_code == 200
+        assert httpx.post(f"{session_url}/start", headers=participant).status_code == 200
         row = page.locator("#sessions tr", has_text="watched")
         row.get_by_role("button", name="Watch watched").click()
         watch = page.frame_locator("#watch-view")

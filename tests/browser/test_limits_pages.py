@@ -31,7 +31,8 @@ def _started_session(base: str, study_id: str) -> tuple[str, dict[str, str]]:
     created = httpx.post(f"{base}/api/sessions", json={"study_id": study_id}, headers=ADMIN_HEADERS)
     body = created.json()
     auth = {"Authorization": f"Bearer {body['token']}"}
-    assert httpx.get(f"{base}/api/sessions/{body['session_id']}", headers=auth).status_code == 200
+    started = httpx.post(f"{base}/api/sessions/{body['session_id']}/start", headers=auth)
+    assert started.status_code == 200, started.text
     return str(body["session_id"]), auth
 
 
