@@ -888,6 +888,10 @@ def run_once(args: argparse.Namespace, sessions: int) -> dict[str, Any]:
         result = asyncio.run(
             run_load(console.base_url, console.admin_token, options, [console.process.pid])
         )
+        if result["errors"]:
+            _say(f"the console's log, last lines:\n{console.log_tail(80)}")
+        if args.console_log is not None:
+            args.console_log.write_bytes(console.log_path.read_bytes())
     result["console"] = "started"
     return result
 
@@ -956,6 +960,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     )
     parser.add_argument("--seed", type=int, default=0, help="the answers' random seed")
     parser.add_argument(
+        "--console-log",
+        type=Path,
+        help="copy the started console's log here after each run (its last lines are "
+        "shown on stderr anyway when a run has errors)",
+    )
+    parser.add_argument(
         "--find-capacity",
         action="store_true",
         help="search the most sessions with sim_rate_min >= 0.95, answer_ms_p99 <= 250 "
@@ -980,6 +990,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
             parser.error("--admin-token goes with --base-url (a started console makes its own)")
         if args.pid:
             parser.error("--pid goes with --base-url (the started console's pid is known)")
+    if args.base_url is not None and args.console_log is not None:
+        parser.error("--console-log is the started console's (it does not go with --base-url)")
     if args.find_capacity and args.sessions > args.max_sessions:
         parser.error(f"--sessions ({args.sessions}) is above --max-sessions ({args.max_sessions})")
     return args

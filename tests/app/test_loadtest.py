@@ -69,6 +69,7 @@ FIELDS = (
         (["--base-url", "127.0.0.1:8000", "--admin-token", "t"], "--base-url"),
         (["--admin-token", "t"], "--admin-token"),
         (["--pid", "12"], "--pid"),
+        (["--base-url", "http://h:1", "--admin-token", "t", "--console-log", "x"], "--console-log"),
         (["--find-capacity", "--sessions", "9", "--max-sessions", "8"], "--sessions"),
     ],
 )
