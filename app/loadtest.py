@@ -32,11 +32,13 @@ console's processes). ``errors`` counts failed requests and dropped websockets.
 
 Without ``--base-url`` the run starts ``python -m app`` itself (loopback, a free port, a
 temporary SQLite file, a generated admin token, ``PLBA_MAX_RUNNING_SESSIONS`` set to the
-sessions and the consent and page-event limits raised, since every participant comes
-from 127.0.0.1) and stops it afterwards. Against your own console, note that every
-simulated participant consents from the load generator's address: raise
-``PLBA_CONSENT_PER_HOUR``, ``PLBA_EVENTS_PER_MINUTE`` and ``PLBA_MAX_RUNNING_SESSIONS``
-there.
+sessions and the consent, page-event and label-resume limits raised, since every
+participant comes from 127.0.0.1: the join page's first call, a resume with the Prolific
+label and no cookie, counts against ``PLBA_LABEL_RESUME_PER_HOUR``) and stops it
+afterwards. Against your own console, note that every simulated participant consents
+from the load generator's address: raise ``PLBA_CONSENT_PER_HOUR``,
+``PLBA_EVENTS_PER_MINUTE``, ``PLBA_LABEL_RESUME_PER_HOUR`` and
+``PLBA_MAX_RUNNING_SESSIONS`` there.
 
 ``--find-capacity`` searches the most sessions with ``sim_rate_min >= 0.95``,
 ``answer_ms_p99 <= 250`` and no errors (doubling, then bisection; a fresh console for
@@ -258,7 +260,7 @@ def started_console(max_running: int, *, timeout_s: float = 300.0) -> Iterator[S
 
     Every ``PLBA_*`` variable of the environment passes through (``PLBA_EXECUTOR`` …)
     except those set here: host, port, database, admin token, no demo study, the running
-    cap at ``max_running`` and the consent and page-event limits raised.
+    cap at ``max_running`` and the consent, page-event and label-resume limits raised.
 
     Raises:
         RuntimeError: the console exited or was not healthy within ``timeout_s``.
@@ -279,6 +281,7 @@ def started_console(max_running: int, *, timeout_s: float = 300.0) -> Iterator[S
             PLBA_MAX_RUNNING_SESSIONS=str(max_running),
             PLBA_CONSENT_PER_HOUR="1000000",
             PLBA_EVENTS_PER_MINUTE="1000000",
+            PLBA_LABEL_RESUME_PER_HOUR="1000000",
         )
         log_path = Path(tmp) / "console.log"
         with log_path.open("wb") as log:
@@ -944,7 +947,11 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         default=15.0,
         help="wall seconds from the moment every session has started to the window (15)",
     )
-    parser.add_argument("--study-id", help="use this study (default: create one at speed 1)")
+    parser.add_argument(
+        "--study-id",
+        help="use this study (default: create one at speed 1); sim_rate is measured "
+        "against 1 simulated second per wall second, so give it speed 1 too",
+    )
     parser.add_argument(
         "--query-interval-s",
         type=_non_negative_float,
@@ -1042,6 +1049,8 @@ _BRIEF = ("sessions", "sim_rate_min", "answer_ms_p99", "status_ms_p99", "errors"
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
+    # A terminated run still stops the console it started (the ``finally`` blocks run).
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
     try:
         result = find_capacity(args) if args.find_capacity else run_once(args, args.sessions)
     except RuntimeError as exc:
