@@ -239,6 +239,8 @@ class StudyLearner:
         self._population: list[_Answer] = []
         self._rows_at_fit = 0
         self._worker: threading.Thread | None = None
+        self._worker_lock = threading.Lock()
+        """Orders background work: held while one task is chained after the previous."""
         self._generation = 0
         self._version: int | None = None
         self._withdrawn = 0 if database is None else self._count_withdrawn(database)
@@ -480,24 +482,30 @@ class StudyLearner:
 
     def wait(self, timeout_s: float | None = None) -> None:
         """Wait for a background population update, refit or checkpoint write."""
-        worker = self._worker
+        worker = self._worker  # only ever a started thread (see _in_background)
         if worker is not None and worker is not threading.current_thread():
             worker.join(timeout_s)
 
     def _in_background(self, target: Callable[..., None], *args: object) -> None:
         """Run ``target(*args)`` after the previous background work, in a thread of its
-        own when the learner was built with ``background``, else now."""
+        own when the learner was built with ``background``, else now.
+
+        Sessions end concurrently: one lock chains each task after the one before, and
+        a thread is published in ``_worker`` only once it has started, so a concurrent
+        :meth:`wait` never joins a thread that has not started."""
         if not self._background:
             target(*args)
             return
-        self.wait()
-        self._worker = threading.Thread(
-            target=target,
-            args=args,
-            name=f"population-{self.study_id}-{self.condition}",
-            daemon=True,
-        )
-        self._worker.start()
+        with self._worker_lock:
+            self.wait()
+            worker = threading.Thread(
+                target=target,
+                args=args,
+                name=f"population-{self.study_id}-{self.condition}",
+                daemon=True,
+            )
+            worker.start()
+            self._worker = worker
 
     def _teach_population(self, answers: Sequence[_Answer]) -> None:
         with self._lock:

@@ -4,6 +4,7 @@ versions and the validated background refit."""
 from __future__ import annotations
 
 import json
+import threading
 
 import numpy as np
 import pytest
@@ -219,3 +220,32 @@ def test_reload_keeps_an_unyoked_condition_on_its_own_uncertainty(database: Data
     fixed = StudyLearner(database, "st1", "fixed", background=False)
     fixed.load()
     assert np.all(fixed.predict("s1", x).uncertainty == 1.0)
+
+
+def test_sessions_ending_at_once_all_join_the_population(database: Database) -> None:
+    """Sessions of one condition end at the same moment (a study's last minute): every
+    end chains its population update after the previous one, none fails joining a
+    background thread that has not started yet, and every answer is taught once."""
+    learner = StudyLearner(database, "st1", "fixed")  # background work, no GP fit
+    sessions = [f"s{k}" for k in range(12)]
+    for k, (x, y) in enumerate(_answers(len(sessions), seed=7)):
+        learner.learn(sessions[k], x, y)
+    barrier = threading.Barrier(len(sessions))
+    errors: list[BaseException] = []
+
+    def end(session_id: str) -> None:
+        barrier.wait()
+        try:
+            learner.end_session(session_id)
+            learner.wait()
+        except BaseException as exc:
+            errors.append(exc)
+
+    threads = [threading.Thread(target=end, args=(s,)) for s in sessions]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60.0)
+    learner.wait()
+    assert errors == []
+    assert learner.num_population == len(sessions)
