@@ -11,8 +11,8 @@ instead of ``y``, and its predictions map back through the logistic function:
 
 Answer noise that is symmetric in the link space becomes skewed and smaller
 near the bounds in the outputs' own units, which is how answers to a bounded
-slider behave. An answer exactly at a bound is moved :data:`MARGIN` of the
-span inside it (``u`` would be infinite).
+slider behave. An answer within :data:`MARGIN` of a bound is read as that far
+inside it (at the bound ``u`` would be infinite).
 """
 
 from __future__ import annotations
@@ -24,8 +24,15 @@ from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
 
-MARGIN = 0.005
-"""Answers at a bound are taken as this fraction of the span inside it."""
+MARGIN = 0.05
+"""Answers closer than this fraction of the span to a bound are read as this far inside
+it. A slider pushed to its end says "at least this much", about a slider step (1–5 %
+of a behaviour's span), not an extreme preference: at 0.005 an answer at a bound sat
+at u = ±5.3 and dominated a link-space average of a few answers. Answer noise in the
+answers' own units, clipped at the bounds (the misspecified world of
+``models.evaluate``), then biases that average outward; at 0.05 (u = ±2.9) the
+misspecified world's loss after 5 updates fell by a fifth and the logit world's
+did not move (docs/decisions/answer-margin.md)."""
 
 UNIFORM_LINK_SD = math.pi / math.sqrt(3.0)
 """Spread in the link space of an output spread uniformly over its range: the

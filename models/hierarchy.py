@@ -140,9 +140,10 @@ POPULATION_PRIOR_LINEAR = KernelSpec(
 )
 """The ``linear`` condition's fixed-hyperparameter stage: Bayesian linear regression
 with the same prior spread and noise as :data:`POPULATION_PRIOR`."""
-PERSON_PRIOR = KernelSpec(constant_var=0.25, se_var=0.15, lengthscale=3.0, noise_var=0.1)
+PERSON_PRIOR = KernelSpec(constant_var=0.25, se_var=0.05, lengthscale=3.0, noise_var=0.1)
 """A person's deviation from the pool (link units): an offset of sd 0.5, a per-scene
-part of sd 0.4, and answer noise of sd 0.3."""
+part of sd 0.22, and answer noise of sd 0.3 (a per-scene part of sd 0.4 fitted a few
+answers' noise as bumps inside the scene: docs/decisions/answer-margin.md)."""
 
 
 class FixedGP:

@@ -42,10 +42,12 @@ from models.hierarchy import (
 )
 
 Array = NDArray[np.float64]
-PLACE_WEIGHT = 0.5
+PLACE_WEIGHT = 0.25
 """Relevance of the place descriptors against the scene indicators (weight 1) in the
-fixed kernels: a lengthscale twice as long along them, so predictions vary little
-inside a scene and mostly between scene types."""
+fixed kernels: a lengthscale four times as long along them, so predictions vary
+little inside a scene and mostly between scene types, and a person's few answers in a
+scene move it as a whole rather than in bumps around the places answered
+(docs/decisions/answer-margin.md)."""
 LEARN_AFTER_ROWS = 40
 """Population answers from which the population model learns its hyperparameters."""
 GP_ITERATIONS = 300
