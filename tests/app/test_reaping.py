@@ -110,6 +110,43 @@ def test_a_connected_view_keeps_its_session_from_pausing(tmp_path: Path) -> None
         wait_for(lambda: events_of(client, watched, "session_paused"), 60.0)
 
 
+def test_a_headless_client_answering_keeps_its_session_but_an_experimenter_reading_does_not(
+    tmp_path: Path,
+) -> None:
+    """A pilot's bot or an API client polls the pending query with the admin token, as
+    the participant: its session stays running. Reading the status with the admin
+    token (an experimenter looking) keeps nothing from pausing."""
+    with make_client(tmp_path, idle_pause_s=IDLE_S) as client:
+        manager = _manager(client)
+        study_id = create_study(client, **LONG)
+        headless, _ = create_session(client, study_id)
+        watched, _ = create_session(client, study_id)
+        assert _start(client, headless, ADMIN_HEADERS) == 200
+        assert _start(client, watched, ADMIN_HEADERS) == 200
+        done = threading.Event()
+
+        def answer_loop() -> None:
+            while not done.is_set():
+                client.get(f"/api/sessions/{headless}/queries/pending", headers=ADMIN_HEADERS)
+                done.wait(0.2)
+
+        poller = threading.Thread(target=answer_loop, daemon=True)
+        poller.start()
+        try:
+            wait_for(
+                lambda: (
+                    client.get(f"/api/sessions/{watched}", headers=ADMIN_HEADERS)
+                    and events_of(client, watched, "session_paused")
+                ),
+                60.0,
+            )
+            assert manager.live.runner(headless).alive
+            assert events_of(client, headless, "session_paused") == []
+        finally:
+            done.set()
+            poller.join(10.0)
+
+
 @pytest.mark.slow
 def test_a_mission_that_ends_releases_its_thread_and_viewer(tmp_path: Path) -> None:
     with make_client(tmp_path, with_viewer=True) as client:

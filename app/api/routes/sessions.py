@@ -52,9 +52,14 @@ def create_session(body: SessionCreate, state: StateDep, _: AdminDep) -> Session
     )
 
 
-def _seen(access: SessionAccess, state: StateDep) -> None:
-    """A participant's poll: their running mission is not idle (nothing starts)."""
-    if not access.is_admin:
+def _seen(access: SessionAccess, state: StateDep, *, answers: bool = False) -> None:
+    """A participant's poll: their running mission is not idle (nothing starts).
+
+    With the admin token only a client that answers the session's questions counts
+    (``answers``: the pending-query poll, which a headless client or a pilot's bot
+    makes as the participant); an experimenter reading the status does not keep a
+    session from pausing."""
+    if answers or not access.is_admin:
         state.manager.seen(access.session["id"])
 
 
@@ -118,7 +123,7 @@ def pending_query(access: SessionDep, state: StateDep) -> QueryPublic | Response
     """The open query, or 204 when there is none (the model's prediction for the
     experimenter only); reads only."""
     session_id = access.session["id"]
-    _seen(access, state)
+    _seen(access, state, answers=True)
     row = store.pending_query(state.database, session_id)
     if row is None:
         return Response(status_code=status.HTTP_204_NO_CONTENT)
