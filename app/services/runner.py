@@ -391,7 +391,6 @@ class SessionRunner:
         # else: the question this decision raised before the mission stopped was never
         # answered: it is asked again (the policy counted it once already)
         query_id = new_id("q")
-        now = time.monotonic()
         deadline = datetime.now(UTC) + timedelta(seconds=self._config.query_timeout_s)
         store.open_query(
             self._database,
@@ -409,11 +408,7 @@ class SessionRunner:
             deadline_at=deadline.isoformat(timespec="microseconds"),
             model_version=self._learner.version,
         )
-        pending = PendingQuery(
-            query_id=query_id,
-            query=query,
-            deadline_monotonic=now + self._config.query_timeout_s,
-        )
+        pending = PendingQuery(query_id=query_id, query=query)
         with self._pending_lock:
             self._pending = pending
             # A stop requested while the query was being opened found no pending

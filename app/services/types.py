@@ -30,11 +30,10 @@ MissionEnd = Callable[[str, MissionEnded], None]
 
 @dataclass
 class PendingQuery:
-    """A raised query waiting for its answer (monotonic seconds)."""
+    """A raised query waiting for its answer (its deadline is stored with the query)."""
 
     query_id: str
     query: GuidanceQuery
-    deadline_monotonic: float
     answered: threading.Event = field(default_factory=threading.Event)
     preferred: Behaviour | None = None
 
