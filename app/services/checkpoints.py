@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from db import Database
-from db.learning import model_checkpoints, model_params
+from db.live_loop import model_checkpoints, model_params
 from models.hierarchy import HierarchicalPreference, LinkModel
 
 logger = logging.getLogger(__name__)

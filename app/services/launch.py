@@ -17,7 +17,7 @@ from app.services.learner import StudyLearner
 from app.services.runner import RunnerConfig, SessionRunner
 from app.services.types import LiveMission, LiveView, MissionEnd, SessionView, ViewAnswer
 from db import Database, records
-from db import learning as store
+from db import live_loop as store
 from models import QueryPolicy
 from sim.records import MissionConfig
 from sim.site import generate_site

@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 from app.services import checkpoints
 from app.services.checkpoints import Adopted, SavedModel, row_key
 from db import Database
-from db.learning import (
+from db.live_loop import (
     add_checkpoint,
     add_model_version,
     study_training_rows,

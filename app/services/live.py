@@ -40,7 +40,7 @@ from app.services.presence import Periodic, Presence
 from app.services.runner import record_answer
 from app.services.types import LiveMission, LiveView, MissionEnded
 from db import Database, NotFound, records
-from db import learning as store
+from db import live_loop as store
 from sim.behaviour import Behaviour
 
 logger = logging.getLogger(__name__)
@@ -329,7 +329,7 @@ class LiveRuns:
         """Store an answer and hand it to the waiting mission.
 
         Raises:
-            db.learning.QueryConflict: the query is not pending in this session.
+            db.live_loop.QueryConflict: the query is not pending in this session.
         """
         runner = self._runners.get(session_id)
         if runner is not None and runner.alive:

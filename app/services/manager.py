@@ -24,7 +24,7 @@ from app.services.learners import Learners
 from app.services.live import LiveRuns
 from app.services.sessions import Sessions
 from db import Database, records
-from db import learning as store
+from db import live_loop as store
 from sim.behaviour import Behaviour
 
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from db import Database, records
-from db import learning as store
+from db import live_loop as store
 from db import mission_state as saved_missions
 from sim.mission_state import MissionState
 from sim.records import DecisionRecord, MissionMetrics, SwarmSnapshot

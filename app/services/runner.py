@@ -36,7 +36,7 @@ from app.services.learner import StudyLearner
 from app.services.recorder import SessionRecorder
 from app.services.types import MissionEnd, PendingQuery, SessionView
 from db import Database, NotFound, records
-from db import learning as store
+from db import live_loop as store
 from db import mission_state as saved_missions
 from db.failures import record_failure
 from models import QueryPolicy
@@ -113,7 +113,7 @@ def record_answer(
     answered) in one transaction: what both answer paths call.
 
     Raises:
-        db.learning.QueryConflict: the query is not pending in this session.
+        db.live_loop.QueryConflict: the query is not pending in this session.
     """
     arrived = datetime.now(UTC)
     try:
@@ -500,7 +500,7 @@ class SessionRunner:
         """Store an answer and release the waiting mission.
 
         Raises:
-            db.learning.QueryConflict: the query is not pending in this session.
+            db.live_loop.QueryConflict: the query is not pending in this session.
         """
         with self._pending_lock:
             pending = self._pending

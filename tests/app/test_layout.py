@@ -19,13 +19,22 @@ def _imports(path: Path) -> list[ast.ImportFrom]:
     return [node for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)]
 
 
+PROJECT = ("app", "sim", "models", "db")
+
+
+def _ours(module: str | None) -> bool:
+    return module is not None and module.split(".")[0] in PROJECT
+
+
 def test_no_module_imports_a_private_name_of_another() -> None:
+    """Of the project's own modules; viser's internals the console relies on are
+    pinned and checked by tests/app/test_viser_contract.py and test_loadtest.py."""
     private = [
         f"{path.relative_to(APP.parent)}: from {node.module} import {alias.name}"
         for path in APP.rglob("*.py")
         for node in _imports(path)
         for alias in node.names
-        if alias.name.startswith("_") and not alias.name.startswith("__")
+        if _ours(node.module) and alias.name.startswith("_") and not alias.name.startswith("__")
     ]
     assert private == []
 

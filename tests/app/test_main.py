@@ -15,7 +15,7 @@ from app.schemas import StudyConfig
 from app.services.launch import HEADLESS
 from app.services.learner import StudyLearner
 from db import Database
-from db import learning as store
+from db import live_loop as store
 from models import PreferenceGP
 from sim.behaviour import RANGE_HIGH, RANGE_LOW
 from tests.app.conftest import (

@@ -12,7 +12,7 @@ from fastapi.testclient import TestClient
 
 from app.bot import BotConfig, BotResult, run_bot
 from db import Database
-from db import learning as store
+from db import live_loop as store
 from tests.app.conftest import (
     ADMIN,
     ADMIN_HEADERS,

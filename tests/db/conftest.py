@@ -9,7 +9,7 @@ from collections.abc import Callable
 from typing import Any, TypeVar
 
 from db import Database, participation, records
-from db import learning as store
+from db import live_loop as store
 
 BEHAVIOUR = (8.0, 20.0, 4.0, 5.0, 0.5)
 

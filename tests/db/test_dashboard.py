@@ -8,7 +8,7 @@ import json
 import pytest
 
 from db import Database, NotFound, dashboard, participation, records
-from db import learning as store
+from db import live_loop as store
 from tests.db.conftest import add_session, answered, study_database
 
 pytestmark = pytest.mark.fast

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from db import Database, NotFound, records
-from db import learning as store
+from db import live_loop as store
 from db.database import _migrations
 from db.export import export_study
 from tests.db.conftest import add_session, study_database

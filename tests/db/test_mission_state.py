@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from db import Database, participation, records
-from db import learning as store
+from db import live_loop as store
 from db import mission_state as saved
 from db.database import SCHEMA_VERSION_TABLE, _migrations, utc_now
 from tests.db.conftest import add_session, open_query, study_database

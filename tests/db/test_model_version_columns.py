@@ -11,7 +11,7 @@ import zipfile
 import pytest
 
 from db import Database, export
-from db import learning as store
+from db import live_loop as store
 from tests.db.conftest import BEHAVIOUR, add_session, open_query, study_database
 
 pytestmark = pytest.mark.fast

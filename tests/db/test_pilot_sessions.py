@@ -15,7 +15,7 @@ import pytest
 
 from db import Database, dashboard, participation, records
 from db import database as database_module
-from db import learning as store
+from db import live_loop as store
 from db.export import export_study
 from tests.db.conftest import add_session, answer, answered, study_database
 

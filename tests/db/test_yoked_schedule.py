@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from db import Database, records
-from db import learning as store
+from db import live_loop as store
 from tests.db.conftest import open_query, study_database
 
 pytestmark = pytest.mark.fast

@@ -23,7 +23,7 @@ from app.schemas import (
     SessionPublic,
 )
 from app.services.live import SessionEnded, StudyFull
-from db import learning as store
+from db import live_loop as store
 from db.records import BEHAVIOUR_COLUMNS, behaviour_values
 from sim.behaviour import BEHAVIOUR_UNITS, Behaviour
 from sim.features import FEATURE_NAMES, FEATURE_UNITS

@@ -18,7 +18,7 @@ import app.services.learner as learner_module
 from app.services import checkpoints
 from app.services.learner import StudyLearner
 from db import Database, participation, records
-from db import learning as store
+from db import live_loop as store
 from models import LinearPreference, PreferenceGP
 from sim.behaviour import Behaviour
 from tests.app.services.test_learner import _answers, _place

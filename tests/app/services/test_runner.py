@@ -20,7 +20,7 @@ from app.services import runner as runner_module
 from app.services.learner import StudyLearner
 from app.services.manager import SessionManager
 from db import Database, dashboard, records
-from db import learning as store
+from db import live_loop as store
 from db import mission_state as saved_missions
 from sim.behaviour import Behaviour
 from tests.app.conftest import wait_for

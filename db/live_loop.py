@@ -1,4 +1,5 @@
-"""Decision points, queries, feedback, trajectories and model versions."""
+"""What the live loop records: decision points, queries, feedback, trajectories and
+model versions (imported as ``store`` by the services that write them)."""
 
 from __future__ import annotations
 
