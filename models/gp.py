@@ -9,70 +9,20 @@ optimisers (noise α, β vs everything else); after every fit or update the
 whitened ``q(u)`` is set to its closed-form optimum and predictions come from
 a cached :class:`~models._cache.CachedPredictor`.
 
-Defaults (``L = d``, linear prior mean, linear + SE kernel, 300 iterations,
-closed-form online updates without Adam steps) were chosen on held-out
-environments (:mod:`models.experiments`; complex participants, 3 people × 4
-unseen targets, L2 loss in population-sd units after 0 / 1 / 5 / 10 updates):
+Shapes: ``fit(X (n, D), Y (n, d), mask (n, d) | None)``; ``update(X_new (k, D),
+Y_new (k, d))``; ``predict(X (m, D))`` gives mean, var_f and var_y ``(m, d)`` in
+output units; ``predict_link(X)`` the same in the link space when built with
+``output_bounds`` (:mod:`models._link`).
 
-| variant | 0 | 1 | 5 | 10 |
-|---|---|---|---|---|
-| L = 3, linear mean, 10 update steps | 0.139 | 0.101 | 0.058 | 0.041 |
-| L = 5, zero mean, 10 update steps | 0.244 | 0.149 | 0.056 | 0.029 |
-| L = 5, linear mean, 10 update steps | 0.104 | 0.073 | 0.047 | 0.024 |
-| L = 5, linear mean, 0 update steps | 0.104 | 0.081 | 0.041 | 0.030 |
-| L = 5, linear mean + linear kernel, 0 steps | 0.104 | 0.074 | 0.034 | 0.024 |
-| ridge baseline | 0.233 | 0.098 | 0.042 | 0.029 |
-| MLP-ensemble baseline | 0.235 | 0.071 | 0.047 | 0.041 |
+    gp = PreferenceGP(output_scale=sd, output_bounds=bounds)   # (d,), (d, 2)
+    gp.fit(X, Y)
+    gp.update(x_new, y_new)          # closed-form refresh of q(u), no Adam steps
+    mean = gp.predict(X_test).mean
 
-The rows above predate the MAP priors on β (``noise_prior_sd``) and on the
-kernel variances (:func:`models._core.kernel_log_prior`); with them the same
-default reached 0.100 / 0.058 / 0.030 / 0.021 in ``models.evaluate --quick``
-(ridge 0.192 / 0.085 / 0.036 / 0.026), and trained on one scene only it no
-longer ignores a new scene's answers (narrow street → park: 1.28 → 0.29 after
-10 updates).
-
-With inducing points only where :meth:`PreferenceGP.fit` put them, answers
-from an unseen environment can move the SE part of the posterior only through
-inducing inputs far away; so :meth:`PreferenceGP.update` makes an answer an
-inducing input when the current ones do not cover it (``grow_inducing``).
-Same protocol, 100 fit iterations, targets narrow street / bridge / park /
-forest: without growth 0.100 / 0.058 / 0.030 / 0.021, with it 0.100 / 0.046 /
-0.025 / 0.018 (ridge 0.192 / 0.085 / 0.036 / 0.026).
-
-Standardising outputs by their sample spread alone makes a first fit on one
-environment conclude that preferences hardly vary (narrow street → park, two
-people, 300 iterations: 0.74 after 5 updates, 0.43 after 10; ridge 0.044 /
-0.030); with ``output_scale`` = a behaviour's uniform-prior spread as a floor,
-0.36 / 0.17, at 0.026 instead of 0.025 after 5 updates in the protocol above.
-The console's learner and ``models.evaluate`` pass it.
-
-In an unseen environment the noise slopes β extrapolate: trained without the
-forest, a β that explains the narrow street's noise by its buildings calls the
-forest (trees, no buildings) nearly noiseless, and its few noisy answers are
-then fitted rather than averaged. The prior sd τ of β trades that against
-input-dependent noise where the data are: τ = 0.3 / 0.15 / 0.1 / 0.05 gave
-0.026 / 0.023 / 0.022 / 0.021 after 5 updates and 0.019 / 0.017 / 0.017 / 0.017
-after 10 (forest alone 0.052 / 0.040 / 0.037 / 0.037; constant noise 0.023 /
-0.019); on ``models.bench`` (1764 rows) τ = 0.1 keeps the learned noise's log
-correlation at 0.966 and NLPD 0.188 (τ = 0.3: 0.966, 0.186). Default τ = 0.1.
-
-Two changes from the full protocol (10 people would be ``models.evaluate``; here
-5 people × all 8 unseen targets, 300 iterations, loss after 0 / 1 / 5 / 10
-updates): with 64 inducing points 0.0587 / 0.0296 / 0.0133 / 0.0103; with up to
-128 (so a study-sized data set of 140 answers gets nearly one per answer, and
-the ELBO is almost the exact marginal likelihood) 0.0587 / 0.0292 / 0.0124 /
-0.0097; and with the behaviours learned through a logit link of their ranges
-(``output_bounds``, :mod:`models._link`) as well, 0.0349 / 0.0238 / 0.0113 /
-0.0090. The link mostly helps where the first guess is far off (forest after 0
-updates 0.29 → 0.14): averaging noisy answers of a bounded slider in its own
-units pulls them towards mid-range, in the link space it does not. Ridge gains
-from the same link too (0.0360 → 0.0208 after 5 updates), which
-``models.evaluate`` reports as an ablation.
-
-Adam steps on a handful of new answers move the hyperparameters towards
-noise; the closed-form refresh of ``q(u)`` is the exact Bayesian update for
-the current hyperparameters, so :meth:`PreferenceGP.update` does only that
-by default (``update_steps`` > 0 adds warm-started Adam steps first).
+The defaults (``L = d`` latents, linear prior mean, linear + SE kernel, 128 inducing
+points grown with new answers, 300 iterations, noise-slope prior sd 0.1, updates
+without Adam steps) and the variants measured against them are in
+``docs/decisions/preference-gp-defaults.md``.
 """
 
 from __future__ import annotations
