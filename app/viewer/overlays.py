@@ -22,6 +22,11 @@ FOLLOW_PERIOD_WALL_S = 0.2
 """Wall seconds between camera moves while it follows the swarm."""
 REGION_HEADROOM_M = 5.0
 """How far the drawn region reaches above the highest drone."""
+REGION_RGB = (176, 150, 255)
+"""The free convex region: a faint lavender prism with a stronger outline at its top
+(not the water's blue, not the path's amber)."""
+SLOT_RGB = (190, 196, 210)
+"""The formation slots: small grey dots, so that the drones stand out from them."""
 UNRATED_RGB = (120, 140, 210)
 """Trail colour before the first answer."""
 CAMERA_OFFSET_M = np.array([-70.0, -70.0, 60.0])
@@ -67,6 +72,7 @@ class SwarmOverlays:
         self._lock = threading.Lock()
         self._region: NDArray[np.float64] | None = None
         self._region_handle: Any = None
+        self._outline: Any = None
         self._slots: Any = None
         self._ribbon: Any = None
         self._trail: deque[tuple[NDArray[np.float64], tuple[int, int, int]]] = deque(
@@ -99,8 +105,8 @@ class SwarmOverlays:
                 self._slots = self._server.scene.add_point_cloud(
                     "/swarm/slots",
                     points=slots,
-                    colors=(255, 255, 255),
-                    point_size=1.6,
+                    colors=SLOT_RGB,
+                    point_size=0.6,
                     point_shape="circle",
                 )
             else:
@@ -128,12 +134,20 @@ class SwarmOverlays:
             "/swarm/region",
             vertices=vertices,
             faces=faces,
-            color=(80, 200, 255),
-            opacity=0.18,
+            color=REGION_RGB,
+            opacity=0.12,
             side="double",
             cast_shadow=False,
             receive_shadow=False,
         )
+        top = vertices[len(region) :]
+        outline = np.stack([top, np.roll(top, -1, axis=0)], axis=1)
+        if self._outline is None:
+            self._outline = self._server.scene.add_line_segments(
+                "/swarm/region_outline", points=outline, colors=REGION_RGB, thickness=0.25
+            )
+        else:
+            self._outline.points = outline
 
     def _extend_trail(self, centre: NDArray[np.float64]) -> None:
         with self._lock:
@@ -146,7 +160,7 @@ class SwarmOverlays:
         colours = np.array([[c, c] for _, c in trail[1:]], dtype=np.uint8)
         if self._ribbon is None:
             self._ribbon = self._server.scene.add_line_segments(
-                "/swarm/trail", points=segments, colors=colours, thickness=1.5
+                "/swarm/trail", points=segments, colors=colours, thickness=0.45
             )
         else:
             self._ribbon.points = segments

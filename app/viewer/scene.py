@@ -15,31 +15,24 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import trimesh
 import viser
-from numpy.typing import NDArray
 from pydantic import ValidationError
 
 from app.schemas import AnswerCreate
 from app.services.types import PendingQuery
 from app.viewer.overlays import SwarmOverlays
+from app.viewer.site_drawing import GRID_CELL_M, draw_site
+from app.viewer.swarm import SwarmMarkers
 from app.vocabulary import RATING_LABELS, vocabulary
 from sim.behaviour import BEHAVIOUR_TERMS, BEHAVIOURS, FORMATION_PROTOTYPES, Behaviour
 from sim.records import SwarmSnapshot
-from sim.site import Site, SiteBody
+from sim.site import Site
 
 logger = logging.getLogger(__name__)
 
 AnswerHandler = Callable[[str, dict[str, int], Behaviour], str | None]
 """Called with (query_id, ratings, preferred); returns an error message or None."""
 
-_COLOURS: dict[str, tuple[int, int, int]] = {
-    "building": (176, 164, 150),
-    "bridge": (120, 110, 100),
-    "debris": (110, 85, 60),
-    "trunk": (100, 70, 40),
-    "canopy": (50, 130, 60),
-}
 _FORMATION_LABELS = {p.name: p.label for p in FORMATION_PROTOTYPES}
 
 
@@ -96,8 +89,8 @@ def validated_answer(
     return body.ratings.model_dump(), Behaviour.from_dict(body.preferred.model_dump())
 
 
-DRONE_SIZE_M = np.array([3.0, 3.0, 0.8])
-"""Drawn size of a drone (larger than the airframe, so that it reads at site scale)."""
+PATH_RGB = (255, 205, 60)
+"""The planned path's colour (a thin amber line: visible, not dominant)."""
 CAMERA_OFFSET_M = np.array([-70.0, -70.0, 60.0])
 """Where a new viewer's camera sits relative to the swarm's centre (world frame, metres)."""
 
@@ -113,47 +106,6 @@ def free_port(host: str) -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
         sock.bind((host, 0))
         return int(sock.getsockname()[1])
-
-
-def _unit_box() -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
-    """A cube of side 1 centred at the origin: ``(8, 3)`` vertices, ``(12, 3)`` faces."""
-    v = np.array(
-        [[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)],
-        dtype=np.float32,
-    )
-    f = np.array(
-        [
-            [0, 2, 1],
-            [1, 2, 3],
-            [4, 5, 6],
-            [5, 7, 6],
-            [0, 1, 4],
-            [1, 5, 4],
-            [2, 6, 3],
-            [3, 6, 7],
-            [0, 4, 2],
-            [2, 4, 6],
-            [1, 3, 5],
-            [3, 7, 5],
-        ],
-        dtype=np.uint32,
-    )
-    return v, f
-
-
-def _unit_cylinder(segments: int = 12) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
-    """A cylinder of radius 1 and height 1 along z, centred at the origin."""
-    angles = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
-    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    bottom = np.column_stack([ring, np.full(segments, -0.5)])
-    top = np.column_stack([ring, np.full(segments, 0.5)])
-    verts = np.vstack([bottom, top, [[0, 0, -0.5], [0, 0, 0.5]]]).astype(np.float32)
-    faces: list[list[int]] = []
-    for i in range(segments):
-        j = (i + 1) % segments
-        faces += [[i, j, segments + i], [j, segments + j, segments + i]]
-        faces += [[2 * segments, j, i], [2 * segments + 1, segments + i, segments + j]]
-    return verts, np.array(faces, dtype=np.uint32)
 
 
 class SessionViewer:
@@ -191,16 +143,7 @@ class SessionViewer:
         self._num_drones = num_drones
         self._server.scene.set_up_direction("+z")
         self._draw_site(site)
-        box_v, box_f = _unit_box()
-        self._drones = self._server.scene.add_batched_meshes_simple(
-            "/swarm/drones",
-            vertices=box_v,
-            faces=box_f,
-            batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (num_drones, 1)),
-            batched_positions=np.zeros((num_drones, 3)),
-            batched_scales=np.tile(DRONE_SIZE_M, (num_drones, 1)),
-            batched_colors=np.tile([230, 60, 40], (num_drones, 1)).astype(np.uint8),
-        )
+        self._swarm = SwarmMarkers(self._server, num_drones, site.water_level_m)
         self._path: Any = None
         self._centre_m = np.array([site.size_m / 2.0, site.size_m / 2.0, 20.0])
         self._status = self._server.gui.add_markdown("Mission starting …")
@@ -208,46 +151,9 @@ class SessionViewer:
         self._server.on_client_connect(self._on_connect)
 
     def _draw_site(self, site: Site) -> None:
-        scene = self._server.scene
-        half = site.size_m / 2.0
-        scene.add_box(
-            "/site/ground",
-            color=(120, 140, 95),
-            dimensions=(site.size_m, site.size_m, 0.2),
-            position=(half, half, -0.1),
-        )
-        scene.add_box(
-            "/site/water",
-            color=(70, 120, 190),
-            opacity=0.55,
-            dimensions=(site.size_m, site.size_m, 0.05),
-            position=(half, half, site.water_level_m),
-        )
-        sphere = trimesh.creation.icosphere(subdivisions=1, radius=1.0)
-        # Per shape: the unit mesh and each body's scale (per-axis, or uniform).
-        meshes: dict[str, tuple[Any, Any, Callable[[SiteBody], Any]]] = {
-            "box": (*_unit_box(), lambda b: 2.0 * np.asarray(b.half_extents_m)),
-            "cylinder": (*_unit_cylinder(), lambda b: [b.radius_m, b.radius_m, b.height_m]),
-            "sphere": (
-                np.asarray(sphere.vertices, dtype=np.float32),
-                np.asarray(sphere.faces, dtype=np.uint32),
-                lambda b: [b.radius_m] * 3,
-            ),
-        }
-        for kind, colour in _COLOURS.items():
-            for shape, (vertices, faces, scale) in meshes.items():
-                bodies = [b for b in site.bodies if b.kind == kind and b.shape == shape]
-                if not bodies:
-                    continue
-                scene.add_batched_meshes_simple(
-                    f"/site/{kind}_{shape}s",
-                    vertices=vertices,
-                    faces=faces,
-                    batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(bodies), 1)),
-                    batched_positions=np.array([b.center_m for b in bodies]),
-                    batched_scales=np.array([scale(b) for b in bodies], dtype=np.float64),
-                    batched_colors=colour,
-                )
+        """The site once: lights, ground, water, bodies, flood line and the 10 m grid
+        (:func:`app.viewer.site_drawing.draw_site`)."""
+        draw_site(self._server.scene, site)
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         """Point a new viewer's camera at the swarm, from behind and above."""
@@ -260,14 +166,14 @@ class SessionViewer:
 
     def update(self, snapshot: SwarmSnapshot) -> None:
         """Move the drones and redraw the planned path."""
-        self._drones.batched_positions = np.asarray(snapshot.positions_m, dtype=np.float32)
+        self._swarm.update(snapshot.positions_m, snapshot.velocities_mps)
         self._centre_m = np.asarray(snapshot.positions_m, dtype=np.float64).mean(axis=0)
         path = np.asarray(snapshot.path_m, dtype=np.float32)
         if len(path) >= 2:
             segments = np.stack([path[:-1], path[1:]], axis=1)
             if self._path is None:
                 self._path = self._server.scene.add_line_segments(
-                    "/swarm/path", points=segments, colors=(250, 210, 40), thickness=0.6
+                    "/swarm/path", points=segments, colors=PATH_RGB, thickness=0.35
                 )
             else:
                 self._path.points = segments
@@ -275,7 +181,7 @@ class SessionViewer:
         self._status.content = (
             f"**Scene** {snapshot.scene.replace('_', ' ')} · "
             f"**formation** {_FORMATION_LABELS.get(snapshot.formation, snapshot.formation)}"
-            f" · **t** {snapshot.sim_time_s:.0f} s"
+            f" · **t** {snapshot.sim_time_s:.0f} s · grid squares {GRID_CELL_M:g} m"
         )
 
     def show_prompt(self, query: PendingQuery) -> None:

@@ -9,7 +9,9 @@ before the pin moves).
 - ``app.viewer.scene`` hides the Share button with ``configure_theme`` and relies on
   viser reaching the share tunnel only through ``request_share_url``.
 - the tests find a prompt's controls in ``GuiApi._gui_input_handle_from_uuid`` and a
-  control's id in ``handle._impl.uuid`` (tests/app/test_viewer_security.py).
+  control's id in ``handle._impl.uuid`` (tests/app/test_viewer_security.py), and the
+  scene's nodes by name in ``SceneApi._handle_from_node_name``
+  (tests/app/test_scene_drawing.py).
 - ``frontend/static/view-a11y.js`` reads the client's DOM (a ``label[for]`` pointing at
   the slider's wrapper, its ``[role=slider]`` thumb, the number box beside it): the
   browser test of the participant's journey checks it through the names it gives
@@ -122,6 +124,12 @@ def test_the_gui_internals_the_tests_read(server: viser.ViserServer) -> None:
     assert isinstance(uuid, str)
     assert server.gui._gui_input_handle_from_uuid[uuid] is slider
     assert slider.label == "Flying height (m)"
+
+
+def test_the_scene_internals_the_tests_read(server: viser.ViserServer) -> None:
+    grid = server.scene.add_grid("/contract/grid", cell_size=10.0)
+    assert server.scene._handle_from_node_name["/contract/grid"] is grid
+    assert grid.cell_size == 10.0
 
 
 def test_the_share_tunnel_is_reached_through_request_share_url() -> None:
