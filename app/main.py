@@ -20,7 +20,16 @@ from fastapi.staticfiles import StaticFiles
 from app import __version__
 from app.api.errors import install_error_handlers
 from app.api.openapi import install_openapi
-from app.api.routes import admin, health, participant, sessions, studies, viewer, vocabulary
+from app.api.routes import (
+    admin,
+    health,
+    participant,
+    sessions,
+    studies,
+    timeline,
+    viewer,
+    vocabulary,
+)
 from app.core.config import Settings
 from app.core.http import BodyLimit, SecurityHeaders
 from app.core.logs import install_redaction
@@ -86,7 +95,7 @@ def create_app(
     )
 
     install_error_handlers(app)
-    for module in (health, vocabulary, studies, sessions, viewer, participant, admin):
+    for module in (health, vocabulary, studies, sessions, viewer, participant, admin, timeline):
         app.include_router(module.router)
     app.mount("/static", StaticFiles(directory=FRONTEND / "static"), name="static")
     app.mount("/vendor", StaticFiles(directory=FRONTEND / "vendor"), name="vendor")

@@ -51,6 +51,8 @@ ROUTE_ERRORS: dict[str, tuple[int, ...]] = {
     "POST /api/admin/participants/{participant_id}/withdraw": (404,),
     "POST /api/admin/studies/{study_id}/pilot": (404,),
     "POST /api/admin/sessions/{session_id}/watch/revoke": (404,),
+    "GET /api/admin/sessions/{session_id}/timeline": (404,),
+    "GET /api/admin/studies/{study_id}/learning-spread": (404,),
 }
 """The errors of each operation (``"METHOD path"``) beyond 400, 401, 413 and 422 (see
 :func:`errors_of`): 404 an unknown study, session or participant, 409 a conflict (the
