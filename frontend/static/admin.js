@@ -4,6 +4,7 @@ import uPlot from "/vendor/uplot/uPlot.esm.js";
 import { client, problemText, repeat, vocabulary } from "/static/api.js";
 import { applyBounds, setFieldError, withinBounds } from "/static/form.js";
 import { renderHead, renderRows } from "/static/table.js";
+import { showSpread, showTimeline } from "/static/timeline.js";
 
 // The study form's number fields (their bounds and defaults come from the vocabulary).
 const NUMBERS = ["site_seed", "num_drones", "query_threshold", "query_budget",
@@ -153,8 +154,9 @@ function actionsCell(s) {
   };
   const watch = button("Watch", "secondary", (row) => startWatching(row.item));
   watch.dataset.action = "watch";
+  const plots = button("Timeline", "secondary", (row) => openTimeline(row.item));
   const cell = document.createDocumentFragment();
-  cell.append(watch, " ", button("Withdraw", "danger", withdrawParticipant));
+  cell.append(watch, " ", plots, " ", button("Withdraw", "danger", withdrawParticipant));
   return cell;
 }
 
@@ -346,6 +348,14 @@ function stopWatching() {
 }
 $("stop-watch").addEventListener("click", stopWatching);
 
+async function openTimeline(s) {
+  $("timeline").hidden = false;
+  $("timeline-title").textContent = `Timeline of ${labelOf(s)} (${s.condition})`;
+  await showTimeline(api, $("timeline-plots"), s.session_id, words.behaviours);
+  $("timeline").scrollIntoView();
+}
+$("close-timeline").addEventListener("click", () => { $("timeline").hidden = true; });
+
 async function withdrawParticipant(row) {
   const s = row.item;
   const label = labelOf(s);
@@ -455,6 +465,7 @@ async function refreshLearning(study) {
   if (!response.ok || study !== current) return;
   const l = await response.json();
   renderRows($("preferences"), preferenceColumns(), l.preferences, (p) => p.scene);
+  await showSpread(api, $("spread"), study.id);
   renderRows($("versions"), VERSION_COLUMNS, l.versions.slice().reverse(), (v) => v.version);
   $("no-curve").hidden = l.curve_num_data.length > 0;
   const conditions = Object.keys(l.curve_error).sort();
