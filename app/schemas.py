@@ -201,6 +201,11 @@ class SessionPublic(BaseModel):
     pending_query_id: str | None
     queries_answered: int
     queries_expired: int
+    notice: str | None = Field(
+        default=None,
+        description="what the swarm flies because of the last question (the answer, or "
+        "the safe fallback after it expired) while it is held for its scene; else null",
+    )
     mission_running: bool = Field(
         description="whether the mission runs in the console now; false before "
         "`POST /api/sessions/{id}/start`, while paused, after a restart and once ended"

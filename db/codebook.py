@@ -116,7 +116,12 @@ TABLES: Final[dict[str, dict[str, Column]]] = {
     },
     "queries": {
         "decision_idx": _c("decision point that raised the query", "-", ">=0"),
-        "state": _c("query state", "-", "pending|answered|expired"),
+        "state": _c(
+            "query state (withdrawn: open when its mission stopped, a pause among them; "
+            "asked again when it continued, not expired)",
+            "-",
+            "pending|answered|expired|withdrawn",
+        ),
         "features": _c("swarm-state features at the query (JSON list)"),
         "descriptors": _c("place descriptors at the query, the model's inputs (JSON list)"),
         **_behaviour("cur", "behaviour flown when asked"),

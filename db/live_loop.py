@@ -123,10 +123,11 @@ class QueryCounts:
     answered: int = 0
     expired: int = 0
     pending: int = 0
+    withdrawn: int = 0
 
 
 def query_counts(database: Database, session_id: str) -> QueryCounts:
-    """How many of the session's queries are answered, expired and pending."""
+    """How many of the session's queries are answered, expired, pending and withdrawn."""
     rows = database.query(
         "SELECT state, COUNT(*) AS n FROM queries WHERE session_id = ? GROUP BY state",
         (session_id,),
@@ -136,6 +137,7 @@ def query_counts(database: Database, session_id: str) -> QueryCounts:
         answered=by_state.get("answered", 0),
         expired=by_state.get("expired", 0),
         pending=by_state.get("pending", 0),
+        withdrawn=by_state.get("withdrawn", 0),
     )
 
 
@@ -208,6 +210,22 @@ def expire_query(database: Database, session_id: str, query_id: str) -> bool:
         if cursor.rowcount == 0:
             return False
         add_event(tx, "query_expired", {"query_id": query_id}, session_id=session_id)
+        return True
+
+
+def withdraw_query(database: Database, session_id: str, query_id: str) -> bool:
+    """Mark a pending query withdrawn (its mission stopped before a person could answer
+    it: paused, finished or shut down; it is asked again if the mission continues);
+    False when it was answered first. A withdrawn query is not an expired one."""
+    with database.transaction() as tx:
+        cursor = tx.execute(
+            "UPDATE queries SET state = 'withdrawn' "
+            "WHERE id = ? AND session_id = ? AND state = 'pending'",
+            (query_id, session_id),
+        )
+        if cursor.rowcount == 0:
+            return False
+        add_event(tx, "query_withdrawn", {"query_id": query_id}, session_id=session_id)
         return True
 
 

@@ -18,8 +18,13 @@ whether its session could start now, but neither starts a runner or a view or wr
 row. A session whose participant has been away (no poll, no view client) for
 ``PLBA_IDLE_PAUSE_S`` is paused by a background reaper: its mission thread and viser
 server are released, its state stays ``running``, and it resumes when the participant's
-page calls start again (events ``session_paused`` / ``session_resumed``). A mission
-that ends, however it ends, releases its thread and viser server at once.
+page calls start again (events ``session_paused`` / ``session_resumed``). A closed tab
+pauses within seconds: the page says it went away (``page_closed`` or ``page_hidden``,
+:meth:`LiveRuns.page_left`) and, once its 3D view's websocket has closed too and no poll
+came back for :data:`PAGE_GONE_PAUSE_S`, the session is paused the same way. A question
+open at the pause is withdrawn (not expired: nobody failed to answer it in time) and
+asked again when the mission resumes (docs/method.md §4). A mission that ends, however
+it ends, releases its thread and viser server at once.
 """
 
 from __future__ import annotations
@@ -52,6 +57,9 @@ STOP_WAIT_S = 60.0
 """Longest wait for a stopping mission to write its data."""
 PAUSED = "session_paused"
 RESUMED = "session_resumed"
+PAGE_GONE_PAUSE_S = 3.0
+"""Wall seconds after its page went away (closed or hidden, its 3D view disconnected
+and no poll since) before a session is paused: a reload comes back well within it."""
 
 
 class StudyFull(RuntimeError):
@@ -260,9 +268,35 @@ class LiveRuns:
     @contextmanager
     def viewer_client(self, session_id: str) -> Iterator[None]:
         """The participant's 3D view is connected for the ``with`` block: the session
-        is not idle meanwhile."""
-        with self._presence.connected(session_id):
-            yield
+        is not idle meanwhile. A view that disconnects after its page said it left
+        lets the session pause :data:`PAGE_GONE_PAUSE_S` later."""
+        try:
+            with self._presence.connected(session_id):
+                yield
+        finally:
+            self._check_gone_later()
+
+    def page_left(self, session_id: str) -> None:
+        """The participant's page said it went away (tab closed or hidden): once its 3D
+        view has no client and no poll came back for :data:`PAGE_GONE_PAUSE_S`, the
+        session pauses (a background check; :meth:`reap_idle` does it)."""
+        if session_id in self._runners:
+            self._presence.left(session_id)
+            self._check_gone_later()
+
+    def _check_gone_later(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+        timer = threading.Timer(PAGE_GONE_PAUSE_S + 0.1, self._reap_quietly)
+        timer.daemon = True
+        timer.start()
+
+    def _reap_quietly(self) -> None:
+        try:
+            self.reap_idle()
+        except Exception:
+            logger.exception("pausing sessions whose page went away failed")
 
     def _start_locked(self, row: dict[str, Any]) -> None:
         session_id = row["id"]
@@ -340,6 +374,12 @@ class LiveRuns:
             return
         record_answer(self._database, session_id, query_id, ratings, preferred, source)
 
+    def preview(self, session_id: str, query_id: str, preferred: Behaviour) -> bool:
+        """Draw the ghost of ``preferred`` in the session's 3D view while ``query_id``
+        is open there; False when it is not (answered, expired, no view)."""
+        view = self._viewers.get(session_id)
+        return view is not None and view.show_ghost(query_id, preferred)
+
     def _answer_from_viewer(
         self, session_id: str, query_id: str, ratings: dict[str, int], preferred: Behaviour
     ) -> str | None:
@@ -401,25 +441,30 @@ class LiveRuns:
 
     def reap_idle(self) -> list[str]:
         """Pause every running session whose participant has been away (no poll, no
-        view client) for ``PLBA_IDLE_PAUSE_S``, and release missions that died without
-        ending their session; returns the paused sessions' ids."""
+        view client) for ``PLBA_IDLE_PAUSE_S``, or whose page went away
+        :data:`PAGE_GONE_PAUSE_S` ago with its 3D view disconnected, and release
+        missions that died without ending their session; returns the paused sessions'
+        ids."""
         now = self._presence.now()
         with self._lock:
             if self._closed:
                 return []
             dead = [sid for sid, r in self._runners.items() if not r.alive]
-            idle = [
-                sid
-                for sid, r in self._runners.items()
-                if r.alive and self._presence.absent_s(sid, now) >= self._settings.idle_pause_s
-            ]
+            idle: dict[str, str] = {}
+            for sid, r in self._runners.items():
+                if not r.alive:
+                    continue
+                if self._presence.gone(sid, now, PAGE_GONE_PAUSE_S):
+                    idle[sid] = "page_left"
+                elif self._presence.absent_s(sid, now) >= self._settings.idle_pause_s:
+                    idle[sid] = "idle"
         for session_id in dead:
             self._release(session_id)
-        for session_id in idle:
-            self._pause(session_id)
-        return idle
+        for session_id, why in idle.items():
+            self._pause(session_id, why)
+        return list(idle)
 
-    def _pause(self, session_id: str) -> None:
+    def _pause(self, session_id: str, why: str) -> None:
         with self._lock:
             self._paused.add(session_id)
         figures = self._release(session_id)
@@ -433,9 +478,10 @@ class LiveRuns:
             {
                 "sim_time_s": None if figures is None else figures.sim_time_s,
                 "idle_s": self._settings.idle_pause_s,
+                "why": why,
             },
         )
-        logger.info("session %s paused: its participant has been away", session_id)
+        logger.info("session %s paused (%s): its participant has gone", session_id, why)
 
     def shutdown(self, timeout_s: float = 60.0) -> bool:
         """Stop the reaper, every mission (their data is flushed) and every viewer.

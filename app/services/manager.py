@@ -41,6 +41,9 @@ class SessionStatus:
     answered: int
     expired: int
     mission_running: bool
+    notice: str | None
+    """What the swarm flies because of the last question (its answer, or the fallback
+    after it expired) while it is held; None otherwise."""
 
 
 class SessionManager:
@@ -77,6 +80,8 @@ class SessionManager:
         self.viewer_client = self.live.viewer_client
         self.viewer_port = self.live.viewer_port
         self.answer = self.live.answer
+        self.preview = self.live.preview
+        self.page_left = self.live.page_left
         self.reap_idle = self.live.reap_idle
         self.shutdown = self.live.shutdown
         self.stop = self.live.stop
@@ -148,6 +153,7 @@ class SessionManager:
             answered=counts.answered,
             expired=counts.expired,
             mission_running=self.live.running_here(session_id),
+            notice=getattr(live, "notice", None),
         )
 
     # --- ending --------------------------------------------------------------------------

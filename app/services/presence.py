@@ -3,7 +3,9 @@
 A participant is *present* while their session page polls (any call that starts or
 keeps the mission, :meth:`~app.services.live.LiveRuns.seen`) or
 while their 3D view has a websocket client. The live runs pause a session
-whose participant has been absent for ``PLBA_IDLE_PAUSE_S``.
+whose participant has been absent for ``PLBA_IDLE_PAUSE_S``, and one whose page said it
+went away (closed, or hidden) within seconds once its 3D view has no client either
+(:meth:`Presence.left`, :meth:`Presence.gone`).
 """
 
 from __future__ import annotations
@@ -29,14 +31,30 @@ class Presence:
         self._lock = threading.Lock()
         self._seen: dict[str, float] = {}
         self._clients: dict[str, int] = {}
+        self._left: dict[str, float] = {}
 
     def now(self) -> float:
         return self._clock()
 
     def seen(self, session_id: str) -> None:
-        """The participant just polled."""
+        """The participant just polled (their page is back, if it had left)."""
         with self._lock:
             self._seen[session_id] = self._clock()
+            self._left.pop(session_id, None)
+
+    def left(self, session_id: str) -> None:
+        """The participant's page said it went away (closed, or hidden)."""
+        with self._lock:
+            self._left[session_id] = self._clock()
+
+    def gone(self, session_id: str, now: float, grace_s: float) -> bool:
+        """Whether the page left at least ``grace_s`` before ``now``, has not polled
+        since, and no 3D-view client of the session is connected."""
+        with self._lock:
+            since = self._left.get(session_id)
+            if since is None or self._clients.get(session_id, 0) > 0:
+                return False
+            return now - since >= grace_s
 
     @contextmanager
     def connected(self, session_id: str) -> Iterator[None]:
@@ -68,6 +86,7 @@ class Presence:
     def forget(self, session_id: str) -> None:
         with self._lock:
             self._seen.pop(session_id, None)
+            self._left.pop(session_id, None)
 
 
 class Periodic:

@@ -145,8 +145,28 @@ def policy_allows(policy: QueryPolicy, query: GuidanceQuery, first_query_after_s
     )
 
 
-def _place(query: GuidanceQuery) -> str:
-    return query.scene.replace("_", " ")
+def _place(scene: str) -> str:
+    return scene.replace("_", " ")
+
+
+def flying_notice(scene: str) -> str:
+    """What an answered question makes the swarm do (docs/method.md §4, held answers):
+    the answer, made safe by the behaviour adjuster, for the rest of its scene segment,
+    then the model's prediction again."""
+    return (
+        f"Flying your choice while over the {_place(scene)} (kept safe near obstacles); "
+        "after that, the swarm flies what the model predicts you prefer."
+    )
+
+
+def expired_notice(scene: str) -> str:
+    """What an unanswered question makes the swarm do: the conservative fallback
+    (:data:`sim.behaviour.CONSERVATIVE`) for the rest of its segment."""
+    return (
+        f"No answer in time: the swarm flies its safest behaviour (widest spacing, highest, "
+        f"slowest, in a column) while over the {_place(scene)}; after that, it flies what "
+        "the model predicts."
+    )
 
 
 class SessionRunner:
@@ -195,6 +215,10 @@ class SessionRunner:
         self.progress = 0.0 if self._saved is None else self._saved.progress
         self.behaviour: Behaviour | None = None
         self.scene: str | None = None
+        self.notice: str | None = None
+        """What the participant is told the swarm flies (an answer or the fallback held
+        for its scene segment), while the swarm is over that scene; else None."""
+        self._notice_scene: str | None = None
 
     # --- lifecycle -----------------------------------------------------------------------
 
@@ -346,12 +370,12 @@ class SessionRunner:
             now = time.monotonic()
             if self.view is not None and now - last_view >= VIEW_PERIOD_WALL_S:
                 snapshot = mission.snapshot()
-                self.scene = snapshot.scene
+                self._set_scene(snapshot.scene)
                 self.view.update(snapshot)
                 last_view = now
             if mission.sim_time_s >= next_k * period - 1e-9:
                 snapshot = mission.snapshot()
-                self.scene = snapshot.scene
+                self._set_scene(snapshot.scene)
                 self._recorder.sample(snapshot)
                 next_k = math.floor(mission.sim_time_s / period + 1e-9) + 1
             target = wall_start + (mission.sim_time_s - sim_start) / self._config.speed
@@ -360,6 +384,18 @@ class SessionRunner:
                 self._stop.wait(delay)
             elif mission.sim_time_s == before:
                 break  # a mission that no longer advances has ended
+
+    def _set_scene(self, scene: str) -> None:
+        self.scene = scene
+        if self.notice is not None and scene != self._notice_scene:
+            self.notice = None  # a new scene segment: the held behaviour is released
+
+    def _say(self, title: str, text: str, scene: str) -> None:
+        """Tell the participant what the swarm flies now (the page's status bar reads
+        :attr:`notice`; the 3D view shows it too)."""
+        self.notice, self._notice_scene = text, scene
+        if self.view is not None:
+            self.view.notify(title, text)
 
     # --- recording -----------------------------------------------------------------------
 
@@ -427,17 +463,19 @@ class SessionRunner:
         if preferred is None:
             # Timed out, or the mission is stopping: the query expires unless an
             # answer reached the database first.
-            if store.expire_query(self._database, self.session_id, query_id):
-                if self._stop.is_set():
-                    # The mission stops before a person could answer: this decision is
-                    # not stored, and the continued mission asks its question again.
+            stopping = self._stop.is_set()
+            if stopping:
+                # The mission stops (paused, finished, shut down) before a person could
+                # answer: the question is withdrawn, not expired; this decision is not
+                # stored, and the continued mission asks its question again.
+                closed = store.withdraw_query(self._database, self.session_id, query_id)
+            else:
+                closed = store.expire_query(self._database, self.session_id, query_id)
+            if closed:
+                if stopping:
                     self._abandoned_decision = True
                     return None
-                if self.view is not None:
-                    self.view.notify(
-                        "No answer in time",
-                        f"The swarm flies its safest behaviour while over the {_place(query)}.",
-                    )
+                self._say("No answer in time", expired_notice(query.scene), query.scene)
                 return None
             feedback = store.get_feedback(self._database, query_id)
             preferred = Behaviour.from_array(
@@ -464,11 +502,7 @@ class SessionRunner:
         return preferred
 
     def _notify_flying(self, query: GuidanceQuery) -> None:
-        if self.view is not None:
-            self.view.notify(
-                "Flying your choice",
-                f"The swarm flies the behaviour you chose while over the {_place(query)}.",
-            )
+        self._say("Flying your choice", flying_notice(query.scene), query.scene)
 
     def _replayed_answer(self, stored: dict[str, Any], query: GuidanceQuery) -> Behaviour | None:
         """The answer to a query this decision raised before the mission stopped (its

@@ -24,7 +24,8 @@ from app.schemas import AnswerCreate
 from app.services.types import PendingQuery
 from app.viewer.overlays import SwarmOverlays
 from app.vocabulary import RATING_LABELS, vocabulary
-from sim.behaviour import BEHAVIOUR_TERMS, BEHAVIOURS, FORMATION_PROTOTYPES, Behaviour
+from sim.behaviour import BEHAVIOUR_TERMS, BEHAVIOURS, Behaviour
+from sim.formations import nearest_prototype, prototype_offsets
 from sim.records import SwarmSnapshot
 from sim.site import Site, SiteBody
 
@@ -40,7 +41,6 @@ _COLOURS: dict[str, tuple[int, int, int]] = {
     "trunk": (100, 70, 40),
     "canopy": (50, 130, 60),
 }
-_FORMATION_LABELS = {p.name: p.label for p in FORMATION_PROTOTYPES}
 
 
 @dataclass(frozen=True)
@@ -94,6 +94,42 @@ def validated_answer(
                 problems.append(f"{'.'.join(str(p) for p in error['loc'])}: {error['msg']}")
         return "Please check: " + "; ".join(dict.fromkeys(problems)) + "."
     return body.ratings.model_dump(), Behaviour.from_dict(body.preferred.model_dump())
+
+
+@dataclass(frozen=True)
+class GhostShown:
+    """The formation ghost a view draws: prototype, spacing, height and its drones."""
+
+    prototype: str
+    inner_m: float
+    height_m: float
+    positions_m: NDArray[np.float64]
+
+
+GHOST_RGB = (120, 200, 255)
+GHOST_OPACITY = 0.4
+"""The ghost formation: light blue, see-through, beside the real (red) drones."""
+
+
+def project(points_m: NDArray[np.float64], camera: Any) -> list[tuple[float, float]]:
+    """``(n, 3)`` world points on the screen of a viser client's ``camera`` (its
+    position, look-at, up direction, vertical fov and aspect): ``(u, v)`` per point,
+    0 at the left/top edge and 1 at the right/bottom; NaN behind the camera."""
+    eye = np.asarray(camera.position, dtype=np.float64)
+    forward = np.asarray(camera.look_at, dtype=np.float64) - eye
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, np.asarray(camera.up_direction, dtype=np.float64))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    d = np.asarray(points_m, dtype=np.float64) - eye
+    depth = d @ forward
+    half = np.tan(float(camera.fov) / 2.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = (d @ right) / (depth * half * float(camera.aspect))
+        y = (d @ up) / (depth * half)
+    u = np.where(depth > 0, (x + 1.0) / 2.0, np.nan)
+    v = np.where(depth > 0, (1.0 - y) / 2.0, np.nan)
+    return [(float(a), float(b)) for a, b in zip(u, v, strict=True)]
 
 
 DRONE_SIZE_M = np.array([3.0, 3.0, 0.8])
@@ -183,11 +219,12 @@ class SessionViewer:
         # viser's Share button would open a public tunnel to this unauthenticated
         # server; hide it (the relay drops the request in any case).
         self._server.gui.configure_theme(show_share_button=False)
-        self._on_answer = on_answer
+        self._on_answer = on_answer  # the form over the view is gone: see show_prompt
         self._lock = threading.Lock()
-        self._modal: Any = None
-        self.prompt_message = ""
-        """What the open prompt last said under its Submit button (a refusal)."""
+        self._open_query: str | None = None
+        self._ghost: Any = None
+        self.ghost: GhostShown | None = None
+        """The ghost drawn now (None when there is none)."""
         self._num_drones = num_drones
         self._server.scene.set_up_direction("+z")
         self._draw_site(site)
@@ -203,7 +240,6 @@ class SessionViewer:
         )
         self._path: Any = None
         self._centre_m = np.array([site.size_m / 2.0, site.size_m / 2.0, 20.0])
-        self._status = self._server.gui.add_markdown("Mission starting …")
         self._overlays = SwarmOverlays(self._server)
         self._server.on_client_connect(self._on_connect)
 
@@ -272,72 +308,89 @@ class SessionViewer:
             else:
                 self._path.points = segments
         self._overlays.update(snapshot, time.monotonic())
-        self._status.content = (
-            f"**Scene** {snapshot.scene.replace('_', ' ')} · "
-            f"**formation** {_FORMATION_LABELS.get(snapshot.formation, snapshot.formation)}"
-            f" · **t** {snapshot.sim_time_s:.0f} s"
-        )
 
     def show_prompt(self, query: PendingQuery) -> None:
-        """Open the prompt as a modal form, pre-filled with the current behaviour."""
-        current = query.query.current.to_dict()
+        """A question is open: the participant answers it in the page's panel beside
+        this view (``frontend/session.html``, over REST), never in a form over the
+        scene. The view keeps each camera's offset and aims it at the swarm, so the
+        swarm stays framed while the page makes room for the panel; ghosts of the
+        formation being chosen may be drawn for this query (:meth:`show_ghost`)."""
         with self._lock:
-            self._close_modal_locked()
-            gui = self._server.gui
-            modal = gui.add_modal("How should the swarm behave here?")
-            with modal:
-                scale = vocabulary().ratings
-                gui.add_markdown(
-                    "Rate what you see, then set the behaviour you would prefer. "
-                    f"Ratings: {scale.anchors}."
+            self._clear_ghost_locked()
+            self._open_query = query.query_id
+        centre = self._centre_m
+        for client in self._server.get_clients().values():
+            camera = client.camera
+            offset = np.asarray(camera.position, dtype=np.float64) - np.asarray(
+                camera.look_at, dtype=np.float64
+            )
+            if not np.all(np.isfinite(offset)) or np.linalg.norm(offset) < 1.0:
+                offset = CAMERA_OFFSET_M
+            with client.atomic():
+                camera.position = tuple(centre + offset)
+                camera.look_at = tuple(centre)
+
+    def show_ghost(self, query_id: str, preferred: Behaviour) -> bool:
+        """Draw, semi-transparent, the formation ``preferred`` asks for (its prototype,
+        spacing and height) around the swarm's centre while ``query_id`` is open;
+        False (nothing drawn) when it is not the open question."""
+        name = nearest_prototype(preferred.formation)
+        offsets = prototype_offsets(name, self._num_drones) * preferred.inner_m
+        centre = self._centre_m
+        positions = np.column_stack(
+            [centre[0] + offsets[:, 0], centre[1] + offsets[:, 1], np.full(len(offsets), 0.0)]
+        )
+        positions[:, 2] = preferred.height_m
+        with self._lock:
+            if self._open_query != query_id:
+                return False
+            if self._ghost is None:
+                box_v, box_f = _unit_box()
+                self._ghost = self._server.scene.add_batched_meshes_simple(
+                    "/swarm/ghost",
+                    vertices=box_v,
+                    faces=box_f,
+                    batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(positions), 1)),
+                    batched_positions=positions.astype(np.float32),
+                    batched_scales=np.tile(DRONE_SIZE_M, (len(positions), 1)),
+                    batched_colors=GHOST_RGB,
+                    opacity=GHOST_OPACITY,
+                    cast_shadow=False,
+                    receive_shadow=False,
                 )
+            else:
+                self._ghost.batched_positions = positions.astype(np.float32)
+            self.ghost = GhostShown(name, preferred.inner_m, preferred.height_m, positions)
+        return True
 
-                def slider(s: PromptSlider, value: float) -> Any:
-                    return gui.add_slider(
-                        s.label, min=s.low, max=s.high, step=s.step, initial_value=value
-                    )
-
-                rating_sliders, behaviour_sliders = prompt_sliders()
-                ratings = {r.key: slider(r, scale.default) for r in rating_sliders}
-                controls = {
-                    b.key: slider(b, _on_step(current[b.key], b.low, b.high, b.step))
-                    for b in behaviour_sliders
-                }
-                submit = gui.add_button("Submit")
-                message = gui.add_markdown("")
-
-            @submit.on_click
-            def _(_: Any) -> None:
-                answer = validated_answer(
-                    {k: s.value for k, s in ratings.items()},
-                    {n: c.value for n, c in controls.items()},
-                )
-                error = (
-                    answer if isinstance(answer, str) else self._on_answer(query.query_id, *answer)
-                )
-                if error is not None:
-                    self.prompt_message = error
-                    message.content = f"**{error}**"
-
-            self.prompt_message = ""
-            self._modal = modal
-
-    def _close_modal_locked(self) -> None:
-        if self._modal is not None:
-            self._modal.close()
-            self._modal = None
+    def _clear_ghost_locked(self) -> None:
+        if self._ghost is not None:
+            self._ghost.remove()
+            self._ghost = None
+        self.ghost = None
 
     def show_ratings(self, ratings: dict[str, int]) -> None:
         """Colour the swarm's trail by the ratings just given."""
         self._overlays.show_ratings(ratings)
 
     def clear_prompt(self) -> None:
+        """The question was answered, expired or withdrawn: its ghost goes."""
         with self._lock:
-            self._close_modal_locked()
+            self._open_query = None
+            self._clear_ghost_locked()
 
     def notify(self, title: str, body: str) -> None:
         for client in self._server.get_clients().values():
             client.add_notification(title, body, auto_close_seconds=5.0)
+
+    def projected_drones(self) -> list[list[tuple[float, float]]]:
+        """Each connected client's drones on its screen: ``(u, v)`` per drone, from 0 at
+        the view's left/top edge to 1 at its right/bottom (outside 0–1 or behind the
+        camera: off screen, reported as NaN), from the camera the client reported."""
+        points = np.asarray(self._drones.batched_positions, dtype=np.float64)
+        return [
+            project(points, client.camera) for client in self._server.get_clients().values()
+        ]
 
     def close(self) -> None:
         self._server.stop()

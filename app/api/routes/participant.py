@@ -36,6 +36,8 @@ logger = logging.getLogger(__name__)
 router = APIRouter(tags=["participant"])
 
 PRACTICE_EVENT = "practice_done"
+PAGE_GONE = frozenset({"page_closed", "page_hidden"})
+"""Page events after which nobody may be watching the session."""
 _NO_SESSION = "no session of this study in this browser yet"
 LABEL_TAKEN = (
     "This participant ID has already started this study in another browser or on another "
@@ -232,6 +234,10 @@ def page_event(
     if body.elapsed_s is not None:
         payload["elapsed_s"] = body.elapsed_s
     records.add_session_event(state.database, access.session["id"], body.kind, payload)
+    if body.kind in PAGE_GONE:
+        # The tab was closed or hidden: the session pauses within seconds once its 3D
+        # view has disconnected too (no question expires while nobody watches).
+        state.manager.page_left(access.session["id"])
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 

@@ -15,6 +15,7 @@ from app.deps import AdminDep, SessionAccess, SessionDep, StateDep
 from app.schemas import (
     AnswerCreate,
     AnswerPublic,
+    BehaviourIn,
     BehaviourOut,
     FinishPublic,
     QueryPublic,
@@ -81,6 +82,7 @@ def _public(access: SessionAccess, state: StateDep) -> SessionPublic:
         queries_answered=status_.answered,
         queries_expired=status_.expired,
         mission_running=status_.mission_running,
+        notice=status_.notice,
     )
 
 
@@ -160,6 +162,26 @@ def answer_query(
     except store.QueryConflict as exc:
         raise HTTPException(status_code=409, detail=str(exc)) from exc
     return AnswerPublic(query_id=query_id, state="answered")
+
+
+@router.post(
+    "/{session_id}/queries/{query_id}/preview",
+    status_code=status.HTTP_204_NO_CONTENT,
+    responses={409: {"description": "the query is not open in the session's 3D view"}},
+)
+def preview_answer(
+    query_id: str, body: BehaviourIn, access: SessionDep, state: StateDep
+) -> Response:
+    """Draw a ghost of the formation ``body`` would fly (spacing, height, shape) in the
+    session's 3D view while the participant sets the open query's behaviour; stores
+    nothing. 409 when the query is not the one open in the view."""
+    preferred = Behaviour.from_dict(body.model_dump())
+    if not state.manager.preview(access.session["id"], query_id, preferred):
+        raise HTTPException(
+            status_code=status.HTTP_409_CONFLICT,
+            detail=f"query {query_id!r} is not open in this session's 3D view",
+        )
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
 @router.post("/{session_id}/finish")
