@@ -43,12 +43,16 @@ def problem_page(
     )
 
 
-_VIEW_SCRIPT = '<script src="/static/view-a11y.js" defer></script>'
+_VIEW_SCRIPT = (
+    '<script src="/static/view-a11y.js" defer></script>'
+    '<script src="/static/view-participant.js" defer></script>'
+)
 
 
 @cache
 def view_html() -> str:
-    """viser's client page with the script that names its form controls for assistive tech."""
+    """viser's client page with the scripts that name its form controls for assistive
+    tech and keep a participant's view to what they need (``view-participant.js``)."""
     page_html = client_html()
     head = page_html.find("</head>")
     if head < 0:

@@ -25,6 +25,7 @@ from pydantic import BaseModel, Field
 from app.api.ui_schemas import PilotIn
 from app.schemas import Ratings, StudyConfig, StudyCreate
 from sim.behaviour import BEHAVIOURS, DEFAULT, FORMATION_PROTOTYPES
+from sim.formations import prototype_offsets
 from sim.site import SCENE_TYPES
 
 RATING_LABELS: Final[dict[str, str]] = {
@@ -56,6 +57,10 @@ class FormationWord(BaseModel):
     name: str
     label: str
     code: float = Field(description="the prototype's value of the formation behaviour")
+    picture: list[tuple[float, float]] = Field(
+        description="where five drones sit in it (unit spacing, centred; x ahead, y left): "
+        "what the participant's formation pictures draw"
+    )
 
 
 class RatingWord(BaseModel):
@@ -161,7 +166,13 @@ def vocabulary() -> Vocabulary:
             for t in BEHAVIOURS
         ],
         formations=[
-            FormationWord(name=p.name, label=p.label, code=p.code) for p in FORMATION_PROTOTYPES
+            FormationWord(
+                name=p.name,
+                label=p.label,
+                code=p.code,
+                picture=[(float(x), float(y)) for x, y in prototype_offsets(p.name, 5)],
+            )
+            for p in FORMATION_PROTOTYPES
         ],
         ratings=RatingScale(
             low=low,

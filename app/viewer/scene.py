@@ -388,9 +388,7 @@ class SessionViewer:
         the view's left/top edge to 1 at its right/bottom (outside 0–1 or behind the
         camera: off screen, reported as NaN), from the camera the client reported."""
         points = np.asarray(self._drones.batched_positions, dtype=np.float64)
-        return [
-            project(points, client.camera) for client in self._server.get_clients().values()
-        ]
+        return [project(points, client.camera) for client in self._server.get_clients().values()]
 
     def close(self) -> None:
         self._server.stop()

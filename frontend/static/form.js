@@ -18,20 +18,86 @@ function slider(container, id, label, min, max, step, value, describe) {
 }
 
 // The prompt's sliders in `container`: the ratings, then the behaviours at the values a
-// mission starts with. Returns the inputs by name.
-export function promptFields(container, words) {
+// mission starts with (or `start`, a behaviour keyed by name). With `pictures`, the
+// formation is picked from labelled pictures of its prototypes (formationPicker) instead
+// of a 0-1 slider. Returns the inputs by name (the formation's picker has a `.value`).
+export function promptFields(container, words, { start = null, pictures = false,
+  prefix = "" } = {}) {
   const inputs = {};
   const scale = words.ratings;
   for (const rating of scale.items) {
-    inputs[rating.name] = slider(container, `rating-${rating.name}`, rating.field_label,
-      scale.low, scale.high, 1, scale.default, (v) => v);
+    inputs[rating.name] = slider(container, `${prefix}rating-${rating.name}`,
+      rating.field_label, scale.low, scale.high, 1, scale.default, (v) => v);
   }
   for (const b of words.behaviours) {
+    const value = start && start[b.name] !== undefined ? onStep(start[b.name], b) : b.default;
+    if (pictures && b.name === "formation") {
+      inputs[b.name] = formationPicker(container, words.formations, value, prefix);
+      continue;
+    }
     const unit = b.unit === "code" ? "" : b.unit;
-    inputs[b.name] = slider(container, `pref-${b.name}`, b.field_label, b.low, b.high,
-      b.step, b.default, (v) => (unit ? `${v} ${unit}` : v));
+    inputs[b.name] = slider(container, `${prefix}pref-${b.name}`, b.field_label, b.low,
+      b.high, b.step, value, (v) => (unit ? `${v} ${unit}` : v));
   }
   return inputs;
+}
+
+// `value` clipped to the behaviour's range and put on its slider's step.
+function onStep(value, b) {
+  const clipped = Math.min(b.high, Math.max(b.low, Number(value)));
+  return Math.min(b.high, b.low + Math.round((clipped - b.low) / b.step) * b.step);
+}
+
+const SVG = "http://www.w3.org/2000/svg";
+
+// A small picture of five drones in a formation prototype (`points`: the vocabulary's
+// unit-spaced offsets, x ahead, y left), the direction of flight pointing up.
+function formationSvg(points) {
+  const svg = document.createElementNS(SVG, "svg");
+  svg.setAttribute("viewBox", "-3 -3 6 6");
+  svg.setAttribute("aria-hidden", "true");
+  const arrow = document.createElementNS(SVG, "path");
+  arrow.setAttribute("d", "M2.6 -1.6 L2.6 -2.8 M2.2 -2.3 L2.6 -2.8 L3 -2.3");
+  arrow.setAttribute("class", "heading");
+  svg.append(arrow);
+  for (const [x, y] of points) {
+    const dot = document.createElementNS(SVG, "circle");
+    Object.entries({ cx: -y, cy: -x, r: 0.38 }).forEach(([k, v]) => dot.setAttribute(k, v));
+    svg.append(dot);
+  }
+  return svg;
+}
+
+// The formation as labelled pictures, one radio button each (arrow keys move between
+// them), holding the prototype's code; the one nearest to `value` is chosen. Returns
+// the group (a fieldset) with `.value` (the chosen code) and `.prototype` (its name).
+export function formationPicker(container, formations, value, prefix = "") {
+  const group = document.createElement("fieldset");
+  group.className = "formations";
+  const legend = document.createElement("legend");
+  legend.textContent = "Formation";
+  group.append(legend);
+  const nearest = formations.reduce((a, b) => (Math.abs(b.code - value) < Math.abs(a.code
+    - value) ? b : a));
+  for (const f of formations) {
+    const label = document.createElement("label");
+    const input = document.createElement("input");
+    Object.assign(input, { type: "radio", name: `${prefix}formation`, value: f.name,
+      id: `${prefix}formation-${f.name}`, checked: f === nearest });
+    input.dataset.code = String(f.code);
+    const name = document.createElement("span");
+    name.textContent = f.label;
+    label.append(input, formationSvg(f.picture), name);
+    group.append(label);
+  }
+  Object.defineProperty(group, "value", {
+    get: () => Number(group.querySelector("input:checked").dataset.code),
+  });
+  Object.defineProperty(group, "prototype", {
+    get: () => group.querySelector("input:checked").value,
+  });
+  container.append(group);
+  return group;
 }
 
 // Shows `message` in `error` and links it to `field` (aria-describedby), marking an

@@ -1,5 +1,8 @@
-// The participant's session page: status bar, page events, finish and debrief.
-import { client, problemText, repeat } from "/static/api.js";
+// The participant's session page: status bar, the question panel beside the 3D view,
+// page events, finish and debrief. The status bar and the panel read one source, the
+// session's status (GET /api/sessions/{id}) and its open query.
+import { client, problemText, repeat, vocabulary } from "/static/api.js";
+import { promptFields } from "/static/form.js";
 
 const token = location.pathname.split("/")[2];
 const api = client({ token: () => token });
@@ -27,8 +30,21 @@ function wantsStart(s) {
 
 async function start() {
   const response = await api.post(`/api/sessions/${sessionId}/start`);
-  if (response.ok && !$("view").getAttribute("src")) $("view").src = `/s/${token}/view/`;
+  if (response.ok) openView();
   return response;
+}
+
+const VIEW_URL = `/s/${token}/view/`;
+
+function openView() {
+  if ($("view").getAttribute("src") !== VIEW_URL) $("view").src = VIEW_URL;
+}
+
+// A hidden page lets go of its 3D view: with the view's websocket closed and the page
+// gone, the console pauses the mission within seconds (no question expires while nobody
+// watches). Back, the poll finds it paused and starts it again, and the view reopens.
+function closeView() {
+  $("view").src = "about:blank";
 }
 
 function record(kind, keepalive = false) {
@@ -85,19 +101,124 @@ function put(id, text) {
   if ($(id).textContent !== String(text)) $(id).textContent = text;
 }
 
+let words = null;
+let open = null;  // { id, inputs } of the question in the panel
+let previewTimer = null;
+let lastFps = null;
+
+const place = (scene) => (scene || "–").replaceAll("_", " ");
+
+// What the swarm flies, in words: formation (the nearest prototype), spacing, height.
+function flying(b) {
+  if (!b || !words) return "–";
+  const f = words.formations.reduce((a, c) => (Math.abs(c.code - b.formation)
+    < Math.abs(a.code - b.formation) ? c : a));
+  return `${f.label}, ${b.inner.toFixed(0)} m apart, ${b.height.toFixed(0)} m up`;
+}
+
 function render(s) {
   put("progress", `${Math.round(s.progress * 100)} %`);
   put("elapsed", `${Math.round(s.sim_time_s)} s`);
-  put("scene", (s.scene || "–").replaceAll("_", " "));
+  put("scene", place(s.scene));
+  put("flying", flying(s.behaviour));
   put("answered", s.queries_answered);
   put("state", s.state.replaceAll("_", " "));
-  put("notice", s.pending_query_id ? "The swarm is waiting for your answer"
+  put("notice", s.pending_query_id ? "The swarm hovers until you answer the question"
     : s.state === "mission_complete" ? "Mission complete: press Finish for your code"
-      : s.state === "aborted" ? "The session stopped early: press Finish for your code" : "");
+      : s.state === "aborted" ? "The session stopped early: press Finish for your code"
+        : s.notice || "");
 }
+
+// The open question in the panel beside the view, pre-filled with what the swarm flies.
+async function syncQuestion(s) {
+  if (open && open.id !== s.pending_query_id) closePanel();
+  if (!s.pending_query_id || open) return;
+  words ||= await vocabulary();
+  const response = await api.get(`/api/sessions/${sessionId}/queries/pending`);
+  if (response.status !== 200) return;
+  const query = await response.json();
+  const fields = $("panel-fields");
+  fields.replaceChildren();
+  const inputs = promptFields(fields, words, { start: query.current, pictures: true,
+    prefix: "q-" });
+  open = { id: query.query_id, inputs };
+  put("panel-where", `The swarm is over the ${place(query.scene)}.`);
+  $("panel-error").textContent = "";
+  for (const b of words.behaviours) {
+    inputs[b.name].addEventListener("input", schedulePreview);
+    inputs[b.name].addEventListener("change", schedulePreview);
+  }
+  $("panel").hidden = false;
+  document.body.classList.add("asking");
+}
+
+function closePanel() {
+  open = null;
+  clearTimeout(previewTimer);
+  previewTimer = null;
+  $("panel").hidden = true;
+  document.body.classList.remove("asking");
+}
+
+function preferred() {
+  return Object.fromEntries(words.behaviours.map((b) => [b.name,
+    Number(open.inputs[b.name].value)]));
+}
+
+// While a behaviour control moves, the view draws a ghost of that formation (at most
+// about four times a second).
+function schedulePreview() {
+  if (previewTimer !== null || !open) return;
+  previewTimer = setTimeout(async () => {
+    previewTimer = null;
+    if (!open) return;
+    await api.post(`/api/sessions/${sessionId}/queries/${open.id}/preview`, preferred())
+      .catch(() => { /* the ghost is a help, not the answer */ });
+  }, 250);
+}
+
+async function submitAnswer(event) {
+  event.preventDefault();
+  if (!open) return;
+  const ratings = Object.fromEntries(words.ratings.items.map((r) => [r.name,
+    Number(open.inputs[r.name].value)]));
+  const body = { ratings, preferred: preferred() };
+  $("panel-submit").disabled = true;
+  $("panel-error").textContent = "Sending your answer …";
+  try {
+    const response = await api.post(
+      `/api/sessions/${sessionId}/queries/${open.id}/answer`, body);
+    if (response.status === 201 || response.status === 409) {
+      closePanel();
+      put("notice", response.status === 201 ? "Thank you: the swarm takes up your choice"
+        : "This question is no longer open.");
+    } else {
+      $("panel-error").textContent = await problemText(response);
+    }
+  } catch (error) {
+    $("panel-error").textContent = "The answer could not be sent; please try again.";
+  } finally {
+    $("panel-submit").disabled = false;
+  }
+}
+
+// The view's frame rate (view-participant.js): one line when it is low, else nothing.
+window.addEventListener("message", (event) => {
+  if (event.origin !== location.origin || !event.data || event.data.plba !== "view") return;
+  lastFps = event.data.fps;
+  const slow = lastFps < 20;
+  $("rendering").hidden = !slow;
+  put("rendering", !slow ? "" : event.data.software
+    ? `This browser draws the 3D view without a graphics card (${Math.round(lastFps)} `
+      + "frames/s): it may move in steps, which is fine for the study."
+    : `The 3D view runs slowly here (${Math.round(lastFps)} frames/s).`);
+});
 
 async function poll() {
   let wait = POLL_MS;
+  // A hidden page does not poll: a poll would keep the session present while nobody
+  // watches (the console pauses it once the page has gone and its view is closed).
+  if (document.visibilityState !== "visible" && sessionId !== null) return wait;
   try {
     if (sessionId === null) await lookup();
     let response = await api.get(`/api/sessions/${sessionId}`);
@@ -110,7 +231,9 @@ async function poll() {
         else if (started.status !== 409) response = started;
       }
       if (response.ok) {
+        if (s.mission_running && ACTIVE.has(s.state)) openView();
         render(s);
+        await syncQuestion(s);
         if (s.state === "finished" && !ended) await showDebrief();
         if (s.state === "mission_complete") {
           showEnded("The mission is complete", "Press Finish at the top to get your "
@@ -159,10 +282,12 @@ window.addEventListener("blur", () => {
 });
 document.addEventListener("visibilitychange", () => {
   const visible = document.visibilityState === "visible";
-  record(visible ? "page_visible" : "page_hidden");
-  // Back after a long absence the mission may have been paused: the next poll finds it
-  // not running and starts it.
+  record(visible ? "page_visible" : "page_hidden", !visible);
+  // Hidden: the view closes and the mission pauses within seconds. Back: the next poll
+  // finds it paused (not running) and starts it where it stopped.
+  if (!visible && !ended) closeView();
 });
 window.addEventListener("pagehide", () => record("page_closed", true));
+$("question").addEventListener("submit", submitAnswer);
 
 repeat(poll, POLL_MS);

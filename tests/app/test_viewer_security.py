@@ -1,5 +1,6 @@
 """The 3D view's relays pass only what a participant (or a watcher) needs; viser's share
-tunnel cannot be opened through them; answers from the view are validated like REST ones."""
+tunnel cannot be opened through them; the formation ghost the page asks for is
+validated like an answer and drawn only for the open question."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import msgspec
+import numpy as np
 import pytest
 import viser
 from fastapi.testclient import TestClient
@@ -132,42 +134,36 @@ def test_share_button_hidden_and_share_request_never_reaches_viser(live: dict[st
     assert live["shares"] == [], "viser was asked to open a share tunnel"
 
 
-def _find(server: Any, label: str) -> Any:
-    """The control labelled ``label``, or None while the prompt is still being built."""
-    for handle in list(server.gui._gui_input_handle_from_uuid.values()):
-        if getattr(handle, "label", None) == label:
-            return handle
-    return None
-
-
-def test_out_of_range_answer_from_the_view_is_refused_with_a_message(live: dict[str, Any]) -> None:
+def test_the_ghost_is_drawn_for_the_open_question_only(live: dict[str, Any]) -> None:
+    """The page's preview (``POST …/preview``) draws the chosen formation in the view,
+    validated like an answer; it stores nothing, and the ghost goes with the question."""
     client: TestClient = live["client"]
     created = live["created"]
+    sid = created["session_id"]
     headers = {"Authorization": f"Bearer {created['token']}"}
-    query = wait_pending(client, created["session_id"], headers)
-    server = _viser(live)
-    protocol = f"viser-v{viser.__version__}"
-    height = wait_for(lambda: _find(server, "Flying height (m)"), what="the prompt")
-    submit = wait_for(lambda: _find(server, "Submit"), what="the Submit button")
-    with client.websocket_connect(f"/s/{created['token']}/view", subprotocols=[protocol]) as ws:
-        ws.receive_bytes()
-        ws.send_bytes(encode(CAMERA))  # viser acts on a client's input once it is connected
-        wait_for(lambda: len(server.get_clients()) == 1, timeout_s=30, what="a client")
-        ws.send_bytes(
-            encode(
-                {"type": "GuiUpdateMessage", "uuid": height._impl.uuid, "updates": {"value": 1e6}}
-            )
-        )
-        ws.send_bytes(
-            encode(
-                {"type": "GuiUpdateMessage", "uuid": submit._impl.uuid, "updates": {"value": True}}
-            )
-        )
-
-        view = live["manager"].live.viewer(created["session_id"])
-        text = wait_for(lambda: view.prompt_message, timeout_s=30, what="the refusal")
-    assert "Flying height" in text and "5" in text and "80" in text
+    query = wait_pending(client, sid, headers)
+    view = live["manager"].live.viewer(sid)
+    url = f"/api/sessions/{sid}/queries/{query['query_id']}/preview"
+    ring = {"inner": 12.0, "height": 30.0, "speed": 3.0, "safety": 5.0, "formation": 0.7}
+    refused = client.post(url, json={**ring, "height": 1e6}, headers=headers)
+    assert refused.status_code == 422 and refused.json()["errors"][0]["field"] == "height"
+    assert view.ghost is None
+    wrong = client.post(f"/api/sessions/{sid}/queries/q_other/preview", json=ring, headers=headers)
+    assert wrong.status_code == 409
+    assert client.post(url, json=ring, headers=headers).status_code == 204
+    ghost = view.ghost
+    assert ghost is not None and ghost.prototype == "ring" and ghost.height_m == 30.0
+    positions = ghost.positions_m
+    assert positions[:, 2].tolist() == [30.0] * len(positions)
+    # Five drones on a ring with neighbours 12 m apart.
+    gaps = np.linalg.norm(positions - np.roll(positions, 1, axis=0), axis=1)
+    assert gaps == pytest.approx(np.full(len(positions), 12.0))
     database = client.app.state.plba.database  # type: ignore[attr-defined]
     assert database.query("SELECT * FROM feedback") == []
-    pending = client.get(f"/api/sessions/{created['session_id']}/queries/pending", headers=headers)
-    assert pending.status_code == 200 and pending.json()["query_id"] == query["query_id"]
+    answer = {"ratings": {"quality": 5, "progress": 4, "safety": 6}, "preferred": ring}
+    done = client.post(
+        f"/api/sessions/{sid}/queries/{query['query_id']}/answer", json=answer, headers=headers
+    )
+    assert done.status_code == 201
+    wait_for(lambda: view.ghost is None, timeout_s=30, what="the ghost to go")
+    assert client.post(url, json=ring, headers=headers).status_code == 409
