@@ -207,7 +207,7 @@ class LiveRuns:
                     return  # shutting down: nothing starts any more
                 runner = self._runners.get(session_id)
                 if runner is not None and runner.alive:
-                    self._presence.seen(session_id)
+                    self._presence.back(session_id)
                     return
                 stopping = self._stopping.get(session_id)
                 if stopping is None:
@@ -283,6 +283,11 @@ class LiveRuns:
         if session_id in self._runners:
             self._presence.left(session_id)
             self._check_gone_later()
+
+    def page_back(self, session_id: str) -> None:
+        """The participant's page is visible again: it is not gone."""
+        if session_id in self._runners:
+            self._presence.back(session_id)
 
     def _check_gone_later(self) -> None:
         with self._lock:

@@ -82,6 +82,7 @@ class SessionManager:
         self.answer = self.live.answer
         self.preview = self.live.preview
         self.page_left = self.live.page_left
+        self.page_back = self.live.page_back
         self.reap_idle = self.live.reap_idle
         self.shutdown = self.live.shutdown
         self.stop = self.live.stop

@@ -37,7 +37,14 @@ class Presence:
         return self._clock()
 
     def seen(self, session_id: str) -> None:
-        """The participant just polled (their page is back, if it had left)."""
+        """The participant just polled. (A poll does not bring back a page that left:
+        one may have been in flight as the tab closed; see :meth:`back`.)"""
+        with self._lock:
+            self._seen[session_id] = self._clock()
+
+    def back(self, session_id: str) -> None:
+        """The participant's page is back (visible again, starting, or its 3D view
+        connected)."""
         with self._lock:
             self._seen[session_id] = self._clock()
             self._left.pop(session_id, None)
@@ -62,6 +69,7 @@ class Presence:
         absence counts from its end."""
         with self._lock:
             self._clients[session_id] = self._clients.get(session_id, 0) + 1
+            self._left.pop(session_id, None)
         try:
             yield
         finally:

@@ -180,8 +180,9 @@ function schedulePreview() {
 async function submitAnswer(event) {
   event.preventDefault();
   if (!open) return;
+  // By id: a rating and a behaviour may share a name ("safety").
   const ratings = Object.fromEntries(words.ratings.items.map((r) => [r.name,
-    Number(open.inputs[r.name].value)]));
+    Number($(`q-rating-${r.name}`).value)]));
   const body = { ratings, preferred: preferred() };
   $("panel-submit").disabled = true;
   $("panel-error").textContent = "Sending your answer …";
@@ -209,8 +210,8 @@ window.addEventListener("message", (event) => {
   const slow = lastFps < 20;
   $("rendering").hidden = !slow;
   put("rendering", !slow ? "" : event.data.software
-    ? `This browser draws the 3D view without a graphics card (${Math.round(lastFps)} `
-      + "frames/s): it may move in steps, which is fine for the study."
+    ? `No graphics card: the 3D view runs at ${Math.round(lastFps)} frames/s (fine for `
+      + "the study)"
     : `The 3D view runs slowly here (${Math.round(lastFps)} frames/s).`);
 });
 

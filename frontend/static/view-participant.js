@@ -8,8 +8,8 @@
   if (!location.pathname.startsWith("/s/")) return;  // a watcher's view keeps viser's
   const style = document.createElement("style");
   style.textContent = [
-    "button:has(> .tabler-icon-adjustments), button:has(> .tabler-icon-arrow-back),",
-    "button:has(> .tabler-icon-list-search) { display: none !important; }",
+    "button:has(.tabler-icon-adjustments), button:has(.tabler-icon-arrow-back),",
+    "button:has(.tabler-icon-list-search) { display: none !important; }",
     ".plba-hidden { display: none !important; }",
   ].join("\n");
   document.head.append(style);

@@ -1,5 +1,5 @@
 """A participant's whole journey in Chromium: study link, consent, practice, a prompt
-answered in the 3D view's form, the adaptation notice, the completion code, and
+answered in the panel beside the 3D view, the adaptation notice, the completion code, and
 the answer in the export."""
 
 from __future__ import annotations
@@ -20,9 +20,6 @@ from tests.browser.conftest import (
     LiveConsole,
     csp_violations,
     record_csp_violations,
-    record_viser_messages,
-    sent_gui_values,
-    wait_until,
 )
 
 pytestmark = pytest.mark.browser
@@ -77,7 +74,6 @@ def test_participant_journey(console: LiveConsole, browser: Any, artifacts: Path
     link = f"{console.base_url}/join/{study_id}?PROLIFIC_PID=pid42&STUDY_ID=s1&SESSION_ID=x9"
     page = browser.new_page(viewport={"width": 1100, "height": 760})
     record_csp_violations(page)
-    sent = record_viser_messages(page)
     started = time.monotonic()
     try:
         page.goto(link)
@@ -100,43 +96,27 @@ def test_participant_journey(console: LiveConsole, browser: Any, artifacts: Path
         page.get_by_role("button", name="Submit practice answer").click()
 
         page.wait_for_url(re.compile(r"/s/[^/]+$"), timeout=WAIT_MS)
-        view = page.frame_locator("#view")
-        view.get_by_text("How should the swarm behave here?").wait_for(timeout=WAIT_MS)
+        page.get_by_role("heading", name="How should the swarm behave here?").wait_for(
+            timeout=WAIT_MS
+        )
         page.screenshot(path=str(artifacts / "participant-03-prompt.png"))
         logger.info("%s at %.1f s", "participant-03-prompt", time.monotonic() - started)
 
-        # Answer in the viser form by keyboard. Every round trip into the software-rendered
-        # 3D view is slow on a loaded machine, so: few keys, and one read of all values.
-        sliders = view.get_by_role("slider")
-
-        def values() -> list[float]:
-            read = "els => els.map(e => Number(e.getAttribute('aria-valuenow')))"
-            return [float(v) for v in sliders.evaluate_all(read)]
-
-        before = values()
-        assert len(before) == 8 and before[:3] == [4.0, 4.0, 4.0]
-        # Every control is named by its label (frontend/static/view-a11y.js).
-        _press(view.get_by_role("slider", name="Task quality"), "End", 1)  # -> 7
-        _press(view.get_by_role("slider", name="Robot safety"), "ArrowLeft", 1)  # 4 -> 3
-        _press(view.get_by_role("slider", name="Flying height (m)"), "ArrowRight", 2)  # +2 m
-        assert view.get_by_role("textbox", name="Speed limit (m/s), value").count() == 1
-        after = values()
-        assert after[0] == 7.0 and after[2] == 3.0
-        height = after[4]
+        # Answer in the panel beside the view by keyboard; every control is named.
+        panel = page.locator("#panel")
+        sliders = panel.get_by_role("slider")
+        before = [float(v) for v in sliders.evaluate_all("els => els.map(e => e.value)")]
+        assert len(before) == 7 and before[:3] == [4.0, 4.0, 4.0]
+        _press(panel.get_by_role("slider", name="Task quality"), "End", 1)  # -> 7
+        _press(panel.get_by_role("slider", name="Robot safety"), "Home", 1)  # -> 1
+        _press(panel.get_by_role("slider", name="Flying height (m)"), "ArrowRight", 2)  # +2 m
+        height = float(panel.get_by_role("slider", name="Flying height (m)").input_value())
         assert height == pytest.approx(before[4] + 2.0)
-        # viser sends slider changes on a short client-side throttle: Submit goes on the
-        # same websocket once the last of them has left the page.
-        wait_until(
-            page,
-            lambda: {7.0, 3.0, height} <= set(sent_gui_values(sent)),
-            WAIT_MS,
-            "the sliders' values to be sent",
-        )
-        submit = view.get_by_role("button", name="Submit")
-        submit.focus()
-        page.keyboard.press("Enter")
+        # The formation is a picture to pick, by keyboard too (arrow keys in the group).
+        panel.get_by_role("radio", name="wedge").check()
+        panel.get_by_role("button", name="Submit").click()
 
-        view.get_by_text("Flying your choice").first.wait_for(timeout=WAIT_MS)
+        page.locator("#notice").get_by_text("Flying your choice").wait_for(timeout=WAIT_MS)
         page.screenshot(path=str(artifacts / "participant-04-adapted.png"))
         logger.info("%s at %.1f s", "participant-04-adapted", time.monotonic() - started)
 
@@ -156,9 +136,10 @@ def test_participant_journey(console: LiveConsole, browser: Any, artifacts: Path
         assert len(feedback) == 1
         row = feedback[0]
         assert row["participant_label"] == "pid42/s1/x9"
-        assert (row["quality"], row["progress"], row["safety"]) == ("7", "4", "3")
+        assert (row["quality"], row["progress"], row["safety"]) == ("7", "4", "1")
         assert float(row["pref_height"]) == pytest.approx(height)
-        assert row["source"] == "viewer"
+        assert float(row["pref_formation"]) == 0.5  # the wedge's code
+        assert row["source"] == "rest"
         assert float(row["response_time_s"]) > 0.0
         sessions = _export_rows(console, study_id, "sessions")
         assert [s["completion_code"] for s in sessions] == [completion]

@@ -238,6 +238,8 @@ def page_event(
         # The tab was closed or hidden: the session pauses within seconds once its 3D
         # view has disconnected too (no question expires while nobody watches).
         state.manager.page_left(access.session["id"])
+    elif body.kind == "page_visible":
+        state.manager.page_back(access.session["id"])
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
