@@ -104,24 +104,33 @@ def test_experimenter_journey(
         row = page.locator("#sessions tr", has_text="watched")
         row.get_by_role("button", name="Watch watched").click()
         watch = page.frame_locator("#watch-view")
-        watch.get_by_text("How should the swarm behave here?").wait_for(timeout=WAIT_MS)
-        pending = httpx.get(f"{session_url}/queries/pending", headers=participant).json()
-        submit = watch.get_by_role("button", name="Submit")
-        submit.focus()
-        caplog.set_level(logging.WARNING, logger="app.viewer.proxy")
-        page.keyboard.press("Enter")
-        # The watcher's Submit leaves the page and the relay drops it before viser sees it.
+        # The question is answered in the participant's page, never in the view; a
+        # watcher's view still sends GUI messages (its camera checkbox), which the
+        # relay drops before viser sees them, so the question stays open.
         wait_until(
             page,
-            lambda: any(v is True for v in sent_gui_values(sent)),
+            lambda: (
+                httpx.get(f"{session_url}/queries/pending", headers=participant).status_code == 200
+            ),
             WAIT_MS,
-            "the Submit to be sent",
+            "a question to open",
+        )
+        pending = httpx.get(f"{session_url}/queries/pending", headers=participant).json()
+        follow = watch.get_by_label("Camera follows the swarm")
+        follow.wait_for(timeout=WAIT_MS)
+        caplog.set_level(logging.WARNING, logger="app.viewer.proxy")
+        follow.click()
+        wait_until(
+            page,
+            lambda: len(sent_gui_values(sent)) > 0,
+            WAIT_MS,
+            "the watcher's GUI update to be sent",
         )
         wait_until(
             page,
             lambda: any("watcher's 'GuiUpdateMessage'" in r.getMessage() for r in caplog.records),
             WAIT_MS,
-            "the relay to drop the watcher's Submit",
+            "the relay to drop the watcher's GUI update",
         )
         again = httpx.get(f"{session_url}/queries/pending", headers=participant)
         assert again.status_code == 200 and again.json()["query_id"] == pending["query_id"], (
