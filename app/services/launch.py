@@ -15,7 +15,7 @@ from typing import Any, Protocol
 from app.schemas import StudyConfig
 from app.services.learner import StudyLearner
 from app.services.runner import RunnerConfig, SessionRunner
-from app.services.types import LiveMission, LiveView, MissionEnd, SessionView, ViewAnswer
+from app.services.types import LiveMission, LiveView, MissionEnd, SessionView
 from db import Database, records
 from db import live_loop as store
 from models import QueryPolicy
@@ -52,19 +52,16 @@ class ViewerFactory(Protocol):
         mission: MissionConfig,
         *,
         title: str,
-        on_answer: ViewAnswer,
         host: str,
     ) -> LiveView: ...
 
 
-def session_viewer(
-    mission: MissionConfig, *, title: str, on_answer: ViewAnswer, host: str
-) -> LiveView:
+def session_viewer(mission: MissionConfig, *, title: str, host: str) -> LiveView:
     """The console's 3D view: a :class:`app.viewer.scene.SessionViewer` of the site."""
     from app.viewer.scene import SessionViewer  # viser is loaded only with a viewer
 
     site = generate_site(mission.seed, scene_types=mission.scene_types)
-    return SessionViewer(site, mission.num_drones, on_answer, host=host, title=title)
+    return SessionViewer(site, mission.num_drones, host=host, title=title)
 
 
 class MissionFactory(Protocol):
@@ -156,7 +153,6 @@ def build_session(
     learner: StudyLearner,
     speed: float | None,
     viser_host: str,
-    on_answer: ViewAnswer,
     on_end: MissionEnd,
 ) -> tuple[LiveMission, LiveView | None]:
     """The mission of the session ``row`` (not started) and its view.
@@ -166,7 +162,6 @@ def build_session(
         learner: the session's condition's learner.
         speed: simulated seconds per wall second (None: the study's).
         viser_host: where the session's viser server listens.
-        on_answer: what the view's Submit calls.
         on_end: what the mission calls when it ends by itself.
     """
     study = records.get_study(database, row["study_id"])
@@ -179,7 +174,7 @@ def build_session(
     )
     view = None
     if services.viewer is not None:
-        view = services.viewer(mission, title=study["name"], on_answer=on_answer, host=viser_host)
+        view = services.viewer(mission, title=study["name"], host=viser_host)
     try:
         runner = services.mission(
             database,

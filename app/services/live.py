@@ -29,7 +29,6 @@ it ends, releases its thread and viser server at once.
 
 from __future__ import annotations
 
-import functools
 import logging
 import threading
 import time
@@ -44,7 +43,7 @@ from app.services.learners import Learners
 from app.services.presence import Periodic, Presence
 from app.services.runner import record_answer
 from app.services.types import LiveMission, LiveView, MissionEnded
-from db import Database, NotFound, records
+from db import Database, records
 from db import live_loop as store
 from sim.behaviour import Behaviour
 
@@ -316,7 +315,6 @@ class LiveRuns:
             learner=learner,
             speed=self._speeds.get(session_id),
             viser_host=self._settings.viser_host,
-            on_answer=functools.partial(self._answer_from_viewer, session_id),
             on_end=self._on_mission_end,
         )
         if view is not None:
@@ -384,17 +382,6 @@ class LiveRuns:
         is open there; False when it is not (answered, expired, no view)."""
         view = self._viewers.get(session_id)
         return view is not None and view.show_ghost(query_id, preferred)
-
-    def _answer_from_viewer(
-        self, session_id: str, query_id: str, ratings: dict[str, int], preferred: Behaviour
-    ) -> str | None:
-        try:
-            self.answer(session_id, query_id, ratings, preferred, "viewer")
-        except store.QueryConflict:
-            return "This question is no longer open."
-        except (NotFound, ValueError) as exc:
-            return str(exc)
-        return None
 
     # --- ending --------------------------------------------------------------------------
 

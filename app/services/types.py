@@ -1,7 +1,7 @@
 """The types shared by the session services, the mission runner and the 3D view.
 
-The runner raises a :class:`PendingQuery` and shows it in a :class:`SessionView`; the
-view's Submit calls a :data:`ViewAnswer`; a mission that ends by itself calls its
+The runner raises a :class:`PendingQuery` and shows it in a :class:`SessionView` (it is
+answered over REST, never in the view); a mission that ends by itself calls its
 :data:`MissionEnd`. The live runs (:mod:`app.services.live`) hold each session's
 :class:`LiveMission` and :class:`LiveView`. None of these modules imports another for
 them.
@@ -20,9 +20,6 @@ from sim.records import SwarmSnapshot
 
 MissionEnded = Literal["mission_complete", "aborted"]
 """How a mission that ended by itself left its session."""
-
-ViewAnswer = Callable[[str, dict[str, int], Behaviour], str | None]
-"""What the view's Submit calls: ``(query_id, ratings, preferred)`` → a refusal or None."""
 
 MissionEnd = Callable[[str, MissionEnded], None]
 """What a runner calls with ``(session_id, state)`` when its mission ends by itself."""

@@ -10,85 +10,24 @@ import logging
 import socket
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import viser
 from numpy.typing import NDArray
-from pydantic import ValidationError
 
-from app.schemas import AnswerCreate
 from app.services.types import PendingQuery
 from app.viewer.meshes import unit_box
 from app.viewer.overlays import SwarmOverlays
 from app.viewer.site_drawing import draw_site
 from app.viewer.swarm import SwarmMarkers
-from app.vocabulary import RATING_LABELS, vocabulary
-from sim.behaviour import BEHAVIOUR_TERMS, BEHAVIOURS, Behaviour
+from sim.behaviour import Behaviour
 from sim.formations import nearest_prototype, prototype_offsets
 from sim.records import SwarmSnapshot
 from sim.site import Site
 
 logger = logging.getLogger(__name__)
-
-AnswerHandler = Callable[[str, dict[str, int], Behaviour], str | None]
-"""Called with (query_id, ratings, preferred); returns an error message or None."""
-
-
-@dataclass(frozen=True)
-class PromptSlider:
-    """One slider of the prompt: its key in the answer, label, range and step (whole
-    numbers for a rating, which viser then reports as an int)."""
-
-    key: str
-    label: str
-    low: float
-    high: float
-    step: float
-
-
-def prompt_sliders() -> tuple[list[PromptSlider], list[PromptSlider]]:
-    """The prompt's rating sliders and behaviour sliders, from the console's vocabulary
-    (the words and ranges the browser's forms read from ``GET /api/vocabulary``)."""
-    scale = vocabulary().ratings
-    ratings = [PromptSlider(r.name, r.label, scale.low, scale.high, 1) for r in scale.items]
-    behaviours = [PromptSlider(t.name, t.field_label, t.low, t.high, t.step) for t in BEHAVIOURS]
-    return ratings, behaviours
-
-
-def validated_answer(
-    ratings: dict[str, Any], preferred: dict[str, Any]
-) -> tuple[dict[str, int], Behaviour] | str:
-    """The view's answer checked by the REST route's model (:class:`AnswerCreate`).
-
-    viser does not clamp what a client sends for a slider, so the values are checked
-    here exactly as a REST answer is.
-
-    Returns:
-        ``(ratings, preferred)``, or a sentence naming every control out of range.
-    """
-    try:
-        body = AnswerCreate.model_validate({"ratings": ratings, "preferred": preferred})
-    except ValidationError as exc:
-        problems = []
-        for error in exc.errors():
-            group, name = (*(str(p) for p in error["loc"]), "", "")[:2]
-            if group == "preferred" and name in BEHAVIOUR_TERMS:
-                t = BEHAVIOUR_TERMS[name]
-                unit = "" if t.unit == "code" else f" {t.unit}"
-                problems.append(f"{t.label} must be between {t.low:g} and {t.high:g}{unit}")
-            elif group == "ratings" and name in RATING_LABELS:
-                scale = vocabulary().ratings
-                problems.append(
-                    f"{RATING_LABELS[name]} must be a whole number from {scale.low} to {scale.high}"
-                )
-            else:
-                problems.append(f"{'.'.join(str(p) for p in error['loc'])}: {error['msg']}")
-        return "Please check: " + "; ".join(dict.fromkeys(problems)) + "."
-    return body.ratings.model_dump(), Behaviour.from_dict(body.preferred.model_dump())
-
 
 PATH_RGB = (255, 205, 60)
 """The planned path's colour (a thin amber line: visible, not dominant)."""
@@ -136,12 +75,6 @@ CAMERA_OFFSET_M = np.array([-70.0, -70.0, 60.0])
 """Where a new viewer's camera sits relative to the swarm's centre (world frame, metres)."""
 
 
-def _on_step(value: float, low: float, high: float, step: float) -> float:
-    """``value`` clipped to ``[low, high]`` and rounded to the slider's step."""
-    snapped = low + round((float(np.clip(value, low, high)) - low) / step) * step
-    return round(min(snapped, high), 6)
-
-
 def free_port(host: str) -> int:
     """A TCP port on ``host`` that is free right now."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
@@ -155,7 +88,6 @@ class SessionViewer:
     Args:
         site: the flood site to draw.
         num_drones: how many drones to draw.
-        on_answer: what the prompt's submit button calls.
         host: interface to bind (loopback).
         title: label at the top of the panel.
     """
@@ -164,7 +96,6 @@ class SessionViewer:
         self,
         site: Site,
         num_drones: int,
-        on_answer: AnswerHandler,
         *,
         host: str = "127.0.0.1",
         title: str = "PLBA swarm",
@@ -176,7 +107,6 @@ class SessionViewer:
         # viser's Share button would open a public tunnel to this unauthenticated
         # server; hide it (the relay drops the request in any case).
         self._server.gui.configure_theme(show_share_button=False)
-        self._on_answer = on_answer  # the form over the view is gone: see show_prompt
         self._lock = threading.Lock()
         self._open_query: str | None = None
         self._ghost: Any = None
