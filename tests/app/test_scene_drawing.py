@@ -24,7 +24,7 @@ NUM_DRONES = 5
 @pytest.fixture(scope="module")
 def viewer() -> Iterator[SessionViewer]:
     site = generate_site(0, scene_types=("city_block", "lake", "park"))
-    view = SessionViewer(site, NUM_DRONES, lambda *_: None)
+    view = SessionViewer(site, NUM_DRONES)
     try:
         yield view
     finally:

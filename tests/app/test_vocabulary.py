@@ -1,7 +1,7 @@
 """One vocabulary (issue #12, §3): the behaviours' names, labels, units, ranges and
 steps are written once, in ``sim.behaviour``; ``GET /api/vocabulary`` serves them with
-the rating scale and the bounds of the experimenter's forms; the request schemas, the
-3D view's prompt and the browser's forms read them from there; and the copies that
+the rating scale and the bounds of the experimenter's forms; the request schemas and the
+browser's forms (the question panel among them) read them from there; and the copies that
 ``models`` and ``db`` must keep (they import nothing of ``sim``) agree with them."""
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from fastapi.testclient import TestClient
 import models.base
 from app.api.ui_schemas import PilotIn
 from app.schemas import BehaviourIn, Ratings, SceneType, StudyConfig
-from app.viewer.scene import prompt_sliders
 from app.vocabulary import field_bounds, vocabulary
 from db import Database
 from db.codebook import codebook_for
@@ -78,20 +77,6 @@ def test_the_formation_label_names_the_prototypes_at_its_ends() -> None:
     assert codes == sorted(codes)
 
 
-def test_the_prompt_uses_the_served_words_ranges_and_steps(client: TestClient) -> None:
-    served = _served(client)
-    ratings, behaviours = prompt_sliders()
-    assert [(s.key, s.label, s.low, s.high, s.step) for s in behaviours] == [
-        (b["name"], b["field_label"], b["low"], b["high"], b["step"]) for b in served["behaviours"]
-    ]
-    scale = served["ratings"]
-    assert [(s.key, s.label, s.low, s.high) for s in ratings] == [
-        (r["name"], r["label"], scale["low"], scale["high"]) for r in scale["items"]
-    ]
-    labels = [s.label for s in behaviours]
-    assert "Formation (0 column … 1 line abreast)" in labels
-
-
 def test_the_request_schemas_validate_the_vocabularys_ranges() -> None:
     schema = BehaviourIn.model_json_schema()["properties"]
     assert list(schema) == list(BEHAVIOUR_NAMES)
@@ -132,7 +117,7 @@ def test_the_pages_write_no_range_of_their_own() -> None:
     assert len(forms) == 2
     for form in forms:
         assert re.findall(r"\b(?:min|max)=", form) == []
-    for script in ("form.js", "admin.js", "join.js"):
+    for script in ("form.js", "admin.js", "join.js", "session.js"):
         text = (FRONTEND / "static" / script).read_text(encoding="utf-8")
         assert "line abreast" not in text and '"inner", "height"' not in text, script
         assert "/api/vocabulary" in text or "vocabulary(" in text, script
