@@ -3,16 +3,18 @@
 One synthetic heteroscedastic problem (N = 1764, D = 16, d = 5, L = 3,
 M = 64), the project's :class:`~models.PreferenceGP` against a reference built
 from stock GPyTorch (:mod:`models._reference`), plus the two baselines, and
-the one-point prediction of the console's own configuration (the defaults with
-a logit link, 300 rows, 20 updates: ``console_predict_one_us_p50``), and the
-live study's prediction for one participant (that model as the population of a
-:class:`~models.hierarchy.HierarchicalPreference` plus a person with 12 answers:
+the one-point prediction of a PreferenceGP in the console's configuration (the
+defaults with a logit link, 300 rows, 20 updates: ``console_predict_one_us_p50``),
+and the live study's prediction for one participant through the console's own
+model, :func:`models.presets.console_hierarchy` (:func:`live_model`: the
+evaluation's place pool and simulated participants; 300 population answers, so
+the learned population GP flies, plus a person with 12 answers:
 ``hierarchical_predict_one_us_p50``; its fixed-hyperparameter stage with 39
 population answers: ``hierarchical_fixed_predict_one_us_p50``; each beside the
 same prediction computed the straightforward ``(n, D)`` way in the same run,
 ``hierarchical_general_predict_one_us_p50`` and
-``hierarchical_fixed_general_predict_one_us_p50``, and their ratio
-``hierarchical_speedup``).
+``hierarchical_fixed_general_predict_one_us_p50``, and their ratios
+``hierarchical_speedup`` and ``hierarchical_fixed_speedup``).
 Progress goes to stderr; the last stdout line is one JSON object.
 """
 
@@ -37,12 +39,21 @@ from models._reference import (
     predict_reference,
     train_reference,
 )
+from models.base import behaviour_bounds, behaviour_prior_sd
+from models.environments import SCENES
+from models.experiments import synthetic_pool
 from models.gp import PreferenceGP
 from models.hierarchy import HierarchicalPreference
 from models.linear import LinearPreference
 from models.neural import NeuralPreference
+from models.participants import Population
+from models.presets import LEARN_AFTER_ROWS, console_hierarchy, input_weights
 
 Array = NDArray[np.float64]
+PERSON = "participant"
+"""The participant whose one-point prediction is timed."""
+ANSWERS_PER_PERSON = 12
+"""Answers of each simulated participant (the timed one's and every earlier one's)."""
 
 
 def make_problem(n: int, *, seed: int, num_features: int = 16) -> tuple[Array, Array, Array, Array]:
@@ -85,6 +96,44 @@ def _p50_us(fn: Callable[[], object], repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - start)
     return float(np.median(times) * 1e6)
+
+
+def live_model(
+    population_rows: int, *, seed: int = 0, per_scene: int = 50
+) -> tuple[HierarchicalPreference, Array]:
+    """The console's model as a live study flies it, and one place ``(1, D)`` to predict.
+
+    :func:`models.presets.console_hierarchy` with :func:`~models.presets.input_weights`
+    over the evaluation's inputs (:func:`models.experiments.synthetic_pool`'s place
+    features followed by the scene indicators, standardised pool-wide), the
+    behaviours' ranges and the middle of each as the prior. Earlier participants
+    (:class:`models.participants.Population`) teach the population
+    ``population_rows`` answers, :data:`ANSWERS_PER_PERSON` each at random places
+    and all at once, as the end of their session does (the learned population GP is
+    fitted once ``LEARN_AFTER_ROWS`` exist and updated after that); then
+    :data:`PERSON` gives :data:`ANSWERS_PER_PERSON` answers of their own.
+    """
+    pool = synthetic_pool(per_scene, seed)
+    X = pool.scene_inputs()
+    num_inputs = X.shape[1]
+    bounds = behaviour_bounds()
+    model = console_hierarchy(
+        bounds=bounds,
+        prior_mean=bounds.mean(axis=1),
+        weights=input_weights(num_inputs, slice(num_inputs - len(SCENES), num_inputs)),
+        output_scale=behaviour_prior_sd(bounds),
+        seed=seed,
+    )
+    rng = np.random.default_rng(seed)
+    people = Population.sample(size=population_rows // ANSWERS_PER_PERSON + 2, seed=seed)
+    for start, earlier in zip(range(0, population_rows, ANSWERS_PER_PERSON), people, strict=False):
+        rows = rng.choice(len(X), min(ANSWERS_PER_PERSON, population_rows - start), replace=False)
+        model.add_population(X[rows], earlier.answer_at(pool.z[rows], rng))
+    rows = rng.permutation(len(X))[: ANSWERS_PER_PERSON + 1]
+    person = people[-1]
+    for row in rows[:-1]:
+        model.add_answer(PERSON, X[row], person.answer_at(pool.z[row], rng)[0])
+    return model, X[rows[-1:]]
 
 
 def run(
@@ -168,26 +217,25 @@ def run(
         console.update(X_test[i : i + 1], Y_test[i : i + 1])
     out["console_inducing"] = console.num_inducing
     out["console_predict_one_us_p50"] = _p50_us(lambda: console.predict(one), repeats)
-    bounds = np.c_[Y.min(0) - span, Y.max(0) + span]
-    for key, rows, uses_gp in (
-        ("hierarchical_predict_one_us_p50", 300, True),
-        ("hierarchical_fixed_predict_one_us_p50", 39, False),
+    for key, rows in (
+        ("hierarchical_predict_one_us_p50", 300),
+        ("hierarchical_fixed_predict_one_us_p50", LEARN_AFTER_ROWS - 1),
     ):
-        live = HierarchicalPreference(
-            bounds=bounds,
-            prior_mean=bounds.mean(axis=1),
-            make_learned=(lambda: console) if uses_gp else None,
-        )
-        live.add_population(X[:rows], Y[:rows])
-        for i in range(12):
-            live.add_answer("person", X_test[i], Y_test[i])
-        out[key] = _p50_us(partial(live.predict, one, "person"), repeats)
+        live, one_place = live_model(rows, seed=seed)
+        if live.learns_hyperparameters:
+            out["hierarchical_inducing"] = getattr(live.learned, "num_inducing", None)
+        out[key] = _p50_us(partial(live.predict, one_place, PERSON), repeats)
         # the same prediction computed the straightforward (n, D) way, timed in this run
-        general = partial(live._predict_general, live._inputs(one), "person")
+        general = partial(live._predict_general, live._inputs(one_place), PERSON)
         out[key.replace("_predict_", "_general_predict_")] = _p50_us(general, repeats)
     out["hierarchical_speedup"] = (
         out["hierarchical_general_predict_one_us_p50"] / out["hierarchical_predict_one_us_p50"]
     )
+    out["hierarchical_fixed_speedup"] = (
+        out["hierarchical_fixed_general_predict_one_us_p50"]
+        / out["hierarchical_fixed_predict_one_us_p50"]
+    )
+    steps.update()
 
     linear = LinearPreference()
     linear.fit(X, Y)
@@ -195,7 +243,7 @@ def run(
     nn = NeuralPreference(seed=seed)
     nn.fit(X, Y)
     out["nn_rmse"] = _rmse(nn.predict(X_test).mean, F_test)
-    steps.update(3)
+    steps.update(2)
     steps.close()
     out["torch_threads"] = torch.get_num_threads()
     out["predict_speedup"] = out["ref_predict_one_us_p50"] / out["predict_one_us_p50"]
