@@ -47,7 +47,14 @@ from scipy.special import expit
 from models import _link
 from models._cache import CachedPredictor
 from models._checks import as_matrix
-from models._onepoint import FixedPoint, KernelTerms, PersonPoint, PopulationPoint
+from models._onepoint import (
+    FixedPoint,
+    KernelTerms,
+    PersonPoint,
+    PopulationPoint,
+    SharedRowPersonPoint,
+    person_point,
+)
 
 Array = NDArray[np.float64]
 _JITTER = 1e-8
@@ -231,7 +238,7 @@ class PersonEffect:
         self._alpha: Array = np.zeros((num_outputs, 0))
         self._inv: Array = np.zeros((num_outputs, 0, 0))
         self._sd: Array = np.zeros((0, num_outputs))
-        self._point: PersonPoint | None = None
+        self._point: PersonPoint | SharedRowPersonPoint | None = None
 
     @property
     def num_data(self) -> int:
@@ -291,7 +298,7 @@ class PersonEffect:
             return mean[0], var[0]
         point = self._point
         if point is None:
-            point = self._point = PersonPoint.of(
+            point = self._point = person_point(
                 self.X,
                 self.kernel.terms,
                 self.correlation.terms,
@@ -386,6 +393,8 @@ class HierarchicalPreference:
         self._pop_point: PopulationPoint | None = None
         self._low = self.bounds[:, 0].copy()
         self._span = self.bounds[:, 1] - self.bounds[:, 0]
+        self._span_sq = self._span * self._span
+        self._person_terms = person_prior.terms
 
     # -------------------------------------------------------------- state
     @property
@@ -540,36 +549,45 @@ class HierarchicalPreference:
         arrays through :mod:`models._onepoint`."""
         with self._lock:
             effect = self._persons.get(person) if person is not None else None
-            mean, var_f, var_y = self._population_one(x)
+            mu, var_f, pop_noise = self._population_one(x)
             if effect is None:
-                mu = mean
-                epistemic = self.person_prior.diag(x[None, :])[0] + var_f
+                terms = self._person_terms
+                xx = float(x @ x) if terms.linear_var > 0.0 else 0.0
+                epistemic = var_f + terms.diag(xx, x.shape[0])
             else:
                 d_mean, epistemic = effect.predict_one(x, var_f)
-                mu = mean + d_mean
-            learned = self._learned is not None
+                mu = mu + d_mean
         noise: Array | float = self.person_prior.noise_var
-        if learned:
-            noise = np.minimum(np.maximum(var_y - var_f, 0.0), noise)
+        if pop_noise is not None:  # a learned population (see _predict_general)
+            noise = np.minimum(pop_noise, noise)
         p = expit(mu)  # _sigmoid's values without its clip (|u| > 50 is 0 or 1 either way)
-        slope = self._span * p * (1.0 - p)
-        slope_sq = slope * slope
+        slope_sq = p * (1.0 - p)
+        slope_sq *= slope_sq
+        slope_sq *= self._span_sq
+        var_y = epistemic + noise
+        var_y *= slope_sq
+        # uncertainty(epistemic): epistemic > 0 here (a person's is clamped at 1e-12, a
+        # newcomer's is the population's var_f >= 0 plus the person prior's variance)
+        scaled = np.sqrt(epistemic)
+        scaled *= 1.0 / _link.UNIFORM_LINK_SD
         return PersonalPrediction(
             mean=(self._low + self._span * p)[None, :],
             var_f=(slope_sq * epistemic)[None, :],
-            uncertainty=uncertainty(epistemic)[None, :],
-            var_y=(slope_sq * (epistemic + noise))[None, :],
+            uncertainty=np.minimum(scaled, MAX_SCALE, out=scaled)[None, :],
+            var_y=var_y[None, :],
         )
 
-    def _population_one(self, x: Array) -> tuple[Array, Array, Array]:
-        """The population's link-space mean, var_f, var_y ``(d,)`` at one point ``x (D,)``."""
+    def _population_one(self, x: Array) -> tuple[Array, Array, Array | None]:
+        """The population's link-space mean, var_f and noise variance (``var_y −
+        var_f``, ``None`` before the population learns) ``(d,)`` at one point ``x (D,)``."""
         learned = self._learned
         if learned is None:
-            return self._fixed.predict_one(x)
+            mean, var_f, _ = self._fixed.predict_one(x)
+            return mean, var_f, None
         cache = getattr(learned, "_cache", None)  # PreferenceGP's cached predictor
         if not isinstance(cache, CachedPredictor):
             mean, var_f, var_y = learned.predict_link(x[None, :])
-            return mean[0], var_f[0], var_y[0]
+            return mean[0], var_f[0], np.maximum(var_y[0] - var_f[0], 0.0)
         point = self._pop_point
         if point is None or point.source is not cache:
             point = self._pop_point = PopulationPoint.of(cache)
