@@ -138,23 +138,34 @@ class KernelTerms:
         return out
 
 
-def person_point(
-    X: Array,
-    kernel: KernelTerms,
-    correlation: KernelTerms,
-    corr_diag: Array,
-    sd: Array,
-    inv: Array,
-    alpha: Array,
-) -> PersonPoint | SharedRowPersonPoint:
-    """The one-point predictor of a conditioned participant effect: from the inputs
-    ``X (m, D)``, the correlation kernel's prior variance there ``corr_diag (m,)``, the
-    population's sd ``sd (m, d)``, the inverse Grams ``inv (d, m, m)`` and ``alpha
-    (d, m)``. :class:`SharedRowPersonPoint` where both kernels are a constant plus one
-    SE of the same lengthscale (the console's), else :class:`PersonPoint`."""
-    if SharedRowPersonPoint.fits(kernel, correlation):
-        return SharedRowPersonPoint.of(X, kernel, correlation, corr_diag, sd, inv, alpha)
-    return PersonPoint.of(X, kernel, correlation, corr_diag, sd, inv, alpha)
+@dataclass(frozen=True)
+class PersonState:
+    """A conditioned participant effect, as the one-point predictors read it.
+
+    Attributes:
+        X: ``(m, D)`` the person's (weighted) inputs.
+        kernel, correlation: the person's kernel and the population's correlation.
+        corr_diag: ``(m,)`` the correlation kernel's prior variance at ``X``.
+        sd: ``(m, d)`` the population's epistemic sd at ``X``.
+        inv: ``(d, m, m)`` the inverse Gram per output; ``alpha``: ``(d, m)``.
+    """
+
+    X: Array
+    kernel: KernelTerms
+    correlation: KernelTerms
+    corr_diag: Array
+    sd: Array
+    inv: Array
+    alpha: Array
+
+
+def person_point(state: PersonState) -> PersonPoint | SharedRowPersonPoint:
+    """The one-point predictor of a conditioned participant effect:
+    :class:`SharedRowPersonPoint` where both kernels are a constant plus one SE of
+    the same lengthscale (the console's), else :class:`PersonPoint`."""
+    if SharedRowPersonPoint.fits(state.kernel, state.correlation):
+        return SharedRowPersonPoint.of(state)
+    return PersonPoint.of(state)
 
 
 @dataclass(frozen=True)
@@ -174,23 +185,14 @@ class PersonPoint:
     inv_alpha: Array  # (d, m, m + 1): [inverse Gram | alpha]
 
     @classmethod
-    def of(
-        cls,
-        X: Array,
-        kernel: KernelTerms,
-        correlation: KernelTerms,
-        corr_diag: Array,
-        sd: Array,
-        inv: Array,
-        alpha: Array,
-    ) -> PersonPoint:
-        """See :func:`person_point` for the arguments."""
+    def of(cls, state: PersonState) -> PersonPoint:
+        inv, alpha = state.inv, state.alpha
         return cls(
-            X=X,
-            x_sq=(X * X).sum(1),
-            kernel=kernel,
-            correlation=correlation,
-            sd_scaled=np.ascontiguousarray(sd.T / np.sqrt(corr_diag)),
+            X=state.X,
+            x_sq=(state.X * state.X).sum(1),
+            kernel=state.kernel,
+            correlation=state.correlation,
+            sd_scaled=np.ascontiguousarray(state.sd.T / np.sqrt(state.corr_diag)),
             inv_alpha=np.ascontiguousarray(np.concatenate([inv, alpha[:, :, None]], axis=2)),
         )
 
@@ -255,19 +257,11 @@ class SharedRowPersonPoint:
         )
 
     @classmethod
-    def of(
-        cls,
-        X: Array,
-        kernel: KernelTerms,
-        correlation: KernelTerms,
-        corr_diag: Array,
-        sd: Array,
-        inv: Array,
-        alpha: Array,
-    ) -> SharedRowPersonPoint:
-        """See :func:`person_point` for the arguments."""
+    def of(cls, state: PersonState) -> SharedRowPersonPoint:
+        X, kernel, correlation = state.X, state.kernel, state.correlation
         if not cls.fits(kernel, correlation):
             raise ValueError("kernel and correlation must be constant + SE of one lengthscale")
+        inv, alpha = state.inv, state.alpha
         m, num_inputs = X.shape
         d = alpha.shape[0]
         inv_ls_sq = kernel.inv_ls_sq
@@ -278,7 +272,8 @@ class SharedRowPersonPoint:
 
         K = affine(kernel)
         r = math.sqrt(correlation.diag(0.0, num_inputs))
-        G = (sd.T / (r * np.sqrt(corr_diag)))[:, :, None] * affine(correlation)  # (d, m, m + 1)
+        scaled_sd = state.sd.T / (r * np.sqrt(state.corr_diag))  # (d, m): D_i / r
+        G = scaled_sd[:, :, None] * affine(correlation)  # (d, m, m + 1)
         PK = inv @ K  # (d, m, m + 1)
         PG = inv @ G
         a0 = -(K.T @ PK)

@@ -51,6 +51,7 @@ from models._onepoint import (
     FixedPoint,
     KernelTerms,
     PersonPoint,
+    PersonState,
     PopulationPoint,
     SharedRowPersonPoint,
     person_point,
@@ -299,13 +300,15 @@ class PersonEffect:
         point = self._point
         if point is None:
             point = self._point = person_point(
-                self.X,
-                self.kernel.terms,
-                self.correlation.terms,
-                self.correlation.diag(self.X),
-                self._sd,
-                self._inv,
-                self._alpha,
+                PersonState(
+                    X=self.X,
+                    kernel=self.kernel.terms,
+                    correlation=self.correlation.terms,
+                    corr_diag=self.correlation.diag(self.X),
+                    sd=self._sd,
+                    inv=self._inv,
+                    alpha=self._alpha,
+                )
             )
         return point(x, pop_var)
 
