@@ -9,12 +9,17 @@ import numpy as np
 import pytest
 
 from models import HierarchicalPreference, LinearPreference, PreferenceGP
+from models._onepoint import KernelTerms, PersonPoint, PersonState, SharedRowPersonPoint
 from models.base import behaviour_bounds, behaviour_prior_sd
 from models.hierarchy import (
+    PERSON_PRIOR,
+    POPULATION_PRIOR,
     POPULATION_PRIOR_LINEAR,
+    KernelSpec,
     LinkModel,
     PersonalPrediction,
 )
+from models.presets import console_hierarchy, input_weights
 
 pytestmark = pytest.mark.fast
 
@@ -59,6 +64,10 @@ def _assert_same(model: HierarchicalPreference, person: str | None, seed: int = 
             np.testing.assert_allclose(a, b, rtol=0.0, atol=1e-9, err_msg=field)
 
 
+PERSON_OWN_LENGTHSCALE = KernelSpec(constant_var=0.25, se_var=0.15, lengthscale=2.0, noise_var=0.1)
+PERSON_LINEAR = KernelSpec(
+    constant_var=0.25, se_var=0.15, lengthscale=3.0, noise_var=0.1, linear_var=0.2
+)
 CASES = {
     "learned GP (SE + linear kernel)": dict(make_learned=_gp(True), rows=45),
     "learned GP (SE kernel)": dict(make_learned=_gp(False), rows=45),
@@ -70,6 +79,17 @@ CASES = {
         make_learned=None, rows=20, population_prior=POPULATION_PRIOR_LINEAR
     ),
     "no population answers": dict(make_learned=None, rows=0),
+    "learned GP, a person kernel of its own lengthscale": dict(
+        make_learned=_gp(True), rows=45, person_prior=PERSON_OWN_LENGTHSCALE
+    ),
+    "fixed hyperparameters, a person kernel with a linear part": dict(
+        make_learned=None, rows=20, person_prior=PERSON_LINEAR
+    ),
+}
+SHARED_ROW = {  # the person point each case flies (the console's kernels share one row)
+    "fixed linear kernel": PersonPoint,
+    "learned GP, a person kernel of its own lengthscale": PersonPoint,
+    "fixed hyperparameters, a person kernel with a linear part": PersonPoint,
 }
 
 
@@ -89,7 +109,72 @@ def test_one_point_equals_the_general_computation(case: str) -> None:
     for i in range(7):
         model.add_answer("alice", X[i], Y[i])
         _assert_same(model, "alice", seed=i)  # the cached person state follows each answer
+    assert type(model._persons["alice"]._point) is SHARED_ROW.get(case, SharedRowPersonPoint)
     _assert_same(model, "bob")
+    model.add_answer("bob", X[0], Y[0])
+    assert model.end_person("alice") == 7  # alice's answers teach the population
+    _assert_same(model, "alice")  # now a newcomer
+    _assert_same(model, "bob", seed=7)  # bob reconditioned against the new population
+    _assert_same(model, None)
+
+
+def test_one_point_equals_the_general_computation_for_the_console_preset() -> None:
+    """The console's model (models.presets) in both stages, with scene indicators."""
+    num_scenes = 3
+    num_inputs = D + num_scenes
+    model = console_hierarchy(
+        bounds=BOUNDS,
+        prior_mean=PRIOR,
+        weights=input_weights(num_inputs, slice(D, num_inputs)),
+        output_scale=behaviour_prior_sd(),
+        iterations=15,
+    )
+    rng = np.random.default_rng(3)
+
+    def places(n: int) -> np.ndarray:
+        return np.c_[rng.standard_normal((n, D)), np.eye(num_scenes)[rng.integers(0, 3, n)]]
+
+    def check(person: str | None) -> None:
+        for x in places(4):
+            fast = model.predict(x[None, :], person)
+            slow = _straightforward(model, x[None, :], person)
+            for field in FIELDS:
+                np.testing.assert_allclose(
+                    getattr(fast, field), getattr(slow, field), rtol=0.0, atol=1e-9
+                )
+
+    _, Y = _answers(60, seed=4)
+    X = places(60)
+    for stage in (slice(0, 30), slice(30, 60)):  # fixed hyperparameters, then the learned GP
+        model.add_population(X[stage], Y[stage])
+        for i in range(5):
+            model.add_answer(f"p{stage.start}", X[i], Y[i])
+        check(f"p{stage.start}")
+        check(None)
+    assert model.learns_hyperparameters
+    check("p0")  # reconditioned against the learned population
+    assert isinstance(model._persons["p30"]._point, SharedRowPersonPoint)
+
+
+def test_shared_row_point_needs_shared_kernels() -> None:
+    """The shared-row person point is chosen only for kernels it is exact for."""
+    state = PersonState(
+        X=np.zeros((1, D)),
+        kernel=PERSON_OWN_LENGTHSCALE.terms,
+        correlation=POPULATION_PRIOR.terms,
+        corr_diag=np.ones(1),
+        sd=np.ones((1, 5)),
+        inv=np.ones((5, 1, 1)),
+        alpha=np.ones((5, 1)),
+    )
+    assert SharedRowPersonPoint.fits(PERSON_PRIOR.terms, POPULATION_PRIOR.terms)
+    assert not SharedRowPersonPoint.fits(state.kernel, state.correlation)
+    assert not SharedRowPersonPoint.fits(PERSON_LINEAR.terms, POPULATION_PRIOR.terms)
+    assert not SharedRowPersonPoint.fits(
+        PERSON_PRIOR.terms, KernelTerms(1.0, 1.5, 1 / 9, linear_var=0.5)
+    )
+    with pytest.raises(ValueError, match="lengthscale"):
+        SharedRowPersonPoint.of(state)
 
 
 def test_one_point_follows_population_changes() -> None:
