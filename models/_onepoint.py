@@ -47,7 +47,7 @@ class PopulationPoint:
     source: CachedPredictor
     proj: Array  # (D, L·M [+ L·M] + 2d): SE cross terms, scaled linear ones, then out_proj
     bias: Array  # added to ``xc @ proj``: −½‖z‖² (SE), 0 (linear), out_bias, log_noise0
-    half_sq_proj: Array  # (D, L + 1): −½ of sq_proj's SE columns, then its linear one
+    half_sq_proj: Array  # (D, L [+ L]): −½ of sq_proj's SE columns [, its linear one × lin_var]
     noise_lo: Array  # (d,) the noise clamp, shifted by log_noise0
     noise_hi: Array
     ba: Array  # (L, M, M + 1): [s² B | s a]
@@ -67,8 +67,9 @@ class PopulationPoint:
             ratio = (c.lin_var[:, None] / scale)[None, :, :]  # (1, L, 1)
             blocks.append(c.proj[:, :, num_inducing:].transpose(1, 0, 2) * ratio)
         proj = np.concatenate([b.reshape(num_features, -1) for b in blocks] + [c.out_proj], axis=1)
-        half = c.sq_proj.copy()
-        half[:, :num_latents] *= -0.5
+        half = -0.5 * c.sq_proj[:, :num_latents]
+        if width > num_inducing:  # ‖x_std‖² times each latent's linear variance
+            half = np.c_[half, c.sq_proj[:, num_latents:] * c.lin_var[None, :]]
         bias = np.zeros(proj.shape[1])
         bias[: num_latents * num_inducing] = -0.5 * c.z_sq[:, 0, :].ravel()
         d = c.out_bias.shape[0]
@@ -77,7 +78,7 @@ class PopulationPoint:
             source=c,
             proj=np.ascontiguousarray(proj),
             bias=bias,
-            half_sq_proj=half,
+            half_sq_proj=np.ascontiguousarray(half),
             noise_lo=c.noise_lo + c.log_noise0,
             noise_hi=c.noise_hi + c.log_noise0,
             ba=np.ascontiguousarray(
@@ -97,16 +98,18 @@ class PopulationPoint:
         xc = x - c.x_mean
         t = xc @ self.proj
         t += self.bias
-        half_norms = (xc * xc) @ self.half_sq_proj  # −½‖x_l‖² per latent, then ‖x_std‖²
+        # −½‖x_l‖² per latent, then the linear kernel's prior variance per latent
+        half_norms = (xc * xc) @ self.half_sq_proj
         e = t[:size].reshape(num_latents, m)
         e += half_norms[:num_latents, None]
         k = np.exp(e, out=e)  # the kernel row over the outputscale
-        g_var = c.k_xx0
         if self.linear:
             k += t[size : 2 * size].reshape(num_latents, m)
-            g_var = g_var + half_norms[num_latents] * c.lin_var
         kb = np.matmul(k[:, None, :], self.ba)  # (L, 1, M + 1)
-        g_var = g_var + np.matmul(kb[:, :, :m], k[:, :, None])[:, 0, 0]
+        g_var = np.matmul(kb[:, :, :m], k[:, :, None])[:, 0, 0]
+        g_var += c.k_xx0
+        if self.linear:
+            g_var += half_norms[num_latents:]
         mean = t[-2 * d : -d]
         mean += kb[:, 0, m] @ c.mix_mean
         var_f = np.maximum(g_var, 0.0, out=g_var) @ c.mix_var

@@ -396,7 +396,6 @@ class HierarchicalPreference:
         self._pop_point: PopulationPoint | None = None
         self._low = self.bounds[:, 0].copy()
         self._span = self.bounds[:, 1] - self.bounds[:, 0]
-        self._span_sq = self._span * self._span
         self._person_terms = person_prior.terms
 
     # -------------------------------------------------------------- state
@@ -564,9 +563,9 @@ class HierarchicalPreference:
         if pop_noise is not None:  # a learned population (see _predict_general)
             noise = np.minimum(pop_noise, noise)
         p = expit(mu)  # _sigmoid's values without its clip (|u| > 50 is 0 or 1 either way)
-        slope_sq = p * (1.0 - p)
+        span_p = self._span * p
+        slope_sq = span_p * (1.0 - p)
         slope_sq *= slope_sq
-        slope_sq *= self._span_sq
         var_y = epistemic + noise
         var_y *= slope_sq
         # uncertainty(epistemic): epistemic > 0 here (a person's is clamped at 1e-12, a
@@ -574,7 +573,7 @@ class HierarchicalPreference:
         scaled = np.sqrt(epistemic)
         scaled *= 1.0 / _link.UNIFORM_LINK_SD
         return PersonalPrediction(
-            mean=(self._low + self._span * p)[None, :],
+            mean=(span_p + self._low)[None, :],
             var_f=(slope_sq * epistemic)[None, :],
             uncertainty=np.minimum(scaled, MAX_SCALE, out=scaled)[None, :],
             var_y=var_y[None, :],
