@@ -517,6 +517,10 @@ class HierarchicalPreference:
         One point (the console's call, once per decision) takes the lean path of
         :mod:`models._onepoint`, which gives the same numbers to rounding.
         """
+        if type(X) is np.ndarray and X.dtype == np.float64 and X.ndim == 2 and X.shape[0] == 1:
+            x = self._inputs(X)[0]
+            if math.isfinite(x @ x):  # all finite (else as_matrix below names the problem)
+                return self._predict_one(x, person)
         Xa = self._inputs(as_matrix(X, "X"))
         if Xa.shape[0] == 1:
             return self._predict_one(Xa[0], person)
