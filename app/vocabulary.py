@@ -5,9 +5,9 @@ steps, the starting behaviour, the formation prototypes); the rating scale and t
 bounds of the experimenter's study and pilot forms come from the request schemas that
 validate them (:class:`app.schemas.Ratings`, :class:`app.schemas.StudyConfig`,
 :class:`app.api.ui_schemas.PilotIn`), so a form offers exactly what the server accepts.
-The participant's practice question and the dashboard (``frontend/static/form.js``,
-``admin.js``) are built from the served document, the 3D view's prompt
-(:mod:`app.viewer.scene`) from the same names here.
+The participant's question panel and practice question and the dashboard
+(``frontend/static/session.js``, ``form.js``, ``admin.js``) are built from the served
+document.
 
 Use::
 

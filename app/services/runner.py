@@ -110,7 +110,8 @@ def record_answer(
     source: Literal["rest", "viewer"],
 ) -> None:
     """Store an answer arriving now (feedback row with its :func:`response_time_s`, query
-    answered) in one transaction: what both answer paths call.
+    answered) in one transaction: what the answer route calls (``source`` ``viewer``
+    only appears on rows from before the question moved to the page's panel).
 
     Raises:
         db.live_loop.QueryConflict: the query is not pending in this session.

@@ -1,4 +1,4 @@
-// Names for the 3D view's form controls. viser labels each control with a <label for>
+// Names for the 3D view's controls (the camera checkbox; the question is in the page). viser labels each control with a <label for>
 // that points at the slider's wrapper, so the focusable thumb and the number box beside
 // it have no accessible name; this copies the label onto both, as the page changes.
 function nameControls() {

@@ -13,6 +13,7 @@ from tests.app.conftest import (
     VALID_ANSWER,
     create_session,
     create_study,
+    events_of,
     make_client,
     start_session,
     started_session,
@@ -186,9 +187,10 @@ def test_finish_returns_a_code_once_and_for_all(client: TestClient) -> None:
     )
 
 
-def test_restart_expires_the_open_query_and_resumes_the_session(tmp_path: Path) -> None:
+def test_restart_withdraws_the_open_query_and_resumes_the_session(tmp_path: Path) -> None:
     """A process restart under a running session: same link; the mission continues from its
-    saved state, the old query is expired and its question asked again."""
+    saved state, the old query is withdrawn (the mission stopped before anyone could
+    answer: not an expiry the participant caused) and its question asked again."""
     with make_client(tmp_path) as first:
         study_id = create_study(first)
         session_id, auth = started_session(first, study_id)
@@ -199,7 +201,9 @@ def test_restart_expires_the_open_query_and_resumes_the_session(tmp_path: Path) 
         assert before["state"] == "running" and not before["mission_running"]
         assert second.app.state.plba.manager.live.runner(session_id) is None  # type: ignore[attr-defined]
         status = start_session(second, session_id, auth)
-        assert status["mission_running"] and status["queries_expired"] >= 1
+        assert status["mission_running"] and status["queries_expired"] == 0
+        withdrawn = events_of(second, session_id, "query_withdrawn")
+        assert [e["query_id"] for e in withdrawn] == [old["query_id"]]
         late = second.post(
             f"/api/sessions/{session_id}/queries/{old['query_id']}/answer",
             json=VALID_ANSWER,

@@ -48,7 +48,7 @@ def test_start_runs_the_mission_once_and_again_after_a_pause(tmp_path: Path) -> 
         again = client.post(f"/api/sessions/{session_id}/start", headers=auth)
         assert again.status_code == 200 and _live(client).runner(session_id) is runner
         # Paused (its participant was away): the next start resumes it.
-        _live(client)._pause(session_id)
+        _live(client)._pause(session_id, "idle")
         assert _live(client).runner(session_id) is None
         assert client.post(f"/api/sessions/{session_id}/start", headers=auth).status_code == 200
         wait_for(lambda: _live(client).runner(session_id), what="the resumed mission")
