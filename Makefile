@@ -40,7 +40,7 @@ test-fast: setup
 	$(VENV)/bin/pytest -m "not slow and not browser" --durations=15
 
 bench: setup
-	$(PY) -m models.bench --json
+	$(PY) -m models.research.bench --json
 	$(PY) -m sim.bench --json
 
 clean:

@@ -1,9 +1,14 @@
-"""PLBA's learning core: preference GP, baselines, query policy, simulated participants.
+"""PLBA's learning core: preference GP, ridge, the hierarchy, query policy, simulated participants.
 
-Public surface::
+Public surface (what the console imports)::
 
-    from models import PreferenceGP, LinearPreference, NeuralPreference, QueryPolicy, Prediction
+    from models import PreferenceGP, LinearPreference, QueryPolicy, Prediction
     from models import HierarchicalPreference  # population + per-participant effects
+    from models import presets                 # the console's model, built in one place
+
+The research harness (the paper's evaluation, the benchmark, the baselines only it
+uses, figures and reports) is :mod:`models.research`; it needs the ``research``
+extra (matplotlib, scikit-learn, tqdm) and the console never imports it.
 """
 
 from models.base import (
@@ -19,7 +24,6 @@ from models.environments import SCENES
 from models.gp import PreferenceGP
 from models.hierarchy import HierarchicalPreference, KernelSpec, PersonalPrediction
 from models.linear import LinearPreference
-from models.neural import NeuralPreference
 from models.participants import Participant, Population
 from models.query import QueryPolicy, calibrate_threshold
 
@@ -31,7 +35,6 @@ __all__ = [
     "KernelSpec",
     "LinearPreference",
     "ModelError",
-    "NeuralPreference",
     "NotFittedError",
     "Participant",
     "PersonalPrediction",

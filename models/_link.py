@@ -30,7 +30,7 @@ it. A slider pushed to its end says "at least this much", about a slider step (1
 of a behaviour's span), not an extreme preference: at 0.005 an answer at a bound sat
 at u = ±5.3 and dominated a link-space average of a few answers. Answer noise in the
 answers' own units, clipped at the bounds (the misspecified world of
-``models.evaluate``), then biases that average outward; at 0.05 (u = ±2.9) the
+``models.research.evaluate``), then biases that average outward; at 0.05 (u = ±2.9) the
 misspecified world's loss after 5 updates fell by a fifth and the logit world's
 did not move (docs/decisions/answer-margin.md)."""
 

@@ -19,14 +19,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from models._cache import CachedPredictor
+from models._predictor_cache import CachedPredictor
 
 Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
 class PopulationPoint:
-    """:meth:`models._cache.CachedPredictor.predict` for one point.
+    """:meth:`models._predictor_cache.CachedPredictor.predict` for one point.
 
     Built by :meth:`of`; ``source`` is the predictor it was built from (a model
     swaps in a new predictor whenever it changes, so identity tells staleness).

@@ -7,7 +7,7 @@ prior mean by default, so it extrapolates like ridge away from its data),
 ``exp(α_i + β_iᵀ x)``. Training maximises the closed-form ELBO with two Adam
 optimisers (noise α, β vs everything else); after every fit or update the
 whitened ``q(u)`` is set to its closed-form optimum and predictions come from
-a cached :class:`~models._cache.CachedPredictor`.
+a cached :class:`~models._predictor_cache.CachedPredictor`.
 
 Shapes: ``fit(X (n, D), Y (n, d), mask (n, d) | None)``; ``update(X_new (k, D),
 Y_new (k, d))``; ``predict(X (m, D))`` gives mean, var_f and var_y ``(m, d)`` in
@@ -38,10 +38,10 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 
 from models import _link
-from models._cache import CachedPredictor, build_cache
-from models._checks import Standardiser, appended, as_matrix, check_training
-from models._core import JITTER, LatentGPs, elbo, kernel_log_prior, refresh_posterior
-from models._init import init_modules
+from models._arrays import Standardiser, appended, as_matrix, check_training
+from models._initial import init_modules
+from models._latents import JITTER, LatentGPs, elbo, kernel_log_prior, refresh_posterior
+from models._predictor_cache import CachedPredictor, build_cache
 from models.base import NotFittedError, Prediction
 from models.likelihood import HeteroscedasticMixingLikelihood
 

@@ -45,9 +45,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.special import expit
 
 from models import _link
-from models._cache import CachedPredictor
-from models._checks import as_matrix
+from models._arrays import as_matrix
 from models._onepoint import FixedPoint, KernelTerms, PersonPoint, PopulationPoint
+from models._predictor_cache import CachedPredictor
 
 Array = NDArray[np.float64]
 _JITTER = 1e-8

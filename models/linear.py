@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from models import _link
-from models._checks import Standardiser, appended, as_matrix, check_training
+from models._arrays import Standardiser, appended, as_matrix, check_training
 from models.base import NotFittedError, Prediction
 
 Array = NDArray[np.float64]

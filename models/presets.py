@@ -12,12 +12,12 @@ which input columns are scene indicators), so ``models`` imports nothing of
 ``app`` or ``sim``.
 
 :class:`HierarchicalPLBA` puts that model into the evaluation protocol of
-:mod:`models.experiments`: ``fit`` teaches the population the participant's
+:mod:`models.research.experiments`: ``fit`` teaches the population the participant's
 answers in the source scenes, every ``update`` is an answer of the same person
 in the new scene and goes to their participant effect (as a live session's
 answers do), and ``predict`` is that person's prediction. Its inputs are the
 pool's place features followed by scene indicators, standardised with pool-wide
-statistics (:meth:`models.experiments.EnvironmentPool.scene_inputs`), as the
+statistics (:meth:`models.research.experiments.EnvironmentPool.scene_inputs`), as the
 console's descriptors are standardised with site-wide ones.
 """
 
@@ -30,7 +30,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from models._checks import as_matrix, check_training
+from models._arrays import as_matrix, check_training
 from models.base import Prediction
 from models.gp import PreferenceGP
 from models.hierarchy import (

@@ -1,4 +1,4 @@
-"""Place descriptors at points across the eight scene types, for ``models.evaluate``.
+"""Place descriptors at points across the eight scene types, for ``models.research.evaluate``.
 
 ``python -m sim.dataset --out FILE --samples-per-env 220 --seed S`` writes an
 ``.npz`` with

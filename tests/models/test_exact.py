@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 import torch
 
-from models._cache import build_cache
-from models._checks import Standardiser
-from models._core import LatentGPs, elbo, refresh_posterior
+from models._arrays import Standardiser
+from models._latents import LatentGPs, elbo, refresh_posterior
+from models._predictor_cache import build_cache
 from models.likelihood import HeteroscedasticMixingLikelihood
 
 pytestmark = pytest.mark.fast

@@ -7,7 +7,8 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from models import LinearPreference, NeuralPreference, PreferenceGP
+from models import LinearPreference, PreferenceGP
+from models.research.neural import NeuralPreference
 from tests.models.conftest import make_problem
 
 pytestmark = pytest.mark.fast

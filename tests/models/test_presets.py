@@ -7,7 +7,6 @@ import pytest
 
 from models.base import behaviour_bounds, behaviour_prior_sd
 from models.environments import SCENES
-from models.experiments import Protocol, adaptation_curve, population_sd, synthetic_pool
 from models.participants import Population
 from models.presets import (
     PLACE_WEIGHT,
@@ -16,7 +15,8 @@ from models.presets import (
     input_weights,
     learned_gp,
 )
-from models.search import Spec
+from models.research.experiments import Protocol, adaptation_curve, population_sd, synthetic_pool
+from models.research.search import Spec
 
 pytestmark = pytest.mark.fast
 

@@ -1,4 +1,4 @@
-"""The descriptor dataset written for ``models.evaluate --dataset``."""
+"""The descriptor dataset written for ``models.research.evaluate --dataset``."""
 
 from __future__ import annotations
 

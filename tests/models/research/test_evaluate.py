@@ -1,4 +1,4 @@
-"""models.evaluate end to end at toy sizes: every output is written, in both worlds."""
+"""models.research.evaluate end to end at toy sizes: every output is written, in both worlds."""
 
 from __future__ import annotations
 
@@ -10,9 +10,16 @@ import numpy as np
 import pytest
 
 from models.environments import SCENES, features_from_descriptors, sample_descriptors
-from models.evaluate import METHODS, Settings, evaluate, main, simulator_descriptors, summary
-from models.experiments import Protocol
 from models.participants import DISSENTER_DIGITS
+from models.research.evaluate import (
+    METHODS,
+    Settings,
+    evaluate,
+    main,
+    simulator_descriptors,
+    summary,
+)
+from models.research.experiments import Protocol
 
 pytestmark = pytest.mark.fast
 

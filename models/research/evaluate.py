@@ -1,4 +1,6 @@
-"""The paper's evaluation (§IV, Fig. 5 and 6), made honest: ``python -m models.evaluate --out DIR``.
+"""The paper's evaluation (§IV, Fig. 5 and 6), made honest.
+
+``python -m models.research.evaluate --out DIR``.
 
 Simulated participants (:mod:`models.participants`) answer at places of an
 environment pool (the feature generator of :mod:`models.environments`, or the
@@ -8,11 +10,11 @@ scenes and updated one answer at a time in the target (Fig. 5A). The methods:
 PLBA (the console's model, :class:`~models.presets.HierarchicalPLBA`: a
 population GP plus a participant effect, with the scene identity among its
 inputs; the paper's PLBA, :class:`~models.PreferenceGP` on the features alone,
-is an ablation), the naive baselines of :mod:`models.naive`
+is an ablation), the naive baselines of :mod:`models.research.naive`
 (the scene mean of the first k answers; the population prior, the mean of the
 other scenes' answers), ridge with PLBA's logit link, ridge, and the MLP
 ensemble. Every tuned method gets the same hyperparameter search
-(:mod:`models.search`: the same number of configurations, scored on the same
+(:mod:`models.research.search`: the same number of configurations, scored on the same
 validation split of the source scenes by participants who are not evaluated,
 never on the target). Fig. 5A runs in two worlds: the well-specified ``logit``
 one and a ``misspecified`` one (:mod:`models.participants`). Then, in the logit
@@ -45,9 +47,10 @@ from numpy.typing import NDArray
 from scipy.stats import spearmanr
 from tqdm import tqdm
 
-from models import _figures as figures
 from models.environments import SCENES
-from models.experiments import (
+from models.participants import WORLDS, MisspecifiedParticipant, Participant, Population
+from models.research import figures
+from models.research.experiments import (
     EnvironmentPool,
     Protocol,
     adaptation_curve,
@@ -60,8 +63,7 @@ from models.experiments import (
     validation_score,
     validation_split,
 )
-from models.participants import WORLDS, MisspecifiedParticipant, Participant, Population
-from models.search import Spec, defaults, describe, grids
+from models.research.search import Spec, defaults, describe, grids
 
 log = logging.getLogger(__name__)
 Array = NDArray[np.float64]
@@ -204,7 +206,7 @@ def runner(jobs: int) -> Iterator[Runner]:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        with tqdm(total=0, desc="models.evaluate", file=sys.stderr) as bar:
+        with tqdm(total=0, desc="models.research.evaluate", file=sys.stderr) as bar:
             if jobs <= 1:
                 yield Runner(bar)
                 return
@@ -519,7 +521,7 @@ def evaluate(
     metrics["simulator_descriptors"] = sim_section
     metrics["elapsed_s"] = time.perf_counter() - started
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    from models._report import write_report
+    from models.research.report import write_report
 
     write_report(out / "report.md", metrics)
     return metrics
@@ -626,7 +628,7 @@ def summary(metrics: dict[str, Any]) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m models.evaluate", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m models.research.evaluate", description=__doc__)
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument("--quick", action="store_true", help="fewer runs (a few minutes)")
     parser.add_argument("--dataset", type=Path, default=None, help="sim.dataset .npz file")

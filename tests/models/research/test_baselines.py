@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from models import LinearPreference, NeuralPreference, NotFittedError
+from models import LinearPreference, NotFittedError
+from models.research.neural import NeuralPreference
 from tests.models.conftest import make_problem
 
 pytestmark = pytest.mark.fast

@@ -1,8 +1,8 @@
-"""Benchmark of the preference model: ``python -m models.bench --json``.
+"""Benchmark of the preference model: ``python -m models.research.bench --json``.
 
 One synthetic heteroscedastic problem (N = 1764, D = 16, d = 5, L = 3,
 M = 64), the project's :class:`~models.PreferenceGP` against a reference built
-from stock GPyTorch (:mod:`models._reference`), plus the two baselines, and
+from stock GPyTorch (:mod:`models.research.reference`), plus the two baselines, and
 the one-point prediction of the console's own configuration (the defaults with
 a logit link, 300 rows, 20 updates: ``console_predict_one_us_p50``), and the
 live study's prediction for one participant (that model as the population of a
@@ -31,16 +31,16 @@ import torch
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from models._reference import (
+from models.gp import PreferenceGP
+from models.hierarchy import HierarchicalPreference
+from models.linear import LinearPreference
+from models.research.neural import NeuralPreference
+from models.research.reference import (
     PlainHeteroscedasticLikelihood,
     ReferenceLMC,
     predict_reference,
     train_reference,
 )
-from models.gp import PreferenceGP
-from models.hierarchy import HierarchicalPreference
-from models.linear import LinearPreference
-from models.neural import NeuralPreference
 
 Array = NDArray[np.float64]
 
@@ -99,7 +99,7 @@ def run(
     X_test, Y_test, F_test, log_noise_test = make_problem(1000, seed=seed + 1)
     out: dict[str, Any] = {"n": 1764, "D": 16, "d": 5, "L": 3, "M": 64, "iterations": iterations}
     out["kernel"] = "se"  # the reference is SE-only; the linear-kernel option is left out
-    steps = tqdm(total=8, desc="models.bench", file=sys.stderr)
+    steps = tqdm(total=8, desc="models.research.bench", file=sys.stderr)
     # The first torch.optim.Adam in a process pays a one-off import (~1-3 s
     # here); pay it before either model is timed.
     torch.optim.Adam([torch.zeros(1, requires_grad=True)])
@@ -230,7 +230,7 @@ def _reference(
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m models.bench", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m models.research.bench", description=__doc__)
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
     parser.add_argument("--iterations", type=int, default=300)
     parser.add_argument("--repeats", type=int, default=300, help="timed predictions")

@@ -92,7 +92,7 @@ def kernel_log_prior(latents: LatentGPs, *, log_sd: float = 0.25) -> Tensor:
     shrink to what the source answers need and the model under-trusts a new
     environment's answers: held-out loss after 5 updates 0.022 / 0.020 / 0.020
     with ``log_sd`` = 1 / 0.5 / 0.25 (10 updates 0.017 / 0.016 / 0.016; the
-    :mod:`models.gp` protocol), with ``models.bench`` unchanged (RMSE 0.059).
+    :mod:`models.gp` protocol), with ``models.research.bench`` unchanged (RMSE 0.059).
     """
     kern = latents.covar_module
     centre = torch.log(torch.tensor(0.5, dtype=kern.outputscale.dtype))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from models.base import NotFittedError
-from models.naive import PopulationPrior, SceneMean
+from models.research.naive import PopulationPrior, SceneMean
 
 pytestmark = pytest.mark.fast
 

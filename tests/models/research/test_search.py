@@ -7,10 +7,11 @@ import pickle
 import numpy as np
 import pytest
 
-from models import LinearPreference, NeuralPreference, PreferenceGP
-from models.naive import PopulationPrior, SceneMean
+from models import LinearPreference, PreferenceGP
 from models.presets import HierarchicalPLBA
-from models.search import GRID_SIZE, KINDS, Spec, defaults, describe, grids
+from models.research.naive import PopulationPrior, SceneMean
+from models.research.neural import NeuralPreference
+from models.research.search import GRID_SIZE, KINDS, Spec, defaults, describe, grids
 
 pytestmark = pytest.mark.fast
 

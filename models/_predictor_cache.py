@@ -18,8 +18,8 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from models._checks import Standardiser
-from models._core import JITTER, LatentGPs, prior_mean
+from models._arrays import Standardiser
+from models._latents import JITTER, LatentGPs, prior_mean
 from models.likelihood import HeteroscedasticMixingLikelihood
 
 Array = NDArray[np.float64]

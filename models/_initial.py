@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from models._core import LatentGPs
+from models._latents import LatentGPs
 from models.likelihood import HeteroscedasticMixingLikelihood
 
 Array = NDArray[np.float64]
@@ -18,8 +18,8 @@ INIT_LENGTHSCALE_PER_SQRT_D = 1.0
 distance between two standardised points), before ARD learns per-feature ones.
 
 Twice that was tried: in the held-out protocol it barely helped (after 5 updates
-0.0134 → 0.0133 in the full ``models.evaluate``), narrow street → park got worse
-(0.057 → 0.11 after 5 updates), and on ``models.bench`` the homoscedastic model
+0.0134 → 0.0133 in the full ``models.research.evaluate``), narrow street → park got worse
+(0.057 → 0.11 after 5 updates), and on ``models.research.bench`` the homoscedastic model
 stuck with the noise explaining the signal (RMSE 0.068 → 0.54)."""
 
 

@@ -9,7 +9,8 @@ import pytest
 
 from models import LinearPreference
 from models.environments import SCENES
-from models.experiments import (
+from models.participants import Population
+from models.research.experiments import (
     Protocol,
     adaptation_curve,
     l2_loss,
@@ -21,7 +22,6 @@ from models.experiments import (
     validation_score,
     validation_split,
 )
-from models.participants import Population
 
 pytestmark = pytest.mark.fast
 

@@ -1,7 +1,7 @@
-"""Naive baselines for :mod:`models.evaluate`: what a model has to beat to be worth having.
+"""Naive baselines for :mod:`models.research.evaluate`: what a model has to beat to be worth having.
 
 Both follow the :class:`~models.base.PreferenceModel` interface as the
-evaluation protocol (:func:`models.experiments.adaptation_curve`) uses it:
+evaluation protocol (:func:`models.research.experiments.adaptation_curve`) uses it:
 ``fit`` gets the participant's answers in the *source* scenes, every row given to
 ``update`` is an answer in the new (target) scene, and ``predict`` answers for
 places in that new scene. Neither reads the features.
@@ -29,7 +29,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from models._checks import appended, as_matrix, check_training
+from models._arrays import appended, as_matrix, check_training
 from models.base import NotFittedError, Prediction
 
 Array = NDArray[np.float64]

@@ -1,11 +1,11 @@
-"""The methods :mod:`models.evaluate` compares and the hyperparameter grid of each.
+"""The methods :mod:`models.research.evaluate` compares and the hyperparameter grid of each.
 
 A :class:`Spec` names a method and its hyperparameters and builds a fresh model
-from a seed (it is a :data:`models.experiments.ModelFactory` that pickles, so
+from a seed (it is a :data:`models.research.experiments.ModelFactory` that pickles, so
 the evaluation can run in worker processes). :func:`grids` gives every tuned
 method the same number of configurations (:data:`GRID_SIZE`), so each gets the
 same budget of validation fits; the naive baselines have no hyperparameters.
-The configurations are chosen by :func:`models.experiments.select` on a
+The configurations are chosen by :func:`models.research.experiments.select` on a
 validation split of the source scenes (never the target).
 """
 
@@ -19,9 +19,9 @@ from models.base import PreferenceModel, behaviour_bounds, behaviour_prior_sd
 from models.environments import SCENES
 from models.gp import PreferenceGP
 from models.linear import LinearPreference
-from models.naive import PopulationPrior, SceneMean
-from models.neural import NeuralPreference
 from models.presets import HierarchicalPLBA
+from models.research.naive import PopulationPrior, SceneMean
+from models.research.neural import NeuralPreference
 
 Param = int | float | bool
 

@@ -1,11 +1,11 @@
-"""``report.md`` of :mod:`models.evaluate`: the figures and the numbers behind them."""
+"""``report.md`` of :mod:`models.research.evaluate`: the figures and the numbers behind them."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-from models._figures import LABELS, WORLD_TITLES
+from models.research.figures import LABELS, WORLD_TITLES
 
 METHODS = ("plba", "scene_mean", "population_prior", "linear_link", "linear", "nn")
 PAPER_METHODS = ("plba", "linear", "nn")
@@ -191,8 +191,8 @@ def _simulator(metrics: dict[str, Any]) -> list[str]:
     if sec is None:
         return [
             *lines,
-            "Not run in this report. `python -m models.evaluate --out DIR "
-            "--simulator-dataset FILE` (or `models.evaluate.simulator_descriptors(path, "
+            "Not run in this report. `python -m models.research.evaluate --out DIR "
+            "--simulator-dataset FILE` (or `models.research.evaluate.simulator_descriptors(path, "
             "settings=...)`) runs Fig. 5A in both worlds, with every method and the same "
             "search, on a `python -m sim.dataset` file; `--dataset FILE` runs the whole "
             "report on it.",
