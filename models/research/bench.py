@@ -1,8 +1,8 @@
-"""Benchmark of the preference model: ``python -m models.bench --json``.
+"""Benchmark of the preference model: ``python -m models.research.bench --json``.
 
 One synthetic heteroscedastic problem (N = 1764, D = 16, d = 5, L = 3,
 M = 64), the project's :class:`~models.PreferenceGP` against a reference built
-from stock GPyTorch (:mod:`models._reference`), plus the two baselines, and
+from stock GPyTorch (:mod:`models.research.reference`), plus the two baselines, and
 the one-point prediction of a PreferenceGP in the console's configuration (the
 defaults with a logit link, 300 rows, 20 updates: ``console_predict_one_us_p50``),
 and the live study's prediction for one participant through the console's own
@@ -33,21 +33,21 @@ import torch
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from models._reference import (
+from models.base import behaviour_bounds, behaviour_prior_sd
+from models.environments import SCENES
+from models.gp import PreferenceGP
+from models.hierarchy import HierarchicalPreference
+from models.linear import LinearPreference
+from models.participants import Population
+from models.presets import LEARN_AFTER_ROWS, console_hierarchy, input_weights
+from models.research.experiments import synthetic_pool
+from models.research.neural import NeuralPreference
+from models.research.reference import (
     PlainHeteroscedasticLikelihood,
     ReferenceLMC,
     predict_reference,
     train_reference,
 )
-from models.base import behaviour_bounds, behaviour_prior_sd
-from models.environments import SCENES
-from models.experiments import synthetic_pool
-from models.gp import PreferenceGP
-from models.hierarchy import HierarchicalPreference
-from models.linear import LinearPreference
-from models.neural import NeuralPreference
-from models.participants import Population
-from models.presets import LEARN_AFTER_ROWS, console_hierarchy, input_weights
 
 Array = NDArray[np.float64]
 PERSON = "participant"
@@ -104,7 +104,7 @@ def live_model(
     """The console's model as a live study flies it, and one place ``(1, D)`` to predict.
 
     :func:`models.presets.console_hierarchy` with :func:`~models.presets.input_weights`
-    over the evaluation's inputs (:func:`models.experiments.synthetic_pool`'s place
+    over the evaluation's inputs (:func:`models.research.experiments.synthetic_pool`'s place
     features followed by the scene indicators, standardised pool-wide), the
     behaviours' ranges and the middle of each as the prior. Earlier participants
     (:class:`models.participants.Population`) teach the population
@@ -148,7 +148,7 @@ def run(
     X_test, Y_test, F_test, log_noise_test = make_problem(1000, seed=seed + 1)
     out: dict[str, Any] = {"n": 1764, "D": 16, "d": 5, "L": 3, "M": 64, "iterations": iterations}
     out["kernel"] = "se"  # the reference is SE-only; the linear-kernel option is left out
-    steps = tqdm(total=8, desc="models.bench", file=sys.stderr)
+    steps = tqdm(total=8, desc="models.research.bench", file=sys.stderr)
     # The first torch.optim.Adam in a process pays a one-off import (~1-3 s
     # here); pay it before either model is timed.
     torch.optim.Adam([torch.zeros(1, requires_grad=True)])
@@ -278,7 +278,7 @@ def _reference(
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m models.bench", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m models.research.bench", description=__doc__)
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
     parser.add_argument("--iterations", type=int, default=300)
     parser.add_argument("--repeats", type=int, default=300, help="timed predictions")
