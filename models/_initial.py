@@ -15,12 +15,8 @@ Array = NDArray[np.float64]
 
 INIT_LENGTHSCALE_PER_SQRT_D = 1.0
 """Initial SE lengthscale on standardised inputs, times sqrt(D) (the typical
-distance between two standardised points), before ARD learns per-feature ones.
-
-Twice that was tried: in the held-out protocol it barely helped (after 5 updates
-0.0134 → 0.0133 in the full ``models.research.evaluate``), narrow street → park got worse
-(0.057 → 0.11 after 5 updates), and on ``models.research.bench`` the homoscedastic model
-stuck with the noise explaining the signal (RMSE 0.068 → 0.54)."""
+distance between two standardised points), before ARD learns per-feature ones
+(twice that was tried: docs/decisions/preference-gp-defaults.md)."""
 
 
 def init_modules(
