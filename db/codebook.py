@@ -138,6 +138,11 @@ TABLES: Final[dict[str, dict[str, Column]]] = {
         "progress": _c("rating of task progress", "Likert", "1-7"),
         "safety": _c("rating of robot safety", "Likert", "1-7"),
         **_behaviour("pref", "preferred behaviour H' given by the participant"),
+        "pref_formation_name": _c(
+            "formation prototype nearest the preferred formation code (what was picked)",
+            "-",
+            "column|diamond|wedge|ring|line",
+        ),
         "response_time_s": _c("time from the query being raised to the answer", "s", ">=0"),
         "source": _c("where the answer came from", "-", "rest|viewer"),
     },

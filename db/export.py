@@ -7,6 +7,7 @@ import io
 import json
 import re
 import zipfile
+from collections.abc import Mapping
 from typing import Any, Literal
 
 from db.codebook import codebook_for
@@ -81,8 +82,35 @@ def _jsonl(rows: list[dict[str, Any]]) -> str:
     return "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows)
 
 
-def export_study(database: Database, study_id: str, fmt: ExportFormat) -> bytes:
+def _with_formation_names(
+    columns: list[str], rows: list[dict[str, Any]], names: Mapping[float, str]
+) -> tuple[list[str], list[dict[str, Any]]]:
+    """Feedback ``columns`` and ``rows`` with ``pref_formation_name`` after
+    ``pref_formation``: the name of the prototype whose code is nearest the answer's."""
+    codes = sorted(names)
+
+    def name_of(code: Any) -> str | None:
+        if code is None:
+            return None
+        return names[min(codes, key=lambda c: abs(c - float(code)))]
+
+    at = columns.index("pref_formation") + 1
+    out_columns = [*columns[:at], "pref_formation_name", *columns[at:]]
+    return out_columns, [{**r, "pref_formation_name": name_of(r["pref_formation"])} for r in rows]
+
+
+def export_study(
+    database: Database,
+    study_id: str,
+    fmt: ExportFormat,
+    *,
+    formation_names: Mapping[float, str] | None = None,
+) -> bytes:
     """A zip of every table of the study in ``fmt`` plus ``codebook.json``.
+
+    ``formation_names``: ``{code: name}`` of the formation prototypes (the caller's
+    vocabulary; ``db`` imports nothing of ``sim``); with it the feedback rows carry
+    ``pref_formation_name`` beside the code the model learns.
 
     Raises:
         NotFound: no such study.
@@ -92,12 +120,19 @@ def export_study(database: Database, study_id: str, fmt: ExportFormat) -> bytes:
         raise ValueError(f"fmt must be 'csv' or 'jsonl', got {fmt!r}")
     if not database.query("SELECT id FROM studies WHERE id = ?", (study_id,)):
         raise NotFound(f"study {study_id!r} not found")
+    if formation_names is not None and not formation_names:
+        raise ValueError("formation_names must name at least one prototype")
     columns = {table: _columns(database, sql) for table, sql in _QUERIES.items()}
+    tables = {table: database.query(sql, {"study": study_id}) for table, sql in _QUERIES.items()}
+    if formation_names is not None:
+        columns["feedback"], tables["feedback"] = _with_formation_names(
+            columns["feedback"], tables["feedback"], formation_names
+        )
     codebook = codebook_for(columns)
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-        for table, sql in _QUERIES.items():
-            rows = database.query(sql, {"study": study_id})
+        for table in _QUERIES:
+            rows = tables[table]
             text = _csv(columns[table], rows) if fmt == "csv" else _jsonl(rows)
             archive.writestr(f"{table}.{fmt}", text)
         archive.writestr(

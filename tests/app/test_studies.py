@@ -2,10 +2,21 @@
 
 from __future__ import annotations
 
+import csv
+import io
+import json
+import zipfile
+
 import pytest
 from fastapi.testclient import TestClient
 
-from tests.app.conftest import ADMIN_HEADERS, create_study
+from tests.app.conftest import (
+    ADMIN_HEADERS,
+    VALID_ANSWER,
+    create_study,
+    started_session,
+    wait_pending,
+)
 
 pytestmark = pytest.mark.fast
 
@@ -67,3 +78,24 @@ def test_export_format_must_be_csv_or_jsonl(client: TestClient) -> None:
     assert response.status_code == 422
     assert response.json()["errors"][0]["field"] == "query.format"
     assert client.get("/api/studies/st_nope/export", headers=ADMIN_HEADERS).status_code == 404
+
+
+def test_the_export_keeps_the_formation_code_and_names_the_picture(client: TestClient) -> None:
+    """A formation picked by its picture is stored as the prototype's code (what the
+    model learns); the export adds the prototype's name beside it."""
+    study_id = create_study(client)
+    session_id, auth = started_session(client, study_id)
+    query = wait_pending(client, session_id, auth)
+    wedge = {**VALID_ANSWER, "preferred": {**VALID_ANSWER["preferred"], "formation": 0.5}}
+    answered = client.post(
+        f"/api/sessions/{session_id}/queries/{query['query_id']}/answer", json=wedge, headers=auth
+    )
+    assert answered.status_code == 201, answered.text
+    response = client.get(f"/api/studies/{study_id}/export?format=csv", headers=ADMIN_HEADERS)
+    archive = zipfile.ZipFile(io.BytesIO(response.content))
+    rows = list(csv.DictReader(io.StringIO(archive.read("feedback.csv").decode())))
+    assert [(float(r["pref_formation"]), r["pref_formation_name"]) for r in rows] == [
+        (0.5, "wedge")
+    ]
+    codebook = json.loads(archive.read("codebook.json"))
+    assert "pref_formation_name" in codebook["tables"]["feedback"]

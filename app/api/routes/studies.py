@@ -11,6 +11,7 @@ from app.deps import AdminDep, StateDep
 from app.schemas import StudyCreate, StudyPublic
 from db import records
 from db.export import export_study
+from sim.behaviour import FORMATION_PROTOTYPES
 
 router = APIRouter(prefix="/api/studies", tags=["studies"])
 
@@ -50,7 +51,12 @@ def export(
     format: Literal["csv", "jsonl"] = Query(default="csv"),
 ) -> Response:
     """Every table of the study as CSV or JSONL, zipped with ``codebook.json``."""
-    payload = export_study(state.database, study_id, format)
+    payload = export_study(
+        state.database,
+        study_id,
+        format,
+        formation_names={p.code: p.name for p in FORMATION_PROTOTYPES},
+    )
     return Response(
         content=payload,
         media_type="application/zip",
