@@ -35,18 +35,17 @@ from sim.decision import (
     window_half_m,
     window_radius_m,
 )
-from sim.descriptors import place_descriptors
 from sim.features import compute_features
 from sim.flocking import FlockingParams, flocking_velocity, pairwise_dist, shill_range_m
 from sim.formations import FormationAdjuster, assign_slots
 from sim.mission_state import MissionState
 from sim.navigator import TRAIL_STEP_M, Navigator
-from sim.occupancy import ObstacleSet
 from sim.protocols import Guidance, GuidanceQuery, PreferenceSource
 from sim.proximity import ProximityIndex
 from sim.records import DecisionRecord, MissionConfig, MissionMetrics, SwarmSnapshot
 from sim.regions import ConvexRegion
-from sim.site import Site, generate_site
+from sim.site import Site
+from sim.site_cache import shared_site
 from sim.swarm_state import SafetyMonitor, spawn_positions
 from sim.world import DroneDynamics, World
 
@@ -81,11 +80,12 @@ class Mission:
         self._on_decision = on_decision
         self._params = flocking or FlockingParams()
         self._lock = threading.RLock()
-        self._site = generate_site(
-            config.seed, scene_types=config.scene_types, size_m=config.size_m
-        )
-        self._obstacles = ObstacleSet.from_site(self._site)
-        self._places = place_descriptors(self._site)
+        # the site and what is derived from it are shared, read-only, by every mission
+        # of the same (seed, scene types, size); the pybullet world is this mission's own
+        shared = shared_site(config.seed, scene_types=config.scene_types, size_m=config.size_m)
+        self._site = shared.site
+        self._obstacles = shared.obstacles
+        self._places = shared.places
         n = config.num_drones
         start, positions = spawn_positions(self._site, self._obstacles, n, DEFAULT)
         self._world = World(self._site, positions, DroneDynamics(physics_hz=config.physics_hz))

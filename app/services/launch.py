@@ -20,7 +20,7 @@ from db import Database, records
 from db import live_loop as store
 from models import QueryPolicy
 from sim.records import MissionConfig
-from sim.site import generate_site
+from sim.site_cache import shared_site
 
 
 def study_config(study: dict[str, Any]) -> StudyConfig:
@@ -60,7 +60,7 @@ def session_viewer(mission: MissionConfig, *, title: str, host: str) -> LiveView
     """The console's 3D view: a :class:`app.viewer.scene.SessionViewer` of the site."""
     from app.viewer.scene import SessionViewer  # viser is loaded only with a viewer
 
-    site = generate_site(mission.seed, scene_types=mission.scene_types)
+    site = shared_site(mission.seed, scene_types=mission.scene_types, size_m=mission.size_m).site
     return SessionViewer(site, mission.num_drones, host=host, title=title)
 
 
