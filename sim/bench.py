@@ -18,7 +18,11 @@ stderr). Keys:
   measured on those same inputs);
 * ``astar_ms``: A* across the whole site (2 m cells, corner to corner);
 * ``collisions``, ``speed_violations``, ``min_inner_ratio``, ``min_clearance_ratio``:
-  over 10 seeds × every scene type, preferences drawn across their ranges.
+  over 10 seeds × every scene type, preferences drawn across their ranges;
+* ``mission_build_ms_cold``, ``mission_build_ms_cached``: constructing a 5-drone
+  :class:`~sim.mission.Mission` with its site not yet built and with the site shared
+  from :mod:`sim.site_cache` (median of 3); ``site_ms_cold``, ``site_ms_cached``: what a
+  session's viewer asks the cache for, the same way. ``--site-cache`` prints only these.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ import logging
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +50,8 @@ from sim.records import MissionConfig
 from sim.regions import largest_free_region
 from sim.regions_reference import reference_free_region
 from sim.site import SCENE_TYPES, generate_site
+from sim.site_cache import clear as clear_site_cache
+from sim.site_cache import shared_site
 
 log = logging.getLogger(__name__)
 
@@ -166,6 +173,38 @@ def bench_safety(*, seeds: int, duration_s: float) -> dict[str, float]:
     return {**totals, "min_inner_ratio": inner, "min_clearance_ratio": clear}
 
 
+def bench_site_cache(repeats: int = 3) -> dict[str, float]:
+    """Build a mission (and a viewer's site) with the site cache cold and warm."""
+    config = MissionConfig(seed=0, num_drones=5)
+
+    def timed(build: Callable[[], object], *, cold: bool) -> float:
+        times = []
+        for _ in range(repeats):
+            if cold:
+                clear_site_cache()
+            t0 = time.perf_counter()
+            built = build()
+            times.append(time.perf_counter() - t0)
+            if isinstance(built, Mission):
+                built.close()
+        return 1e3 * float(np.median(times))
+
+    def mission() -> Mission:
+        return Mission(config, FixedPreference(DEFAULT), NoGuidance())
+
+    def site() -> object:
+        return shared_site(config.seed, scene_types=config.scene_types, size_m=config.size_m)
+
+    out = {
+        "mission_build_ms_cold": timed(mission, cold=True),
+        "mission_build_ms_cached": timed(mission, cold=False),
+        "site_ms_cold": timed(site, cold=True),
+        "site_ms_cached": timed(site, cold=False),
+    }
+    clear_site_cache()
+    return out
+
+
 def run(*, quick: bool = False) -> dict[str, Any]:
     rng = np.random.default_rng(0)
     out: dict[str, Any] = {}
@@ -178,9 +217,14 @@ def run(*, quick: bool = False) -> dict[str, Any]:
     out.update(bench_iris(rng, trials=10 if quick else 30, ref_trials=3 if quick else 10))
     out.update(bench_astar())
     out.update(bench_safety(seeds=2 if quick else 10, duration_s=20.0 if quick else 40.0))
+    out.update(bench_site_cache())
     out["collisions"] = int(out["collisions"])
     out["speed_violations"] = int(out["speed_violations"])
     out["state_bytes"] = int(out["state_bytes"])
+    return _rounded(out)
+
+
+def _rounded(out: dict[str, Any]) -> dict[str, Any]:
     # JSON has no infinity: a ratio that never had a settled formation to measure is null
     return {
         k: (round(v, 4) if math.isfinite(v) else None) if isinstance(v, float) else v
@@ -193,9 +237,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
     parser.add_argument("--quick", action="store_true", help="fewer seeds and shorter runs")
     parser.add_argument("--out", type=Path, help="also write the JSON object to this file")
+    parser.add_argument(
+        "--site-cache", action="store_true", help="only the site cache's cold and cached builds"
+    )
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
-    result = run(quick=args.quick)
+    result = _rounded(bench_site_cache()) if args.site_cache else run(quick=args.quick)
     line = json.dumps(result, sort_keys=True)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
