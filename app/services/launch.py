@@ -145,6 +145,24 @@ HEADLESS = Services(viewer=None)
 """The console's services without a 3D view (tests of REST alone, the link printer)."""
 
 
+def mission_config(row: dict[str, Any], config: StudyConfig) -> MissionConfig:
+    """The mission of the session ``row`` in a study configured as ``config``."""
+    return MissionConfig(
+        seed=int(row["seed"]),
+        num_drones=config.num_drones,
+        scene_types=tuple(config.scene_types) if config.scene_types else None,
+        max_duration_s=config.mission_duration_s,
+    )
+
+
+def warm_site(database: Database, row: dict[str, Any]) -> None:
+    """Build the site of the session ``row`` into the shared cache
+    (:func:`sim.site_cache.shared_site`) now, so that starting its mission under the
+    live runs' lock only looks it up; a no-op when it is cached already."""
+    mission = mission_config(row, study_config(records.get_study(database, row["study_id"])))
+    shared_site(mission.seed, scene_types=mission.scene_types, size_m=mission.size_m)
+
+
 def build_session(
     database: Database,
     row: dict[str, Any],
@@ -166,12 +184,7 @@ def build_session(
     """
     study = records.get_study(database, row["study_id"])
     config = study_config(study)
-    mission = MissionConfig(
-        seed=int(row["seed"]),
-        num_drones=config.num_drones,
-        scene_types=tuple(config.scene_types) if config.scene_types else None,
-        max_duration_s=config.mission_duration_s,
-    )
+    mission = mission_config(row, config)
     view = None
     if services.viewer is not None:
         view = services.viewer(mission, title=study["name"], host=viser_host)

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from app.core.config import Settings
-from app.services.launch import Services, build_session
+from app.services.launch import Services, build_session, warm_site
 from app.services.learners import Learners
 from app.services.presence import Periodic, Presence
 from app.services.runner import record_answer
@@ -195,6 +195,10 @@ class LiveRuns:
             StudyFull: a participant's session would pass ``PLBA_MAX_RUNNING_SESSIONS``
                 (nothing is started or written).
         """
+        row = records.get_session(self._database, session_id)
+        if row["state"] in ACTIVE_STATES and not self.running_here(session_id):
+            # The study's site is built once, outside the lock (sessions share it).
+            warm_site(self._database, row)
         while True:
             with self._lock:
                 row = records.get_session(self._database, session_id)
