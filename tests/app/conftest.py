@@ -92,6 +92,11 @@ def row_counts(client: TestClient) -> dict[str, int]:
     }
 
 
+def manager_of(client: TestClient) -> Any:
+    """The console's session manager behind ``client`` (for tests that look inside)."""
+    return client.app.state.plba.manager  # type: ignore[attr-defined]
+
+
 def events_of(client: TestClient, session_id: str, kind: str) -> list[dict[str, Any]]:
     """The payloads of the session's events of ``kind``, oldest first."""
     rows = client.app.state.plba.database.query(  # type: ignore[attr-defined]

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import threading
 from pathlib import Path
-from typing import Any
 
 import httpx
 import pytest
@@ -18,6 +17,7 @@ from tests.app.conftest import (
     create_study,
     events_of,
     make_client,
+    manager_of,
     wait_for,
     wait_pending,
 )
@@ -26,10 +26,6 @@ pytestmark = pytest.mark.fast
 
 LONG = {"mission_duration_s": 3600.0, "speed": 1.0}
 """Missions that keep running for the whole test."""
-
-
-def _manager(client: TestClient) -> Any:
-    return client.app.state.plba.manager  # type: ignore[attr-defined]
 
 
 def _token(auth: dict[str, str]) -> str:
@@ -71,7 +67,7 @@ def test_a_participant_beyond_the_cap_gets_503_and_a_page_that_retries(tmp_path:
         assert '<meta http-equiv="refresh" content="' in page.text
         # A participant whose mission runs still gets their page.
         assert client.get(f"/s/{_token(sessions[0][1])}").status_code == 200
-        assert _manager(client).running_count == 2
+        assert manager_of(client).running_count == 2
         assert database.query("SELECT COUNT(*) AS n FROM events")[0]["n"] == events_before
         assert client.get(f"/api/sessions/{third}", headers=ADMIN_HEADERS).json()["state"] == (
             "created"
@@ -81,7 +77,7 @@ def test_a_participant_beyond_the_cap_gets_503_and_a_page_that_retries(tmp_path:
         assert client.post(f"/api/sessions/{first}/finish", headers=first_auth).status_code == 200
         assert client.get(f"/s/{_token(auth)}").status_code == 200
         assert _start(client, third, auth).status_code == 200
-        assert _manager(client).running_count == 2
+        assert manager_of(client).running_count == 2
 
 
 def test_simultaneous_arrivals_never_pass_the_cap(tmp_path: Path) -> None:
@@ -103,7 +99,7 @@ def test_simultaneous_arrivals_never_pass_the_cap(tmp_path: Path) -> None:
         for thread in threads:
             thread.join()
         assert sorted(codes) == [200] * cap + [503] * (arrivals - cap)
-        assert _manager(client).running_count == cap
+        assert manager_of(client).running_count == cap
         started = client.app.state.plba.database.query(  # type: ignore[attr-defined]
             "SELECT COUNT(*) AS n FROM sessions WHERE state = 'running'"
         )
@@ -139,7 +135,7 @@ def test_pilot_sessions_count_towards_the_cap_but_are_never_refused(tmp_path: Pa
         pilots = [create_session(client, study_id, pilot=True) for _ in range(2)]
         for session_id, auth in pilots:
             assert _start(client, session_id, auth).status_code == 200
-        assert _manager(client).running_count == 2
+        assert manager_of(client).running_count == 2
         real, auth = create_session(client, study_id)
         _assert_full_json(_start(client, real, auth))
 

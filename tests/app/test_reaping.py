@@ -6,7 +6,6 @@ from __future__ import annotations
 import socket
 import threading
 from pathlib import Path
-from typing import Any
 
 import pytest
 import viser
@@ -19,6 +18,7 @@ from tests.app.conftest import (
     create_study,
     events_of,
     make_client,
+    manager_of,
     wait_for,
 )
 
@@ -28,10 +28,6 @@ LONG = {"mission_duration_s": 3600.0, "speed": 1.0}
 IDLE_S = 2.0
 """How long a participant may be away in these tests before their session pauses."""
 PROTOCOL = f"viser-v{viser.__version__}"
-
-
-def _manager(client: TestClient) -> Any:
-    return client.app.state.plba.manager  # type: ignore[attr-defined]
 
 
 def _token(auth: dict[str, str]) -> str:
@@ -60,7 +56,7 @@ def test_an_idle_session_is_paused_and_resumes_when_its_participant_returns(
     tmp_path: Path,
 ) -> None:
     with make_client(tmp_path, with_viewer=True, idle_pause_s=IDLE_S) as client:
-        manager = _manager(client)
+        manager = manager_of(client)
         study_id = create_study(client, **LONG)
         session_id, auth = create_session(client, study_id)
         assert _start(client, session_id, auth) == 200
@@ -90,7 +86,7 @@ def test_an_idle_session_is_paused_and_resumes_when_its_participant_returns(
 @pytest.mark.slow
 def test_a_connected_view_keeps_its_session_from_pausing(tmp_path: Path) -> None:
     with make_client(tmp_path, with_viewer=True, idle_pause_s=IDLE_S) as client:
-        manager = _manager(client)
+        manager = manager_of(client)
         study_id = create_study(client, **LONG)
         watched, watched_auth = create_session(client, study_id)
         away, away_auth = create_session(client, study_id)
@@ -117,7 +113,7 @@ def test_a_headless_client_answering_keeps_its_session_but_an_experimenter_readi
     the participant: its session stays running. Reading the status with the admin
     token (an experimenter looking) keeps nothing from pausing."""
     with make_client(tmp_path, idle_pause_s=IDLE_S) as client:
-        manager = _manager(client)
+        manager = manager_of(client)
         study_id = create_study(client, **LONG)
         headless, _ = create_session(client, study_id)
         watched, _ = create_session(client, study_id)
@@ -150,7 +146,7 @@ def test_a_headless_client_answering_keeps_its_session_but_an_experimenter_readi
 @pytest.mark.slow
 def test_a_mission_that_ends_releases_its_thread_and_viewer(tmp_path: Path) -> None:
     with make_client(tmp_path, with_viewer=True) as client:
-        manager = _manager(client)
+        manager = manager_of(client)
         # 3 s of wall time at the least: the viewer is there when the test looks.
         study_id = create_study(client, mission_duration_s=60.0, speed=20.0, query_budget=0)
         session_id, auth = create_session(client, study_id)
@@ -182,7 +178,7 @@ def test_a_mission_that_fails_releases_its_thread_and_viewer(
 
     monkeypatch.setattr(Mission, "step", breaks_when_told)
     with make_client(tmp_path, with_viewer=True) as client:
-        manager = _manager(client)
+        manager = manager_of(client)
         study_id = create_study(client)
         session_id, auth = create_session(client, study_id)
         assert _start(client, session_id, auth) == 200
@@ -197,7 +193,7 @@ def test_a_mission_that_fails_releases_its_thread_and_viewer(
 
 def test_starting_again_after_a_mission_died_closes_its_old_viewer(tmp_path: Path) -> None:
     with make_client(tmp_path, with_viewer=True) as client:
-        manager = _manager(client)
+        manager = manager_of(client)
         study_id = create_study(client, **LONG)
         session_id, auth = create_session(client, study_id)
         assert _start(client, session_id, auth) == 200

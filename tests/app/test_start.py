@@ -6,7 +6,6 @@ its 3D view, the status and pending-query polls) only reads."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import pytest
 import viser
@@ -20,6 +19,7 @@ from tests.app.conftest import (
     create_study,
     events_of,
     make_client,
+    manager_of,
     row_counts,
     wait_for,
 )
@@ -29,29 +29,25 @@ pytestmark = pytest.mark.fast
 LONG = {"mission_duration_s": 3600.0, "speed": 1.0}
 
 
-def _live(client: TestClient) -> Any:
-    return client.app.state.plba.manager.live  # type: ignore[attr-defined]
-
-
 def test_start_runs_the_mission_once_and_again_after_a_pause(tmp_path: Path) -> None:
     with make_client(tmp_path) as client:
         study_id = create_study(client, **LONG)
         session_id, auth = create_session(client, study_id)
-        assert _live(client).runner(session_id) is None
+        assert manager_of(client).live.runner(session_id) is None
         started = client.post(f"/api/sessions/{session_id}/start", headers=auth)
         assert started.status_code == 200, started.text
         body = started.json()
         assert body["session_id"] == session_id and body["state"] == "running"
         assert body["condition"] is None  # the participant never sees it
-        runner = _live(client).runner(session_id)
+        runner = manager_of(client).live.runner(session_id)
         assert runner is not None and runner.alive
         again = client.post(f"/api/sessions/{session_id}/start", headers=auth)
-        assert again.status_code == 200 and _live(client).runner(session_id) is runner
+        assert again.status_code == 200 and manager_of(client).live.runner(session_id) is runner
         # Paused (its participant was away): the next start resumes it.
-        _live(client)._pause(session_id, "idle")
-        assert _live(client).runner(session_id) is None
+        manager_of(client).live._pause(session_id, "idle")
+        assert manager_of(client).live.runner(session_id) is None
         assert client.post(f"/api/sessions/{session_id}/start", headers=auth).status_code == 200
-        wait_for(lambda: _live(client).runner(session_id), what="the resumed mission")
+        wait_for(lambda: manager_of(client).live.runner(session_id), what="the resumed mission")
         assert events_of(client, session_id, "session_resumed") == [{"after": "pause"}]
 
 
@@ -77,7 +73,7 @@ def test_start_is_refused_with_503_while_full_and_never_for_another_token(
         ended = client.post(f"/api/sessions/{first}/start", headers=first_auth)
         assert ended.status_code == 409 and "finished" in ended.json()["detail"]
         assert client.post(f"/api/sessions/{second}/start", headers=second_auth).status_code == 200
-        assert _live(client).running_count == 1
+        assert manager_of(client).live.running_count == 1
 
 
 def _consented(client: TestClient, study_id: str) -> tuple[str, str, dict[str, str]]:
@@ -112,14 +108,17 @@ def test_reads_of_a_consented_session_start_nothing_and_write_nothing(tmp_path: 
                 ws.receive_bytes()
             assert closed.value.code == 4404  # no mission, no viser server to relay to
         assert row_counts(client) == before
-        assert _live(client).runner(session_id) is None
-        assert _live(client).viewer(session_id) is None and _live(client).running_count == 0
+        assert manager_of(client).live.runner(session_id) is None
+        assert (
+            manager_of(client).live.viewer(session_id) is None
+            and manager_of(client).live.running_count == 0
+        )
         # The explicit start does start it, with its 3D view.
         started = client.post(f"/api/sessions/{session_id}/start", headers=auth)
         assert started.status_code == 200, started.text
         assert started.json()["state"] == "running" and started.json()["mission_running"]
-        assert _live(client).runner(session_id).alive
-        assert _live(client).viewer_port(session_id) is not None
+        assert manager_of(client).live.runner(session_id).alive
+        assert manager_of(client).live.viewer_port(session_id) is not None
         assert events_of(client, session_id, "session_running")
 
 
@@ -129,12 +128,12 @@ def test_a_second_start_is_harmless(tmp_path: Path) -> None:
         session_id, auth = create_session(client, study_id)
         first = client.post(f"/api/sessions/{session_id}/start", headers=auth)
         assert first.status_code == 200, first.text
-        runner = _live(client).runner(session_id)
+        runner = manager_of(client).live.runner(session_id)
         for headers in (auth, ADMIN_HEADERS):
             again = client.post(f"/api/sessions/{session_id}/start", headers=headers)
             assert again.status_code == 200 and again.json()["state"] == "running"
-        assert _live(client).runner(session_id) is runner and runner.alive
-        assert _live(client).running_count == 1
+        assert manager_of(client).live.runner(session_id) is runner and runner.alive
+        assert manager_of(client).live.running_count == 1
         assert len(events_of(client, session_id, "session_running")) == 1
         assert events_of(client, session_id, "session_resumed") == []
 
@@ -161,15 +160,17 @@ def test_start_of_an_unknown_or_ended_session_says_why(tmp_path: Path) -> None:
                 refused = client.post(f"/api/sessions/{session_id}/start", headers=headers)
                 assert refused.status_code == 409, refused.text
                 assert f"has ended ({state}: {why})" in refused.json()["detail"]
-            assert row_counts(client) == before and _live(client).runner(session_id) is None
+            assert (
+                row_counts(client) == before and manager_of(client).live.runner(session_id) is None
+            )
         # Being withdrawn (its mission stopped, its rows not yet deleted): 409 too.
         session_id, auth = create_session(client, study_id, participant_label="leaver")
         assert client.post(f"/api/sessions/{session_id}/start", headers=auth).status_code == 200
-        _live(client).stop(session_id)
+        manager_of(client).live.stop(session_id)
         stopping = client.post(f"/api/sessions/{session_id}/start", headers=auth)
         assert stopping.status_code == 409
         assert "being finished or withdrawn" in stopping.json()["detail"]
-        assert _live(client).runner(session_id) is None
+        assert manager_of(client).live.runner(session_id) is None
         # Withdrawn: its rows are gone, so it is unknown (and its link opens nothing).
         participant_id = records.get_session(database, session_id)["participant_id"]
         withdrawn = client.post(
