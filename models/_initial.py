@@ -19,6 +19,12 @@ distance between two standardised points), before ARD learns per-feature ones
 (twice that was tried: docs/decisions/preference-gp-defaults.md)."""
 
 
+def linear_columns(config: dict[str, Any]) -> tuple[int, ...] | None:
+    """The configuration's linear columns (``None``: all inputs)."""
+    columns = config.get("linear_columns")
+    return None if columns is None else tuple(int(c) for c in columns)
+
+
 def init_modules(
     xs: Array,
     ys: Array,
@@ -43,6 +49,8 @@ def init_modules(
         torch.from_numpy(z),
         linear_mean=config["linear_mean"],
         linear_kernel=config["linear_kernel"],
+        offset_columns=tuple(config.get("offset_columns") or ()),
+        linear_columns=linear_columns(config),
     ).double()
     lik = HeteroscedasticMixingLikelihood(
         num_outputs=d,
@@ -60,7 +68,13 @@ def init_modules(
             dtype=torch.float64,
         )
         kern.outputscale = torch.full((num_latents,), 0.5, dtype=torch.float64)
-        kern.variance = torch.full((num_latents,), 0.1 / num_features, dtype=torch.float64)
+        kern.variance = torch.full(
+            (num_latents,), 0.1 / len(kern.linear_columns), dtype=torch.float64
+        )
+        if kern.offset:
+            kern.offset_var = torch.full(
+                (num_latents,), 0.5 / len(kern.offset_columns), dtype=torch.float64
+            )
         coef = ridge(xs, ys, mask)  # (D + 1, d)
         resid = np.where(mask, ys - np.c_[xs, np.ones(n)] @ coef, 0.0)
         resid_var = (resid**2).sum(0) / np.maximum(mask.sum(0), 1)

@@ -12,7 +12,7 @@ import gpytorch
 import torch
 from torch import Tensor
 
-from models.kernels import SEPlusLinearKernel
+from models.kernels import MaskedLinearMean, SEPlusLinearKernel
 from models.likelihood import HeteroscedasticMixingLikelihood
 
 JITTER = 1e-6
@@ -31,9 +31,21 @@ class LatentGPs(gpytorch.models.ApproximateGP):  # type: ignore[misc]
         inducing: ``(L, M, D)`` initial inducing inputs (standardised).
         linear_mean: use a linear prior mean ``a_lᵀ x + b_l`` instead of zero.
         linear_kernel: add the linear kernel ``v_l xᵀx'``.
+        offset_columns: columns of the offset term ``o_l x_Sᵀx'_S``
+            (:class:`~models.kernels.SEPlusLinearKernel`; empty: none).
+        linear_columns: the columns the linear mean and the linear kernel see
+            (``None``: all); the others enter through the SE kernel only.
     """
 
-    def __init__(self, inducing: Tensor, *, linear_mean: bool, linear_kernel: bool = False) -> None:
+    def __init__(
+        self,
+        inducing: Tensor,
+        *,
+        linear_mean: bool,
+        linear_kernel: bool = False,
+        offset_columns: tuple[int, ...] = (),
+        linear_columns: tuple[int, ...] | None = None,
+    ) -> None:
         num_latents, num_inducing, num_features = inducing.shape
         batch = torch.Size([num_latents])
         dist = gpytorch.variational.CholeskyVariationalDistribution(num_inducing, batch_shape=batch)
@@ -46,12 +58,18 @@ class LatentGPs(gpytorch.models.ApproximateGP):  # type: ignore[misc]
         # it on the first call, which would discard a closed-form refresh.
         strategy.variational_params_initialized.fill_(1)
         self.mean_module: gpytorch.means.Mean
-        if linear_mean:
+        if linear_mean and linear_columns is not None:
+            self.mean_module = MaskedLinearMean(num_features, linear_columns, batch)
+        elif linear_mean:
             self.mean_module = gpytorch.means.LinearMean(num_features, batch_shape=batch)
         else:
             self.mean_module = gpytorch.means.ZeroMean(batch_shape=batch)
         self.covar_module = SEPlusLinearKernel(
-            num_features=num_features, batch_shape=batch, linear=linear_kernel
+            num_features=num_features,
+            batch_shape=batch,
+            linear=linear_kernel,
+            offset_columns=offset_columns,
+            linear_columns=linear_columns,
         )
 
     def forward(self, x: Tensor) -> gpytorch.distributions.MultivariateNormal:
@@ -84,8 +102,9 @@ def kernel_log_prior(latents: LatentGPs, *, log_sd: float = 0.25) -> Tensor:
     """Log-normal hyperpriors on the kernel variances (standardised outputs).
 
     ``log s_l ~ N(log ½, log_sd²)`` and, with the linear kernel,
-    ``log(v_l D) ~ N(log ½, log_sd²)``: a priori each latent's deviations from
-    its mean are of the outputs' own size. Negligible with many rows; with a
+    ``log(v_l D) ~ N(log ½, log_sd²)`` (``D`` its columns; the offset term's
+    ``log(o_l |S|)`` alike): a priori each latent's deviations from its mean are of
+    the outputs' own size. Negligible with many rows; with a
     few rows from one environment it keeps the model from concluding that the
     preference cannot vary at all, which would make it ignore answers from a
     new environment. Fitted on the other environments, the variances otherwise
@@ -98,8 +117,10 @@ def kernel_log_prior(latents: LatentGPs, *, log_sd: float = 0.25) -> Tensor:
     centre = torch.log(torch.tensor(0.5, dtype=kern.outputscale.dtype))
     out: Tensor = -0.5 * (((torch.log(kern.outputscale) - centre) / log_sd) ** 2).sum()
     if kern.linear:
-        num_features = kern.lengthscale.shape[-1]
-        scaled = torch.log(kern.variance * num_features) - centre
+        scaled = torch.log(kern.variance * len(kern.linear_columns)) - centre
+        out = out - 0.5 * ((scaled / log_sd) ** 2).sum()
+    if kern.offset:
+        scaled = torch.log(kern.offset_var * len(kern.offset_columns)) - centre
         out = out - 0.5 * ((scaled / log_sd) ** 2).sum()
     return out
 

@@ -127,10 +127,15 @@ def build_cache(
     z_np = _np(z)  # (L, M, D) standardised
     z_scaled = z_np / ls[:, None, :]
     proj = gain[:, :, None] * z_scaled.transpose(0, 2, 1)  # (L, D, M)
-    lin_var = _np(kern.variance).reshape(num_latents)
-    if kern.linear:
+    # the dot-product part (linear and offset terms) as Σ_j c_lj x_j z_j: its per-column
+    # variances folded into the cross terms and the norms, lin_var then 1 per latent
+    column_var = _np(kern.column_var()).reshape(num_latents, num_features)
+    lin_var = np.ones(num_latents) if kern.has_dot else np.zeros(num_latents)
+    sq_dot = np.zeros((num_features, 1))
+    if kern.has_dot:
         z_std = z_np.transpose(0, 2, 1) / std.x_sd[None, :, None]
-        proj = np.concatenate([proj, z_std], axis=2)
+        proj = np.concatenate([proj, z_std * column_var[:, :, None]], axis=2)
+        sq_dot = column_var.T / std.x_sd[:, None] ** 2
     zero_x = torch.zeros(1, num_features, dtype=torch.float64)
     bias = _np(prior_mean(latents, zero_x))[:, 0]  # (L,)
     eye_x = torch.eye(num_features, dtype=torch.float64)
@@ -140,11 +145,11 @@ def build_cache(
     mix_var = (mix**2).T * (std.y_sd**2)[None, :]
     noise_beta = _np(lik.noise_beta).T / std.x_sd[:, None]  # (D, d) on raw xc
     outputscale = _np(kern.outputscale).reshape(num_latents)
-    prior = outputscale + JITTER + lin_var * train_sq
+    prior = outputscale + JITTER + column_var.mean(1) * train_sq
     return CachedPredictor(
         x_mean=std.x_mean.copy(),
         proj=np.ascontiguousarray(proj),
-        sq_proj=np.ascontiguousarray(np.c_[(gain**2).T, 1.0 / std.x_sd**2]),
+        sq_proj=np.ascontiguousarray(np.c_[(gain**2).T, sq_dot]),
         z_sq=np.einsum("lmd,lmd->lm", z_scaled, z_scaled)[:, None, :],
         outputscale=outputscale[:, None, None],
         lin_var=lin_var,

@@ -30,6 +30,7 @@ from __future__ import annotations
 import json
 import logging
 import threading
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -39,7 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from models import _link
 from models._arrays import Standardiser, appended, as_matrix, check_training
-from models._initial import init_modules
+from models._initial import init_modules, linear_columns
 from models._latents import JITTER, LatentGPs, elbo, kernel_log_prior, refresh_posterior
 from models._predictor_cache import CachedPredictor, build_cache
 from models.base import NotFittedError, Prediction
@@ -86,6 +87,14 @@ class PreferenceGP:
             bounded (the behaviours are): the model then learns them through a logit
             link (:mod:`models._link`), predictions stay inside the bounds and
             ``output_scale`` is read as a spread inside them. ``None``: no link.
+        offset_columns: the input columns of an offset term in every latent's kernel
+            (the scene indicators: a learned per-scene offset,
+            :class:`~models.kernels.SEPlusLinearKernel`); empty: none.
+        linear_columns: the input columns the linear prior mean and the linear kernel
+            see (``None``: all); the others enter through the SE kernel only (the
+            places' deviations from their scene's typical values: a within-scene shape
+            is then learned from within-scene differences, never from between-scene
+            trends).
     """
 
     min_rows: ClassVar[int] = 2
@@ -109,6 +118,8 @@ class PreferenceGP:
         grow_inducing: int = 64,
         output_scale: ArrayLike | None = None,
         output_bounds: ArrayLike | None = None,
+        offset_columns: Sequence[int] = (),
+        linear_columns: Sequence[int] | None = None,
     ) -> None:
         for name, value in (
             ("num_inducing", num_inducing),
@@ -149,6 +160,8 @@ class PreferenceGP:
             "grow_inducing": int(grow_inducing),
             "output_scale": scale,
             "output_bounds": bounds,
+            "offset_columns": [int(c) for c in offset_columns],
+            "linear_columns": None if linear_columns is None else [int(c) for c in linear_columns],
         }
         self._bounds: Array | None = None if bounds is None else np.asarray(bounds)
         self._lock = threading.RLock()
@@ -299,6 +312,8 @@ class PreferenceGP:
             z.clone(),
             linear_mean=self.config["linear_mean"],
             linear_kernel=self.config["linear_kernel"],
+            offset_columns=tuple(self.config.get("offset_columns") or ()),
+            linear_columns=linear_columns(self.config),
         )
         latents.double()
         return latents
@@ -482,7 +497,10 @@ class PreferenceGP:
         z = state["latents"]["variational_strategy.inducing_points"]
         model._m_fit = int(state.get("m_fit", z.shape[1]))
         model._latents = model._latents_at(z)
-        model._latents.load_state_dict(state["latents"])
+        latents = dict(state["latents"])
+        # written before the kernel had an offset term (off in their configuration)
+        latents.setdefault("covar_module.raw_offset_var", torch.zeros(z.shape[0]))
+        model._latents.load_state_dict(latents)
         d, num_latents = state["lik"]["mixing"].shape
         model._lik = HeteroscedasticMixingLikelihood(
             num_outputs=d,

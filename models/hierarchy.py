@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -356,6 +356,11 @@ class HierarchicalPreference:
         learn_after_rows: population answers from which ``make_learned`` takes over.
         input_weights: ``(D,)`` fixed relevance of each input, multiplied into it before
             any kernel sees it (the fixed kernels' ARD; ``None``: all 1).
+        deviations: ``(column, typical column)`` pairs: the model sees ``column`` minus
+            ``typical column`` in place of ``column`` (a place descriptor as its
+            deviation from its scene's typical value, the typical value beside it), so
+            that what varies between scenes and what varies inside one are separate
+            inputs. Applied before ``input_weights``.
     """
 
     def __init__(
@@ -368,8 +373,14 @@ class HierarchicalPreference:
         make_learned: Callable[[], LinkModel] | None = None,
         learn_after_rows: int = 40,
         input_weights: ArrayLike | None = None,
+        deviations: Sequence[tuple[int, int]] = (),
     ) -> None:
         self.bounds = _link.check_bounds(bounds)
+        pairs = [(int(a), int(b)) for a, b in deviations]
+        if any(a < 0 or b < 0 or a == b for a, b in pairs):
+            raise ValueError(f"deviations must pair two different columns, got {deviations!r}")
+        self._dev_cols = np.array([a for a, _ in pairs], dtype=np.intp)
+        self._dev_refs = np.array([b for _, b in pairs], dtype=np.intp)
         self._weights = (
             None
             if input_weights is None
@@ -430,6 +441,12 @@ class HierarchicalPreference:
         return int(self.bounds.shape[0])
 
     def _inputs(self, X: Array) -> Array:
+        if self._dev_cols.size:
+            top = int(max(self._dev_cols.max(), self._dev_refs.max()))
+            if X.shape[1] <= top:
+                raise ValueError(f"X has {X.shape[1]} columns but deviations name column {top}")
+            X = X.copy()
+            X[:, self._dev_cols] -= X[:, self._dev_refs]
         w = self._weights
         if w is None:
             return X

@@ -70,15 +70,32 @@ def learned_gp(
     seed: int = 0,
     iterations: int = GP_ITERATIONS,
     noise_prior_sd: float = 0.1,
+    offset_columns: Sequence[int] = (),
+    linear_columns: Sequence[int] | None = None,
 ) -> PreferenceGP:
-    """The population GP that learns its hyperparameters (PLBA with the logit link)."""
+    """The population GP that learns its hyperparameters (PLBA with the logit link);
+    ``offset_columns``: the scene indicators, for its per-scene offset term;
+    ``linear_columns``: what its linear parts see (:func:`linear_columns`)."""
     return PreferenceGP(
         seed=seed,
         iterations=iterations,
         noise_prior_sd=noise_prior_sd,
         output_scale=output_scale,
         output_bounds=bounds,
+        offset_columns=offset_columns,
+        linear_columns=linear_columns,
     )
+
+
+def linear_columns(num_inputs: int, typical_of: Sequence[tuple[int, int]]) -> list[int] | None:
+    """The columns the learned GP's linear mean and linear kernel see: all but the
+    places' deviations from their scene's typical values (``None``: all, when there
+    are none), so between-scene trends are carried by the typical values and the
+    scenes, and a shape inside a scene only by the SE kernel over the deviations."""
+    if not typical_of:
+        return None
+    deviations = {int(c) for c, _ in typical_of}
+    return [c for c in range(int(num_inputs)) if c not in deviations]
 
 
 def console_hierarchy(
@@ -94,14 +111,20 @@ def console_hierarchy(
     learn_after_rows: int = LEARN_AFTER_ROWS,
     iterations: int = GP_ITERATIONS,
     noise_prior_sd: float = 0.1,
+    scene_columns: Sequence[int] = (),
+    typical_of: Sequence[tuple[int, int]] = (),
 ) -> HierarchicalPreference:
     """The console's hierarchical model (see the module docstring).
 
     ``weights``: ``(D,)`` the fixed input weights (:func:`input_weights`);
     ``output_scale``: ``(d,)`` the behaviours' a-priori spread, for the learned GP;
     ``make_learned`` replaces the learned population model (e.g. ridge in the
-    ``linear`` condition, with ``population_prior`` its fixed stage).
+    ``linear`` condition, with ``population_prior`` its fixed stage);
+    ``scene_columns``: the scene indicators (the learned GP's per-scene offset term);
+    ``typical_of``: ``(place column, its typical-value column)`` pairs (the model
+    sees each place descriptor as its deviation from its scene's typical value).
     """
+    linear = linear_columns(len(np.asarray(weights)), typical_of)
     if make_learned is None:
 
         def make_learned() -> LinkModel:
@@ -111,6 +134,8 @@ def console_hierarchy(
                 seed=seed,
                 iterations=iterations,
                 noise_prior_sd=noise_prior_sd,
+                offset_columns=scene_columns,
+                linear_columns=linear,
             )
 
     return HierarchicalPreference(
@@ -121,6 +146,7 @@ def console_hierarchy(
         person_prior=person_prior,
         make_learned=make_learned,
         learn_after_rows=learn_after_rows,
+        deviations=typical_of,
     )
 
 
@@ -133,6 +159,9 @@ class HierarchicalPLBA:
             spread (the uniform one); ``prior_mean``: ``(d,)`` the prior behaviour
             (default: the middle of each range).
         num_scenes: how many of the last input columns are scene indicators.
+        typical: the columns before the scene indicators are the place features
+            followed by their typical values in the place's scene, as many of each
+            (the pool's :meth:`~models.research.experiments.EnvironmentPool.scene_inputs`).
         iterations, noise_prior_sd: of the learned population GP.
     """
 
@@ -145,6 +174,7 @@ class HierarchicalPLBA:
         bounds: ArrayLike,
         output_scale: ArrayLike,
         num_scenes: int,
+        typical: bool = False,
         prior_mean: ArrayLike | None = None,
         iterations: int = GP_ITERATIONS,
         noise_prior_sd: float = 0.1,
@@ -155,6 +185,7 @@ class HierarchicalPLBA:
         if num_scenes < 1:
             raise ValueError(f"num_scenes must be positive, got {num_scenes}")
         self.num_scenes = int(num_scenes)
+        self.typical = bool(typical)
         self.prior_mean = (
             self.bounds.mean(axis=1)
             if prior_mean is None
@@ -179,6 +210,13 @@ class HierarchicalPLBA:
         D = Xa.shape[1]
         if self.num_scenes >= D:
             raise ValueError(f"X has {D} columns, fewer than num_scenes + 1")
+        places = D - self.num_scenes
+        if self.typical and places % 2:
+            raise ValueError(
+                f"X has {places} columns before the scenes: with typical, features and "
+                "their typical values come in equal numbers"
+            )
+        num_typical = places // 2 if self.typical else 0
         model = console_hierarchy(
             bounds=self.bounds,
             prior_mean=self.prior_mean,
@@ -187,6 +225,8 @@ class HierarchicalPLBA:
             seed=self.seed,
             iterations=self.iterations,
             noise_prior_sd=self.noise_prior_sd,
+            scene_columns=range(places, D),
+            typical_of=[(j, places - num_typical + j) for j in range(num_typical)],
         )
         model.add_population(Xa, Ya)
         self._model = model

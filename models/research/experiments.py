@@ -65,16 +65,23 @@ class EnvironmentPool:
         return tuple(s for s in SCENES if np.any(self.scene == s))
 
     def scene_inputs(self) -> Array:
-        """``(n, D + S)`` the features followed by one indicator per scene of
-        :data:`~models.environments.SCENES`, every column standardised with the
-        pool's statistics (the console standardises its place descriptors, scene
-        indicators included, with site-wide ones). Only the places enter, never an
-        answer, so a target scene's places standardise like everyone else's."""
+        """``(n, 2D + S)`` the features, their typical values in the place's scene (the
+        mean over the pool's places of that scene), and one indicator per scene of
+        :data:`~models.environments.SCENES`. Features and indicators are standardised
+        with the pool's statistics, the typical values with their feature's (the
+        console's descriptors and their scene-typical values likewise with site-wide
+        ones, :mod:`sim.descriptors`). Only the places enter, never an answer, so a
+        target scene's places standardise like everyone else's."""
         onehot = (self.scene[:, None] == np.array(SCENES)[None, :]).astype(np.float64)
         Z = np.concatenate([self.X, onehot], axis=1)
         sd = Z.std(axis=0)
         out: Array = (Z - Z.mean(axis=0)) / np.where(sd > 1e-12, sd, 1.0)
-        return out
+        D = self.X.shape[1]
+        typical = np.zeros((out.shape[0], D))
+        for s in np.unique(self.scene):
+            rows = self.scene == s
+            typical[rows] = out[rows, :D].mean(axis=0)
+        return np.concatenate([out[:, :D], typical, out[:, D:]], axis=1)
 
 
 def synthetic_pool(per_scene: int, seed: int) -> EnvironmentPool:

@@ -87,6 +87,7 @@ class Spec:
                 bounds=bounds,
                 output_scale=behaviour_prior_sd(),
                 num_scenes=len(SCENES),
+                typical=True,
                 **kw,
             )
         if self.kind == "plba_gp":

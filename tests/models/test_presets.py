@@ -29,19 +29,27 @@ def _plba(seed: int = 0, iterations: int = 20) -> HierarchicalPLBA:
         bounds=BOUNDS,
         output_scale=behaviour_prior_sd(),
         num_scenes=len(SCENES),
+        typical=True,
         iterations=iterations,
     )
 
 
-def test_scene_inputs_add_standardised_scene_indicators() -> None:
+def test_scene_inputs_add_typical_values_and_standardised_scene_indicators() -> None:
     pool = synthetic_pool(10, seed=0)
     Z = pool.scene_inputs()
-    assert Z.shape == (pool.X.shape[0], pool.X.shape[1] + len(SCENES))
-    np.testing.assert_allclose(Z.mean(0), 0.0, atol=1e-9)
-    np.testing.assert_allclose(Z.std(0), 1.0, atol=1e-9)
+    D = pool.X.shape[1]
+    assert Z.shape == (pool.X.shape[0], 2 * D + len(SCENES))
+    features, typical, scenes = Z[:, :D], Z[:, D : 2 * D], Z[:, 2 * D :]
+    for block in (features, scenes):
+        np.testing.assert_allclose(block.mean(0), 0.0, atol=1e-9)
+        np.testing.assert_allclose(block.std(0), 1.0, atol=1e-9)
     for j, scene in enumerate(SCENES):
-        column = Z[:, pool.X.shape[1] + j]
-        assert np.all(column[pool.scene == scene] > 0) and np.all(column[pool.scene != scene] < 0)
+        rows = pool.scene == scene
+        assert np.all(scenes[rows, j] > 0) and np.all(scenes[~rows, j] < 0)
+        # the typical value is the scene's mean of the standardised feature, at every place
+        np.testing.assert_allclose(
+            typical[rows], features[rows].mean(0)[None, :].repeat(rows.sum(), 0)
+        )
 
 
 def test_the_protocol_gives_scene_inputs_only_to_models_that_ask() -> None:
@@ -69,7 +77,7 @@ def test_the_protocol_gives_scene_inputs_only_to_models_that_ask() -> None:
     sources = tuple(s for s in SCENES if s != "park")
     for name, flag in (("with", True), ("without", False)):
         adaptation_curve(Spy(name, flag), pop[0], pool, sources, "park", proto, sd, 0)  # type: ignore[arg-type]
-    assert seen == {"with": pool.X.shape[1] + len(SCENES), "without": pool.X.shape[1]}
+    assert seen == {"with": 2 * pool.X.shape[1] + len(SCENES), "without": pool.X.shape[1]}
     assert Spec("plba").scene_inputs and not Spec("plba_gp").scene_inputs
 
 
