@@ -12,10 +12,14 @@ once per site on a raster of :data:`CELL_M` cells:
 * clearance at fixed reference heights (distance to the nearest footprint whose
   top reaches above that height, capped at :data:`CLEARANCE_CAP_M`), the
   isotropic counterpart of ray casts at those heights;
+* each of those in its scene type's typical value (``typical_<name>``: its mean
+  over every cell of the site whose scene type is the place's), so that a model
+  can tell what varies between kinds of place from what varies inside one;
 * the scene type as an indicator per type (scene identity).
 
 Values are standardised with site-wide statistics (mean and spread over every
-cell of the site) fixed when the site is generated, never with anyone's answers.
+cell of the site) fixed when the site is generated, never with anyone's answers;
+a typical value with its descriptor's statistics, so the two read on one scale.
 :meth:`PlaceDescriptors.at` reads them at a point by bilinear interpolation, so
 they change smoothly along a flight.
 
@@ -68,14 +72,26 @@ _SCENE: Final[tuple[tuple[str, str, str], ...]] = tuple(
     (f"scene_{s}", "1", f"1 where the scene type is {s.replace('_', ' ')}, else 0")
     for s in SCENE_TYPES
 )
-DESCRIPTORS: Final = _BASE + _SCENE
+_TYPICAL: Final[tuple[tuple[str, str, str], ...]] = tuple(
+    (f"typical_{name}", unit, f"{name} averaged over the site's cells of the place's scene type")
+    for name, unit, _ in _BASE
+)
+DESCRIPTORS: Final = _BASE + _TYPICAL + _SCENE
 
 DESCRIPTOR_NAMES: Final[tuple[str, ...]] = tuple(d[0] for d in DESCRIPTORS)
-"""Order of the entries of a descriptor vector (D = 23)."""
+"""Order of the entries of a descriptor vector (D = 38: 15 place descriptors, their 15
+scene-typical values, 8 scene indicators)."""
+TYPICAL_OF: Final[tuple[tuple[int, int], ...]] = tuple(
+    (j, len(_BASE) + j) for j in range(len(_BASE))
+)
+"""``(descriptor, its typical value)`` index pairs in :data:`DESCRIPTOR_NAMES`."""
 DESCRIPTOR_UNITS: Final[dict[str, str]] = {d[0]: d[1] for d in DESCRIPTORS}
 DESCRIPTOR_MEANINGS: Final[dict[str, str]] = {d[0]: d[2] for d in DESCRIPTORS}
 _SD_FLOOR: Final = 1e-9
-_SCENE_SLICE: Final = slice(len(_BASE), len(_BASE) + len(SCENE_TYPES))
+_TYPICAL_SLICE: Final = slice(len(_BASE), 2 * len(_BASE))
+_SCENE_SLICE: Final = slice(2 * len(_BASE), 2 * len(_BASE) + len(SCENE_TYPES))
+SCENE_COLUMNS: Final = _SCENE_SLICE
+"""Where the scene indicators are in a descriptor vector."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,14 +101,19 @@ class PlaceDescriptors:
     Attributes:
         raw: ``(H, W, D)`` descriptors in their units; cell ``(i, j)`` is centred at
             ``((j + 0.5) · cell_m, (i + 0.5) · cell_m)`` in the world frame.
-        mean, sd: ``(D,)`` site-wide statistics used to standardise.
+        mean, sd: ``(D,)`` site-wide statistics used to standardise (a typical value's
+            are its descriptor's).
         cell_m: raster cell size, metres.
+        typical: ``(S, 15)`` each scene type's typical place descriptors, their units
+            (:data:`sim.site.SCENE_TYPES` order; a type the site lacks has the
+            site-wide mean).
     """
 
     raw: NDArray[np.float64]
     mean: NDArray[np.float64]
     sd: NDArray[np.float64]
     cell_m: float
+    typical: NDArray[np.float64]
 
     @property
     def standardised(self) -> NDArray[np.float64]:
@@ -106,13 +127,16 @@ class PlaceDescriptors:
         """``(D,)`` standardised descriptors at world point ``xy_m`` (bilinear; clamped
         to the site). With ``scene``, the scene indicators say that scene (the mission
         passes its segment's scene, so a reading a few metres past a tile edge, before
-        the segment changes, does not already predict for the next scene)."""
+        the segment changes, does not already predict for the next scene), and the
+        typical values are that scene's."""
         raw = self.raw_at(xy_m)
         if scene is not None:
             if scene not in SCENE_TYPES:
                 raise ValueError(f"scene must be one of {', '.join(SCENE_TYPES)}, got {scene!r}")
+            index = SCENE_TYPES.index(scene)
             raw[_SCENE_SLICE] = 0.0
-            raw[_SCENE_SLICE.start + SCENE_TYPES.index(scene)] = 1.0
+            raw[_SCENE_SLICE.start + index] = 1.0
+            raw[_TYPICAL_SLICE] = self.typical[index]
         out: NDArray[np.float64] = (raw - self.mean) / self.sd
         return out
 
@@ -246,12 +270,24 @@ def compute_place_descriptors(site: Site, *, cell_m: float = CELL_M) -> PlaceDes
         j0, j1 = round(x0 / cell_m), round(x1 / cell_m)
         i0, i1 = round(y0 / cell_m), round(y1 / cell_m)
         scene[i0:i1, j0:j1, SCENE_TYPES.index(tile.scene)] = 1.0
-    raw = np.concatenate([np.stack(base, axis=-1), scene], axis=-1)
+    places = np.stack(base, axis=-1)
+    flat_places = places.reshape(-1, places.shape[-1])
+    flat_scene = scene.reshape(-1, scene.shape[-1])
+    counts = flat_scene.sum(axis=0)
+    place_mean = flat_places.mean(axis=0)
+    typical = np.where(
+        counts[:, None] > 0,
+        (flat_scene.T @ flat_places) / np.maximum(counts, 1.0)[:, None],
+        place_mean[None, :],
+    )
+    raw = np.concatenate([places, scene @ typical, scene], axis=-1)
     flat = raw.reshape(-1, raw.shape[-1])
-    sd = flat.std(axis=0)
+    mean, sd = flat.mean(axis=0), flat.std(axis=0)
+    mean[_TYPICAL_SLICE], sd[_TYPICAL_SLICE] = place_mean, flat_places.std(axis=0)
     return PlaceDescriptors(
         raw=raw,
-        mean=flat.mean(axis=0),
+        mean=mean,
         sd=np.where(sd > _SD_FLOOR, sd, 1.0),
         cell_m=float(cell_m),
+        typical=typical,
     )

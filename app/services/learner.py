@@ -65,7 +65,7 @@ from models.hierarchy import (
     LinkModel,
 )
 from sim.behaviour import DEFAULT, RANGE_HIGH, RANGE_LOW, Behaviour
-from sim.descriptors import DESCRIPTOR_NAMES
+from sim.descriptors import DESCRIPTOR_NAMES, SCENE_COLUMNS, TYPICAL_OF
 from sim.protocols import PreferenceEstimate
 from sim.site import SCENE_TYPES
 
@@ -86,10 +86,8 @@ _SCALE = RANGE_HIGH - RANGE_LOW
 _BOUNDS = np.c_[RANGE_LOW, RANGE_HIGH]
 
 
-_SCENE_COLUMNS = slice(
-    DESCRIPTOR_NAMES.index(f"scene_{SCENE_TYPES[0]}"),
-    DESCRIPTOR_NAMES.index(f"scene_{SCENE_TYPES[0]}") + len(SCENE_TYPES),
-)
+_SCENE_COLUMNS = SCENE_COLUMNS
+_SCENE_INDICES = tuple(range(len(DESCRIPTOR_NAMES)))[SCENE_COLUMNS]
 
 
 def scaled_error(predicted: NDArray[np.float64], observed: NDArray[np.float64]) -> float:
@@ -102,7 +100,11 @@ def learned_population(kind: Literal["plba", "linear"], seed: int = 0) -> SavedM
     used by the console and by :mod:`app.closed_loop`)."""
     if kind == "plba":
         return presets.learned_gp(
-            bounds=_BOUNDS, output_scale=behaviour_prior_sd(_BOUNDS), seed=seed
+            bounds=_BOUNDS,
+            output_scale=behaviour_prior_sd(_BOUNDS),
+            seed=seed,
+            offset_columns=_SCENE_INDICES,
+            linear_columns=presets.linear_columns(len(DESCRIPTOR_NAMES), TYPICAL_OF),
         )
     return LinearPreference(seed=seed, output_bounds=_BOUNDS)
 
@@ -141,6 +143,8 @@ def hierarchical_model(
         make_learned=make_learned or (lambda: learned_population(kind, seed)),
         population_prior=POPULATION_PRIOR if kind == "plba" else POPULATION_PRIOR_LINEAR,
         learn_after_rows=learn_after_rows,
+        scene_columns=_SCENE_INDICES,
+        typical_of=TYPICAL_OF,
     )
 
 
@@ -334,6 +338,18 @@ class StudyLearner:
             rows = [{**r, "session_state": "finished"} for r in prior] + rows
         running: list[_Answer] = []
         ended: list[_Answer] = []
+        stale = [r for r in rows if len(r["descriptors"]) != len(DESCRIPTOR_NAMES)]
+        if stale:
+            # stored before the descriptors had their scene-typical values: other inputs
+            logger.warning(
+                "%s (%s): %d answers with %d descriptors, not the %d of now, left out",
+                self.study_id,
+                self.condition,
+                len(stale),
+                len(stale[0]["descriptors"]),
+                len(DESCRIPTOR_NAMES),
+            )
+            rows = [r for r in rows if len(r["descriptors"]) == len(DESCRIPTOR_NAMES)]
         for r in rows:
             answer = _Answer(
                 session_id=str(r["session_id"]),

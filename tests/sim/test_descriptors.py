@@ -10,6 +10,8 @@ from sim.descriptors import (
     DESCRIPTOR_MEANINGS,
     DESCRIPTOR_NAMES,
     DESCRIPTOR_UNITS,
+    SCENE_COLUMNS,
+    TYPICAL_OF,
     PlaceDescriptors,
     compute_place_descriptors,
     place_descriptors,
@@ -23,16 +25,35 @@ pytestmark = pytest.mark.fast
 
 
 def test_every_descriptor_has_a_unit_and_a_meaning() -> None:
-    assert 16 <= len(DESCRIPTOR_NAMES) <= 32 and len(set(DESCRIPTOR_NAMES)) == len(DESCRIPTOR_NAMES)
+    assert 16 <= len(DESCRIPTOR_NAMES) <= 48 and len(set(DESCRIPTOR_NAMES)) == len(DESCRIPTOR_NAMES)
     assert set(DESCRIPTOR_UNITS) == set(DESCRIPTOR_NAMES) == set(DESCRIPTOR_MEANINGS)
 
 
 def test_standardised_with_site_wide_statistics() -> None:
     places = compute_place_descriptors(generate_site(3))
     flat = places.standardised.reshape(-1, len(DESCRIPTOR_NAMES))
-    np.testing.assert_allclose(flat.mean(axis=0), 0.0, atol=1e-9)
+    own = np.ones(len(DESCRIPTOR_NAMES), bool)
+    own[[t for _, t in TYPICAL_OF]] = False  # typical values: their descriptor's statistics
+    np.testing.assert_allclose(flat.mean(axis=0)[own], 0.0, atol=1e-9)
     varying = places.raw.reshape(-1, len(DESCRIPTOR_NAMES)).std(axis=0) > 0
-    np.testing.assert_allclose(flat.std(axis=0)[varying], 1.0, atol=1e-9)
+    np.testing.assert_allclose(flat.std(axis=0)[varying & own], 1.0, atol=1e-9)
+    for place, typical in TYPICAL_OF:
+        assert places.mean[typical] == places.mean[place]
+        assert places.sd[typical] == places.sd[place]
+
+
+def test_a_typical_value_is_its_descriptors_mean_over_the_scene_type() -> None:
+    places = compute_place_descriptors(generate_site(3))
+    raw = places.raw.reshape(-1, len(DESCRIPTOR_NAMES))
+    first = SCENE_COLUMNS.start
+    for index in range(len(SCENE_TYPES)):
+        cells = raw[:, first + index] == 1.0
+        if not cells.any():
+            continue
+        for place, typical in TYPICAL_OF:
+            expected = raw[cells, place].mean()
+            assert places.typical[index, place] == pytest.approx(expected)
+            np.testing.assert_allclose(raw[cells, typical], expected)
 
 
 def test_same_layout_same_descriptors_and_cached() -> None:
@@ -84,7 +105,14 @@ def test_the_segment_scene_sets_the_scene_indicators() -> None:
     forced = places.at(centre, scene=other)
     plain = places.at(centre)
     first = DESCRIPTOR_NAMES.index(f"scene_{SCENE_TYPES[0]}")
-    np.testing.assert_array_equal(forced[:first], plain[:first])
+    places_only = [p for p, _ in TYPICAL_OF]
+    np.testing.assert_array_equal(forced[places_only], plain[places_only])
     assert np.argmax(forced[first:]) == SCENE_TYPES.index(other)
+    # and the typical values are the forced scene's
+    for place, typical in TYPICAL_OF:
+        scene_typical = places.typical[SCENE_TYPES.index(other), place]
+        assert forced[typical] == pytest.approx(
+            (scene_typical - places.mean[place]) / places.sd[place]
+        )
     with pytest.raises(ValueError, match="scene"):
         places.at(centre, scene="moon")
