@@ -39,6 +39,7 @@ from __future__ import annotations
 import logging
 import sqlite3
 import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Literal, get_args
@@ -48,7 +49,9 @@ from numpy.typing import NDArray
 
 from app.services import checkpoints
 from app.services.checkpoints import Adopted, SavedModel, row_key
+from app.services.refits import FitExecutor, FitJob, PendingFit, PopulationPreset, fit_in_process
 from db import Database
+from db.failures import failure_payload
 from db.live_loop import (
     add_checkpoint,
     add_model_version,
@@ -105,12 +108,6 @@ def learned_population(kind: Literal["plba", "linear"], seed: int = 0) -> SavedM
             bounds=_BOUNDS, output_scale=behaviour_prior_sd(_BOUNDS), seed=seed
         )
     return LinearPreference(seed=seed, output_bounds=_BOUNDS)
-
-
-PopulationPreset = Callable[[Literal["plba", "linear"], int], SavedModel]
-"""Builds a condition's population model that learns its hyperparameters, from the
-condition's kind and a seed (:func:`learned_population` in the console; a test hands
-a tiny one)."""
 
 
 PLACE_WEIGHT = presets.PLACE_WEIGHT
@@ -175,6 +172,20 @@ _Models = tuple[HierarchicalPreference | None, HierarchicalPreference | None]
 
 
 @dataclass(frozen=True)
+class _RefitPlan:
+    """A refit under way: its job, the model it may replace, the population it was
+    planned on (``X``, ``Y``: every row, the last ``held`` held out of the fit) and the
+    online errors of the held-out answers."""
+
+    job: FitJob
+    model: HierarchicalPreference
+    X: NDArray[np.float64]
+    Y: NDArray[np.float64]
+    held: int
+    online: list[float]
+
+
+@dataclass(frozen=True)
 class _Snapshot:
     """What a checkpoint stores, taken under the learner's lock and written after it."""
 
@@ -205,7 +216,11 @@ class StudyLearner:
         learn_after_rows: population answers from which the population model learns
             its hyperparameters.
         population: the preset of the population model that learns them (None:
-            :func:`learned_population`).
+            :func:`learned_population`); refits build theirs from it too.
+        fit_executor: where full refits are fitted (:mod:`app.services.refits`):
+            :func:`~app.services.refits.fit_in_process` (None, the default: in the
+            background thread) or a :class:`~app.services.refits.RayFits` (a Ray task on
+            a worker). Settable until the first refit (:attr:`fit_executor`).
     """
 
     def __init__(
@@ -221,8 +236,11 @@ class StudyLearner:
         prior_study_id: str | None = None,
         learn_after_rows: int = LEARN_AFTER_ROWS,
         population: PopulationPreset | None = None,
+        fit_executor: FitExecutor | None = None,
     ) -> None:
         self._database = database
+        self.fit_executor: FitExecutor = fit_executor or fit_in_process
+        """Where full refits are fitted (see the class's arguments)."""
         self._population_preset = population
         self.prior_study_id = prior_study_id
         self.study_id = study_id
@@ -241,6 +259,10 @@ class StudyLearner:
         self._worker: threading.Thread | None = None
         self._worker_lock = threading.Lock()
         """Orders background work: held while one task is chained after the previous."""
+        self._refitting = False
+        """A refit is running (at most one at a time; under the lock)."""
+        self._refit_waiter: threading.Thread | None = None
+        """Waits for a refit fitted elsewhere (a Ray task) and installs it."""
         self._generation = 0
         self._version: int | None = None
         self._withdrawn = 0 if database is None else self._count_withdrawn(database)
@@ -481,7 +503,19 @@ class StudyLearner:
         return len(answers)
 
     def wait(self, timeout_s: float | None = None) -> None:
-        """Wait for a background population update, refit or checkpoint write."""
+        """Wait for a background population update, refit or checkpoint write, and for
+        a refit fitted elsewhere (a Ray task) to be installed or dropped."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+
+        def left() -> float | None:
+            return None if deadline is None else max(0.0, deadline - time.monotonic())
+
+        self._wait_worker(left())
+        waiter = self._refit_waiter  # published only once started (see _refit)
+        if waiter is not None and waiter is not threading.current_thread():
+            waiter.join(left())
+
+    def _wait_worker(self, timeout_s: float | None = None) -> None:
         worker = self._worker  # only ever a started thread (see _in_background)
         if worker is not None and worker is not threading.current_thread():
             worker.join(timeout_s)
@@ -497,7 +531,7 @@ class StudyLearner:
             target(*args)
             return
         with self._worker_lock:
-            self.wait()
+            self._wait_worker()  # not a refit fitted elsewhere: that one waits apart
             worker = threading.Thread(
                 target=target,
                 args=args,
@@ -517,7 +551,9 @@ class StudyLearner:
                 and model.learns_hyperparameters
                 and self._refit_every > 0
                 and len(self._population) - self._rows_at_fit >= self._refit_every
+                and not self._refitting
             )
+            self._refitting = self._refitting or due
         if snapshot is not None:
             self._write_checkpoint(snapshot)
         if due:
@@ -554,26 +590,86 @@ class StudyLearner:
         )
 
     def _refit(self, generation: int) -> None:
-        """Fit a fresh population model off the lock; swap it in only if it validates,
-        after its checkpoint is written (so :attr:`version` names it from the swap on)."""
+        """Start a full refit of the population model (called with :attr:`_refitting`
+        set): its fit runs where :attr:`fit_executor` puts it, and it is installed by
+        :meth:`_finish_refit`, here when the fit ran here (or without ``background``),
+        else by a waiter thread, so a refit fitted elsewhere holds up no population
+        update, mission or request."""
+        try:
+            plan = self._refit_plan()
+            pending = None if plan is None else self._submit_refit(plan)
+        except BaseException:
+            self._end_refit()
+            raise
+        if plan is None or pending is None:
+            self._end_refit()
+            return
+        if self._background and not pending.done():
+            waiter = threading.Thread(
+                target=self._finish_refit,
+                args=(pending, plan, generation),
+                name=f"refit-{self.study_id}-{self.condition}",
+                daemon=True,
+            )
+            waiter.start()
+            self._refit_waiter = waiter
+            return
+        self._finish_refit(pending, plan, generation)
+
+    def _refit_plan(self) -> _RefitPlan | None:
+        """What a refit fits and validates on, from the population now (``None``: the
+        condition has no model to refit, or no held-out answer was predicted online)."""
         with self._lock:
             population = list(self._population)
             model = self._model
-        if model is None:
-            return
+        if model is None or (self.kind != "plba" and self.kind != "linear"):
+            return None
         n = len(population)
         held = max(1, round(HOLDOUT_FRACTION * n))
         online = [a.error_before for a in population[n - held :] if a.error_before is not None]
         if not online:
-            return
+            return None
         X = np.stack([a.descriptors for a in population])
         Y = np.stack([a.behaviour for a in population])
-        candidate = learned_population(self.kind, self._seed)  # type: ignore[arg-type]
+        job = FitJob(
+            kind=self.kind,
+            seed=self._seed,
+            X=X[: n - held],
+            Y=Y[: n - held],
+            preset=self._population_preset or learned_population,
+            loader=_LOADERS[self.kind],
+        )
+        return _RefitPlan(job=job, model=model, X=X, Y=Y, held=held, online=online)
+
+    def _submit_refit(self, plan: _RefitPlan) -> PendingFit | None:
         try:
-            candidate.fit(X[: n - held], Y[: n - held])
+            return self.fit_executor(plan.job)
+        except Exception as exc:  # e.g. Ray is down: keep the model, record why
+            self._refit_failed(exc, plan)
+            return None
+
+    def _end_refit(self) -> None:
+        with self._lock:
+            self._refitting = False
+
+    def _finish_refit(self, pending: PendingFit, plan: _RefitPlan, generation: int) -> None:
+        """Validate the refit on the held-out answers and swap it in only if it is no
+        worse, after its checkpoint is written (so :attr:`version` names it from the swap
+        on); dropped if a withdrawal or newer answers overtook it meanwhile."""
+        try:
+            self._install_refit(pending, plan, generation)
+        finally:
+            self._end_refit()
+
+    def _install_refit(self, pending: PendingFit, plan: _RefitPlan, generation: int) -> None:
+        X, Y, held, model = plan.X, plan.Y, plan.held, plan.model
+        n = X.shape[0]
+        try:
+            fitted = pending.result()
+            candidate = fitted.model
             mean = candidate.predict_link(X[n - held :])[0]
-        except (ValueError, RuntimeError):
-            logger.exception("background refit of %s failed", self.study_id)
+        except Exception as exc:  # the fit failed, here or on a worker
+            self._refit_failed(exc, plan)
             return
         low, span = RANGE_LOW, RANGE_HIGH - RANGE_LOW
         predicted = low + span / (1.0 + np.exp(-mean))
@@ -585,8 +681,13 @@ class StudyLearner:
             if finite
             else float("inf")
         )
-        online_error = float(np.mean(online))
-        metrics = {"heldout": float(held), "refit_error": refit_error, "online_error": online_error}
+        online_error = float(np.mean(plan.online))
+        metrics = {
+            "heldout": float(held),
+            "refit_error": refit_error,
+            "online_error": online_error,
+            "fit_s": fitted.fit_s,
+        }
         if not (finite and refit_error <= online_error):
             if self._database is not None:
                 add_study_event(self._database, self.study_id, "model_refit_rejected", metrics)
@@ -610,6 +711,23 @@ class StudyLearner:
             model.replace_learned(candidate)
             self._rows_at_fit = len(self._population)
             self._version = version
+
+    def _refit_failed(self, exc: BaseException, plan: _RefitPlan) -> None:
+        """Log a refit that failed and record it as a ``model_refit_failed`` study event
+        with its cause; the learner keeps serving the model it has."""
+        logger.error(
+            "refit of %s (%s) failed; the model in place stays",
+            self.study_id,
+            self.condition,
+            exc_info=exc,
+        )
+        if self._database is None:
+            return
+        payload = failure_payload(exc, condition=self.condition, rows=float(plan.job.X.shape[0]))
+        try:
+            add_study_event(self._database, self.study_id, "model_refit_failed", payload)
+        except Exception:
+            logger.exception("study %s: could not record a failed refit", self.study_id)
 
     # ---------------------------------------------------------------- storing
     def _counts(self) -> tuple[int, int]:

@@ -8,6 +8,7 @@ import threading
 
 from app.services.launch import LearnerFactory, console_learner, study_config
 from app.services.learner import MODEL_KINDS, StudyLearner
+from app.services.refits import FitExecutor
 from db import Database, records
 
 
@@ -29,11 +30,21 @@ class Learners:
     Args:
         database: the console's database.
         make: builds a condition's learner (the model preset).
+        fit_executor: where every learner's full refits are fitted
+            (:mod:`app.services.refits`: a :class:`~app.services.refits.RayFits` runs
+            them as Ray tasks); None: where ``make`` put them (in process by default).
     """
 
-    def __init__(self, database: Database, make: LearnerFactory = console_learner) -> None:
+    def __init__(
+        self,
+        database: Database,
+        make: LearnerFactory = console_learner,
+        *,
+        fit_executor: FitExecutor | None = None,
+    ) -> None:
         self._database = database
         self._make = make
+        self._fit_executor = fit_executor
         self._lock = threading.Lock()
         self._learners: dict[tuple[str, str], StudyLearner] = {}
 
@@ -52,6 +63,8 @@ class Learners:
             if learner is None:
                 config = study_config(records.get_study(self._database, study_id))
                 learner = self._make(self._database, study_id, condition, config)
+                if self._fit_executor is not None:
+                    learner.fit_executor = self._fit_executor
                 learner.load()
                 self._learners[key] = learner
             return learner
