@@ -33,7 +33,7 @@ import os
 import threading
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal, Protocol
 
 import numpy as np
@@ -160,6 +160,9 @@ def fit_to_checkpoint(job: FitJob) -> tuple[bytes, int, str, float]:
     of the rows it learned), the worker's pid, its Ray node id and the fit's seconds."""
     import ray  # on a Ray worker, where Ray is loaded already
 
+    # Ray hands the arrays over read-only, straight from its object store; the model
+    # keeps its training rows, so it gets its own writable copies
+    job = replace(job, X=np.array(job.X), Y=np.array(job.Y))
     model, seconds = fit(job)
     blob = checkpoints.to_bytes({MODEL_MEMBER: model}, job.keys())
     return blob, os.getpid(), ray.get_runtime_context().get_node_id(), seconds
