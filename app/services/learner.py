@@ -25,10 +25,13 @@ population models' parameters (:mod:`app.services.checkpoints`), is written when
 population model is first fitted (:data:`LEARN_AFTER_ROWS` answers) and at every
 accepted background refit (every :data:`REFIT_EVERY` population answers; a refit
 replaces the model only if, on the most recent answers held out, it is no worse than
-the online model was before learning them). Checkpoints are serialised and written on
-the population thread (or the caller's, without ``background``), never under the
-learner's lock, and never while a participant who withdrew since may be inside the
-model. :meth:`StudyLearner.load` restores the newest checkpoint of the condition
+the online model was before learning them). A refit's fit runs where the learner's fit
+executor puts it (:mod:`app.services.refits`: in the population thread by default, or
+as a Ray task on a worker, waited for by a refit thread of its own so population
+updates go on); the front validates, installs and checkpoints it. Checkpoints are
+serialised and written on the population thread or the refit thread (or the caller's,
+without ``background``), never under the learner's lock, and never while a participant
+who withdrew since may be inside the model. :meth:`StudyLearner.load` restores the newest checkpoint of the condition
 whose answers are all still stored instead of fitting again, and fits only when
 there is none (an unreadable one is recorded as a ``model_checkpoint_invalid``
 event). :attr:`StudyLearner.version` names the checkpoint that serves predictions.
@@ -220,7 +223,8 @@ class StudyLearner:
         fit_executor: where full refits are fitted (:mod:`app.services.refits`):
             :func:`~app.services.refits.fit_in_process` (None, the default: in the
             background thread) or a :class:`~app.services.refits.RayFits` (a Ray task on
-            a worker). Settable until the first refit (:attr:`fit_executor`).
+            a worker); :attr:`fit_executor` may be replaced (a refit under way
+            finishes where it started).
     """
 
     def __init__(
