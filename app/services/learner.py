@@ -31,10 +31,11 @@ as a Ray task on a worker, waited for by a refit thread of its own so population
 updates go on); the front validates, installs and checkpoints it. Checkpoints are
 serialised and written on the population thread or the refit thread (or the caller's,
 without ``background``), never under the learner's lock, and never while a participant
-who withdrew since may be inside the model. :meth:`StudyLearner.load` restores the newest checkpoint of the condition
-whose answers are all still stored instead of fitting again, and fits only when
-there is none (an unreadable one is recorded as a ``model_checkpoint_invalid``
-event). :attr:`StudyLearner.version` names the checkpoint that serves predictions.
+who withdrew since may be inside the model. :meth:`StudyLearner.load` restores the
+newest checkpoint of the condition whose answers are all still stored instead of
+fitting again, and fits only when there is none (an unreadable one is recorded as a
+``model_checkpoint_invalid`` event). :attr:`StudyLearner.version` names the checkpoint
+that serves predictions.
 """
 
 from __future__ import annotations
@@ -558,8 +559,13 @@ class StudyLearner:
                 and not self._refitting
             )
             self._refitting = self._refitting or due
-        if snapshot is not None:
-            self._write_checkpoint(snapshot)
+        try:
+            if snapshot is not None:
+                self._write_checkpoint(snapshot)
+        except BaseException:
+            if due:
+                self._end_refit()
+            raise
         if due:
             self._refit(generation)
 
@@ -602,13 +608,14 @@ class StudyLearner:
         try:
             plan = self._refit_plan()
             pending = None if plan is None else self._submit_refit(plan)
+            elsewhere = pending is not None and self._background and not pending.done()
         except BaseException:
             self._end_refit()
             raise
         if plan is None or pending is None:
             self._end_refit()
             return
-        if self._background and not pending.done():
+        if elsewhere:
             waiter = threading.Thread(
                 target=self._finish_refit,
                 args=(pending, plan, generation),
