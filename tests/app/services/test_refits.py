@@ -222,12 +222,15 @@ def test_a_refit_overtaken_by_a_withdrawal_is_dropped(local_ray: None, database:
         )
 
 
-def refused_off(front: int) -> Callable[[PopulationKind, int], PreferenceGP]:
-    """:func:`tiny_gp`, whose fit raises in any process but ``front``'s (a worker)."""
+def refused_off(front: int, how: str) -> Callable[[PopulationKind, int], PreferenceGP]:
+    """:func:`tiny_gp`, whose fit fails in any process but ``front``'s (a worker): it
+    raises (``how="raise"``) or its process dies (``"exit"``)."""
 
     class Refused(PreferenceGP):
         def fit(self, X: object, Y: object, mask: object = None) -> None:
             if os.getpid() != front:
+                if how == "exit":
+                    os._exit(3)
                 raise RuntimeError("this fit is refused on a worker")
             super().fit(X, Y, mask)  # type: ignore[arg-type]
 
@@ -237,11 +240,18 @@ def refused_off(front: int) -> Callable[[PopulationKind, int], PreferenceGP]:
     return preset
 
 
+@pytest.mark.parametrize(
+    ("how", "error", "message"),
+    [
+        ("raise", "RuntimeError", "refused on a worker"),
+        ("exit", "WorkerCrashedError", "worker"),
+    ],
+)
 def test_a_refit_that_fails_on_the_worker_keeps_the_old_model(
-    local_ray: None, database: Database
+    local_ray: None, database: Database, how: str, error: str, message: str
 ) -> None:
-    on_ray = released(RayFits())
-    model = learner(database, on_ray, preset=refused_off(os.getpid()))
+    on_ray = released(RayFits(max_retries=0))
+    model = learner(database, on_ray, preset=refused_off(os.getpid(), how))
     teach(model, 2 * REFIT_EVERY - 2)  # fitted in the front at 6 answers
     fitted_version = model.version
     assert fitted_version is not None
@@ -250,8 +260,8 @@ def test_a_refit_that_fails_on_the_worker_keeps_the_old_model(
     before = [model.predict("new", x).mean.to_array() for x in places()[:5]]
     teach(model, 2, first=2 * REFIT_EVERY - 2)  # 12 answers: a refit, which fails there
     [failure] = events(database, "model_refit_failed")
-    assert "RuntimeError" in failure["error"]
-    assert "refused on a worker" in failure["message"]
+    assert error in failure["error"]
+    assert message in failure["message"]
     assert failure["condition"] == "plba"
     assert on_ray.fitted == [] and refits(database) == []
     assert model._model.learned is serving
