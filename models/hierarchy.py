@@ -410,8 +410,14 @@ class HierarchicalPreference:
         """The population model that learns its hyperparameters, once it has taken over."""
         return self._learned
 
+    def population_inputs(self, X: ArrayLike) -> Array:
+        """``X (n, D)`` descriptors as the population model sees them (scaled by the
+        input weights): what a model for :meth:`replace_learned` is trained on."""
+        return self._inputs(as_matrix(X, "X"))
+
     def replace_learned(self, model: LinkModel) -> None:
-        """Swap in a refitted population model (trained on the same population answers)."""
+        """Swap in a refitted population model, trained on the same population answers
+        at :meth:`population_inputs` (the model is queried and updated there)."""
         with self._lock:
             self._learned = model
             self._recondition_all()

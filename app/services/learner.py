@@ -178,8 +178,8 @@ _Models = tuple[HierarchicalPreference | None, HierarchicalPreference | None]
 @dataclass(frozen=True)
 class _RefitPlan:
     """A refit under way: its job, the model it may replace, the population it was
-    planned on (``X``, ``Y``: every row, the last ``held`` held out of the fit) and the
-    online errors of the held-out answers."""
+    planned on (``X``: every row's population inputs, ``Y``: its answer; the last
+    ``held`` held out of the fit) and the online errors of the held-out answers."""
 
     job: FitJob
     model: HierarchicalPreference
@@ -640,7 +640,8 @@ class StudyLearner:
         online = [a.error_before for a in population[n - held :] if a.error_before is not None]
         if not online:
             return None
-        X = np.stack([a.descriptors for a in population])
+        # the population model is fitted, queried and updated on the hierarchy's inputs
+        X = model.population_inputs(np.stack([a.descriptors for a in population]))
         Y = np.stack([a.behaviour for a in population])
         job = FitJob(
             kind=self.kind,
@@ -711,7 +712,8 @@ class StudyLearner:
             snapshot = self._snapshot("refit", metrics)
         if extra:
             candidate.update(
-                np.stack([a.descriptors for a in extra]), np.stack([a.behaviour for a in extra])
+                model.population_inputs(np.stack([a.descriptors for a in extra])),
+                np.stack([a.behaviour for a in extra]),
             )
         version = self._store_checkpoint(
             replace(snapshot, models={**snapshot.models, "model": candidate})

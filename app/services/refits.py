@@ -61,7 +61,8 @@ class FitJob:
     Attributes:
         kind: the condition's population kind.
         seed: seeds the model.
-        X: the training rows' place descriptors.
+        X: the training rows' inputs: their place descriptors as the population model
+            sees them (:meth:`models.hierarchy.HierarchicalPreference.population_inputs`).
         Y: the training rows' answered behaviours.
         preset: builds the model (see :data:`PopulationPreset`).
         loader: reads back what the model's ``save`` wrote (``PreferenceGP.load`` …);

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from app.schemas import StudyConfig
-from app.services.learner import StudyLearner
+from app.services.learner import StudyLearner, input_weights
 from app.services.learners import Learners
 from app.services.refits import FitJob, PendingFit, RayFits, fit_in_process
 from db import Database, records
@@ -81,6 +81,26 @@ def test_an_executor_that_cannot_start_a_refit_keeps_the_model(database: Databas
     assert len(rows) == 1 and "no cluster" in rows[0]["payload"]
     assert model.num_population == 8
     assert not model._refitting  # the next due refit may start
+
+
+def test_a_refit_learns_the_inputs_the_population_model_is_queried_at(
+    database: Database,
+) -> None:
+    """The hierarchy fits, queries and updates its population model on the descriptors
+    scaled by the input weights; a refit fitted on the raw descriptors (as refits once
+    were) would be queried at a quarter of the place descriptors' spread it learned."""
+    jobs: list[FitJob] = []
+
+    def recording(job: FitJob) -> PendingFit:
+        jobs.append(job)
+        return fit_in_process(job)
+
+    model = taught(database, fit_executor=recording)
+    [job] = jobs
+    raw = np.stack([x for x, _ in _answers(8)])
+    np.testing.assert_allclose(job.X, raw[: len(job.X)] * input_weights())
+    assert model._model is not None
+    np.testing.assert_allclose(job.X, model._model.population_inputs(raw[: len(job.X)]))
 
 
 def test_the_learners_hand_their_executor_to_every_learner(database: Database) -> None:
