@@ -1,8 +1,11 @@
 """The refit benchmark: how long the front's predictions wait while a learner refits.
 
 ``python -m app.services.bench --json`` teaches a ``plba`` learner (the console's GP
-preset, no database) ``--rows`` population answers, then the answers of one more
-session, whose end makes a full refit due (:data:`app.services.learner.REFIT_EVERY`).
+preset, no database) ``--rows`` population answers (its population GP is fitted at
+:data:`~app.services.learner.LEARN_AFTER_ROWS`), then the
+:data:`~app.services.learner.REFIT_EVERY` answers of one more session, whose end makes
+its first full refit due (its refit interval is set so that no refit runs before: the
+same history for every executor).
 While the refit runs the main thread predicts for a session as a mission does at each
 decision, back to back, and times every call; the same loop with no refit running is
 the baseline. It does so for each executor asked (``--executor``): in process (the fit
@@ -32,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from app.services.learner import REFIT_EVERY, StudyLearner
+from app.services.learner import LEARN_AFTER_ROWS, REFIT_EVERY, StudyLearner
 from app.services.refits import FitExecutor, FitJob, Fitted, PendingFit, RayFits, fit_in_process
 from sim.behaviour import RANGE_HIGH, RANGE_LOW, Behaviour
 from sim.descriptors import DESCRIPTOR_NAMES
@@ -92,9 +95,8 @@ class _TimedFit:
 def measure(executor: FitExecutor, name: str, rows: int, seed: int = 0) -> dict[str, Any]:
     """One executor's run (see the module docstring)."""
     timed = _Timed(executor)
-    learner = StudyLearner(
-        None, "bench", "plba", refit_every=REFIT_EVERY, seed=seed, fit_executor=timed
-    )
+    every = rows + REFIT_EVERY - LEARN_AFTER_ROWS  # the measured refit is the first
+    learner = StudyLearner(None, "bench", "plba", refit_every=every, seed=seed, fit_executor=timed)
     X, Y = _rows(rows + REFIT_EVERY, seed)
     for i in range(rows):
         learner.learn(f"s{i // 2}", X[i], Y[i])
@@ -148,8 +150,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--ray-cpus", type=int, default=2)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    if args.rows < 40:
-        parser.error("--rows must be at least 40 (the population GP learns from 40 answers)")
+    if args.rows < LEARN_AFTER_ROWS:
+        parser.error(f"--rows must be at least {LEARN_AFTER_ROWS} (the population GP's first fit)")
     import torch
 
     torch.set_num_threads(1)  # as the console runs (PLBA_TORCH_THREADS)
