@@ -191,6 +191,7 @@ class _RayPending:
 
     job: FitJob
     ref: Any  # ray.ObjectRef
+    timeout_s: float
 
     def done(self) -> bool:
         import ray
@@ -201,7 +202,11 @@ class _RayPending:
     def result(self) -> Fitted:
         import ray
 
-        blob, pid, node, seconds = ray.get(self.ref)
+        try:
+            blob, pid, node, seconds = ray.get(self.ref, timeout=self.timeout_s)
+        except ray.exceptions.GetTimeoutError:
+            ray.cancel(self.ref, force=True)  # never installed now: free its worker
+            raise
         return read_fitted(self.job, blob, pid, node, seconds)
 
 
@@ -216,17 +221,24 @@ class RayFits:
             (``{"second": 0.5}`` in the two-node test; none: any node).
         max_retries: times Ray retries the task when its worker dies (not when the fit
             raises: that is recorded and the old model kept).
+        timeout_s: longest wait for a refit, from its submission (queued behind other
+            tasks, or placed where no node has its resources, it would otherwise hold
+            off every later refit of its learner for good): then it is cancelled and
+            recorded as failed (``GetTimeoutError``), and the next due refit may start.
     """
 
     num_cpus: float = 1.0
     resources: Mapping[str, float] = field(default_factory=dict)
     max_retries: int = 1
+    timeout_s: float = 1800.0
     _remote: Any = field(default=None, init=False, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not self.num_cpus > 0:
             raise ValueError(f"num_cpus must be positive, got {self.num_cpus!r}")
+        if not self.timeout_s > 0:
+            raise ValueError(f"timeout_s must be positive, got {self.timeout_s!r}")
         if self.max_retries < 0:
             raise ValueError(f"max_retries must be 0 or more, got {self.max_retries!r}")
         for name, amount in self.resources.items():
@@ -253,4 +265,4 @@ class RayFits:
             max_retries=self.max_retries,
             name=f"refit-{job.kind}",
         ).remote(job)
-        return _RayPending(job=job, ref=ref)
+        return _RayPending(job=job, ref=ref, timeout_s=self.timeout_s)

@@ -121,6 +121,7 @@ def test_the_learners_hand_their_executor_to_every_learner(database: Database) -
         ({"num_cpus": 0}, "num_cpus"),
         ({"max_retries": -1}, "max_retries"),
         ({"resources": {"second": 0}}, "resources"),
+        ({"timeout_s": 0}, "timeout_s"),
     ],
 )
 def test_bad_ray_fit_arguments_are_named(arguments: dict[str, object], named: str) -> None:

@@ -270,3 +270,20 @@ def test_a_refit_that_fails_on_the_worker_keeps_the_old_model(
     after = [model.predict("new", x).mean.to_array() for x in places()[:5]]
     assert all(np.all(np.isfinite(a)) for a in after)
     assert any(not np.allclose(a, b) for a, b in zip(after, before, strict=True))
+
+
+def test_a_refit_no_node_can_run_times_out_and_the_next_may_start(
+    local_ray: None, database: Database
+) -> None:
+    """A refit asking for a resource no node has would wait for good; it is cancelled
+    after its timeout, recorded, and the learner may refit again."""
+    nowhere = released(RayFits(resources={"nowhere": 1.0}, timeout_s=2.0))
+    model = learner(database, nowhere)
+    teach(model, 2 * REFIT_EVERY)
+    [failure] = events(database, "model_refit_failed")
+    assert "GetTimeoutError" in failure["error"]
+    assert nowhere.fitted == [] and refits(database) == []
+    assert not model._refitting
+    model.fit_executor = released(RayFits())
+    teach(model, REFIT_EVERY, first=2 * REFIT_EVERY)
+    assert len(refits(database)) == 1
