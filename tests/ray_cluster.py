@@ -225,7 +225,7 @@ def _die_with_parent() -> None:
     ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
-def _start(resource: str, arguments: list[str], log: Path) -> RayNode:
+def _launch(resource: str, arguments: list[str], log: Path) -> RayNode:
     with log.open("wb") as out:
         process = subprocess.Popen(
             [str(RAY), "start", *arguments],
@@ -236,16 +236,18 @@ def _start(resource: str, arguments: list[str], log: Path) -> RayNode:
             start_new_session=True,  # a ^C in the test run reaches it only through us
             preexec_fn=_die_with_parent,
         )
-    node = RayNode(resource=resource, process=process, log=log)
+    return RayNode(resource=resource, process=process, log=log)
+
+
+def _wait_started(node: RayNode) -> None:
     deadline = time.monotonic() + START_TIMEOUT_S
-    while STARTED not in log.read_text(errors="replace"):
-        if process.poll() is not None or time.monotonic() > deadline:
+    while STARTED not in node.log.read_text(errors="replace"):
+        if node.process.poll() is not None or time.monotonic() > deadline:
             raise RuntimeError(
-                f"the {resource} Ray node did not start (exit {process.poll()}):\n"
-                + log.read_text(errors="replace")[-4000:]
+                f"the {node.resource} Ray node did not start (exit {node.process.poll()}):\n"
+                + node.log.read_text(errors="replace")[-4000:]
             )
         time.sleep(0.2)
-    return node
 
 
 def _descendants(root: int) -> dict[int, str]:
@@ -329,14 +331,16 @@ def two_node_cluster(base: Path) -> Iterator[RayCluster]:
             *(["--ray-client-server-port", str(client_ports[0])] if client else []),
             *_node_arguments(head_ports, workers[0], "head", temp / "h"),
         ]
-        nodes.append(_start("head", head, temp / "head.log"))
+        nodes.append(_launch("head", head, temp / "head.log"))  # stopped even if it fails
+        _wait_started(nodes[-1])
         address = f"{LOOPBACK}:{gcs}"
         second = [
             "--address",
             address,
             *_node_arguments(second_ports, workers[1], "second", temp / "s"),
         ]
-        nodes.append(_start("second", second, temp / "second.log"))
+        nodes.append(_launch("second", second, temp / "second.log"))
+        _wait_started(nodes[-1])
         yield RayCluster(address=address, temp_dir=temp, nodes={n.resource: n for n in nodes})
 
 
