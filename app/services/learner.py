@@ -28,7 +28,10 @@ replaces the model only if, on the most recent answers held out, it is no worse 
 the online model was before learning them). A refit's fit runs where the learner's fit
 executor puts it (:mod:`app.services.refits`: in the population thread by default, or
 as a Ray task on a worker, waited for by a refit thread of its own so population
-updates go on); the front validates, installs and checkpoints it. Checkpoints are
+updates go on); the front validates, installs and checkpoints it. The first fit goes
+through the executor too, outside the learner's lock (the population thread waits for
+it; predictions and answers go on), and is adopted if the population is still the one
+it was fitted on; only :meth:`StudyLearner.load` fits under the lock. Checkpoints are
 serialised and written on the population thread or the refit thread (or the caller's,
 without ``background``), never under the learner's lock, and never while a participant
 who withdrew since may be inside the model. :meth:`StudyLearner.load` restores the
@@ -53,7 +56,14 @@ from numpy.typing import NDArray
 
 from app.services import checkpoints
 from app.services.checkpoints import Adopted, SavedModel, row_key
-from app.services.refits import FitExecutor, FitJob, PendingFit, PopulationPreset, fit_in_process
+from app.services.refits import (
+    FitExecutor,
+    FitJob,
+    PendingFit,
+    PopulationKind,
+    PopulationPreset,
+    fit_in_process,
+)
 from db import Database
 from db.failures import failure_payload
 from db.live_loop import (
@@ -176,6 +186,21 @@ _Models = tuple[HierarchicalPreference | None, HierarchicalPreference | None]
 
 
 @dataclass(frozen=True)
+class _FirstFits:
+    """Population models fitted off the lock on the population of ``population`` rows
+    (of ``generation``) plus the answers being taught, by member name."""
+
+    generation: int
+    population: int
+    models: dict[str, SavedModel]
+
+    def adoptable(self, generation: int, population: int) -> dict[str, SavedModel]:
+        """The models, if the population is still the one they were fitted on."""
+        same = generation == self.generation and population == self.population
+        return self.models if same else {}
+
+
+@dataclass(frozen=True)
 class _RefitPlan:
     """A refit under way: its job, the model it may replace, the population it was
     planned on (``X``: every row's population inputs, ``Y``: its answer; the last
@@ -257,6 +282,8 @@ class StudyLearner:
         self._background = background
         self._lock = threading.RLock()
         self.yoked = yoked
+        self._adopting: dict[str, SavedModel] = {}
+        """First fits made off the lock, by member, while they are taught (under it)."""
         self._model, self._schedule = self._new_models()
         self._answers: dict[str, list[_Answer]] = {}
         self._population: list[_Answer] = []
@@ -277,22 +304,28 @@ class StudyLearner:
         (a plba model of the same answers when yoked, else the model itself); with
         ``restored``, each takes over the population model of that name when fitted."""
         restored = restored or {}
-        model = self._new_model(self.kind, restored.get("model"))
+        model = self._new_model("model", self.kind, restored.get("model"))
         schedule = (
-            self._new_model("plba", restored.get("schedule"))
+            self._new_model("schedule", "plba", restored.get("schedule"))
             if self.yoked and self.kind != "plba"
             else model
         )
         return model, schedule
 
     def _new_model(
-        self, kind: ModelKind, restored: SavedModel | None
+        self, name: str, kind: ModelKind, restored: SavedModel | None
     ) -> HierarchicalPreference | None:
+        """The member ``name``'s model; its population model is fitted where the
+        hierarchy first learns (the preset's), or adopted from a first fit made off the
+        lock (:meth:`_fit_first`) or from ``restored``."""
         if kind != "plba" and kind != "linear":
             return None
         preset, seed = self._population_preset, self._seed
 
-        def learned() -> SavedModel:
+        def learned() -> LinkModel:
+            adopted = self._adopting.get(name)
+            if adopted is not None:
+                return Adopted(adopted)
             return (preset or learned_population)(kind, seed)
 
         return hierarchical_model(
@@ -547,9 +580,11 @@ class StudyLearner:
             self._worker = worker
 
     def _teach_population(self, answers: Sequence[_Answer]) -> None:
+        first = self._fit_first(answers)
         with self._lock:
             generation = self._generation
-            snapshot = self._teach_locked(answers)
+            adopt = first.adoptable(generation, len(self._population)) if first else {}
+            snapshot = self._teach_locked(answers, adopt)
             model = self._model
             due = (
                 model is not None
@@ -569,25 +604,86 @@ class StudyLearner:
         if due:
             self._refit(generation)
 
-    def _teach_locked(self, answers: Sequence[_Answer]) -> _Snapshot | None:
+    def _teach_locked(
+        self, answers: Sequence[_Answer], adopt: dict[str, SavedModel] | None = None
+    ) -> _Snapshot | None:
         """Teach every model the population ``answers``; the checkpoint to write when a
-        population model began to learn its hyperparameters now. Call under the lock."""
+        population model began to learn its hyperparameters now. A member whose model
+        starts learning them takes over its first fit from ``adopt`` (fitted off the
+        lock on these very rows) instead of fitting here. Call under the lock."""
         sessions = {a.session_id for a in answers}
         learning = set(self._learned_models())
-        for each in self._models():
-            for session in sessions:
-                each.drop_person(session)
-            if answers:
-                each.add_population(
-                    np.stack([a.descriptors for a in answers]),
-                    np.stack([a.behaviour for a in answers]),
-                )
+        self._adopting = dict(adopt or {})
+        try:
+            for each in self._models():
+                for session in sessions:
+                    each.drop_person(session)
+                if answers:
+                    each.add_population(
+                        np.stack([a.descriptors for a in answers]),
+                        np.stack([a.behaviour for a in answers]),
+                    )
+        finally:
+            self._adopting = {}
+        for name, each in self._named_models().items():
+            wrapper = each.learned
+            if isinstance(wrapper, Adopted) and wrapper.model is (adopt or {}).get(name):
+                each.replace_learned(wrapper.model)
         self._population.extend(answers)
         started = set(self._learned_models()) - learning
         if not started:
             return None
         self._rows_at_fit = len(self._population)
         return self._snapshot("fit", {})
+
+    def _fit_first(self, answers: Sequence[_Answer]) -> _FirstFits | None:
+        """Fit, off the lock and where :attr:`fit_executor` puts it, the population
+        models that teaching ``answers`` makes learn their hyperparameters (their first
+        fit, on every population answer), so predictions and answers go on meanwhile;
+        ``None`` when none starts now, or when a fit elsewhere fails (then the hierarchy
+        fits under the lock, as it always could)."""
+        if not answers:
+            return None
+        with self._lock:
+            generation, size = self._generation, len(self._population)
+            starting = {
+                name: each
+                for name, each in self._named_models().items()
+                if each.learned is None
+                and each.num_population == size
+                and size + len(answers) >= each.learn_after_rows
+            }
+            rows = [*self._population, *answers]
+        if not starting:
+            return None
+        Y = np.stack([a.behaviour for a in rows])
+        raw = np.stack([a.descriptors for a in rows])
+        try:
+            pending: dict[str, PendingFit] = {}
+            for name, each in starting.items():
+                # "model" is the condition's own (plba or linear), "schedule" a plba
+                kind: PopulationKind = (
+                    "linear" if name == "model" and self.kind == "linear" else "plba"
+                )
+                job = FitJob(
+                    kind=kind,
+                    seed=self._seed,
+                    X=each.population_inputs(raw),
+                    Y=Y,
+                    preset=self._population_preset or learned_population,
+                    loader=_LOADERS[kind],
+                )
+                pending[name] = self.fit_executor(job)
+            models = {name: p.result().model for name, p in pending.items()}
+        except Exception:
+            logger.warning(
+                "first fit of %s (%s) off the lock failed; fitting under it",
+                self.study_id,
+                self.condition,
+                exc_info=True,
+            )
+            return None
+        return _FirstFits(generation=generation, population=size, models=models)
 
     def _snapshot(self, kind: Literal["fit", "refit"], metrics: dict[str, float]) -> _Snapshot:
         return _Snapshot(

@@ -1,14 +1,20 @@
-"""Where a study learner's full refits run: in the front's own thread, or as Ray tasks.
+"""Where a study learner's full fits run: in the front's own thread, or as Ray tasks.
 
 A *refit* fits a fresh population model (:data:`app.services.learner.REFIT_EVERY`
 population answers after the last) on every population answer but the most recent
-held out: seconds for ridge, minutes for the console's GP. The learner hands a
+held out: a fraction of a second for ridge, seconds for the console's GP (about 3 s on
+80 answers on one core here), more as the population grows. The population model's
+*first fit* (at :data:`app.services.learner.LEARN_AFTER_ROWS` answers, when a session's
+end brings them) goes the same way, on every population answer. The learner hands a
 :class:`FitJob` (the training rows and the model preset's construction arguments) to
 its *fit executor* and gets a :class:`PendingFit` back, whose :meth:`PendingFit.result`
-is the :class:`Fitted` model. Everything else stays in the front: validating the
-candidate on the held-out answers, teaching it the answers that arrived meanwhile,
-installing it only if no newer answers or withdrawal overtook it, and writing its
-checkpoint (the front is the only database writer).
+is the :class:`Fitted` model. Everything else stays in the front: validating a refit
+on the held-out answers, teaching it the answers that arrived meanwhile, installing it
+only if no newer answers or withdrawal overtook it (a first fit: only if the population
+is still the one it was fitted on), and writing the checkpoint (the front is the only
+database writer). A fit in :meth:`~app.services.learner.StudyLearner.load` (a restart
+without a usable checkpoint, a reload after a withdrawal) still runs in the front, under
+the learner's lock.
 
 Executors:
 
@@ -56,7 +62,8 @@ MODEL_MEMBER = "model"
 
 @dataclass(frozen=True)
 class FitJob:
-    """One refit: fit ``preset(kind, seed)`` on ``X (n, D)``, ``Y (n, 5)``.
+    """One fit (a refit or a first fit): fit ``preset(kind, seed)`` on ``X (n, D)``,
+    ``Y (n, 5)``.
 
     Attributes:
         kind: the condition's population kind.

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ from db import Database, records
 from models import LinearPreference
 from sim.behaviour import RANGE_HIGH, RANGE_LOW
 from tests.app.services.test_learner import _answers
+from tests.app.services.test_refits import Recording
 
 pytestmark = pytest.mark.fast
 
@@ -96,11 +98,45 @@ def test_a_refit_learns_the_inputs_the_population_model_is_queried_at(
         return fit_in_process(job)
 
     model = taught(database, fit_executor=recording)
-    [job] = jobs
+    first, refit = jobs  # the first fit on 4 answers, the refit on 8 less 2 held out
+    assert (len(first.X), len(refit.X)) == (4, 6)
     raw = np.stack([x for x, _ in _answers(8)])
-    np.testing.assert_allclose(job.X, raw[: len(job.X)] * input_weights())
     assert model._model is not None
-    np.testing.assert_allclose(job.X, model._model.population_inputs(raw[: len(job.X)]))
+    for job in jobs:
+        np.testing.assert_allclose(job.X, raw[: len(job.X)] * input_weights())
+        np.testing.assert_allclose(job.X, model._model.population_inputs(raw[: len(job.X)]))
+
+
+def test_the_first_fit_runs_off_the_learners_lock(database: Database) -> None:
+    """The population model's first fit (at ``learn_after_rows``) goes through the fit
+    executor outside the learner's lock: while it is held, a session still gets its
+    predictions and teaches its answers; then the fitted model is adopted as it is."""
+    held = Recording(fit_in_process, hold_from=0)
+    model = StudyLearner(
+        database, "st1", "linear", learn_after_rows=4, refit_every=0, fit_executor=held
+    )
+    answers = _answers(5)
+    for i, (x, b) in enumerate(answers[:4]):
+        model.learn(f"s{i}", x, b)
+        model.end_session(f"s{i}")
+    assert held.submitted.wait(30), "the first fit went elsewhere than the executor"
+    served = threading.Event()
+
+    def session() -> None:
+        x, b = answers[4]
+        model.predict("s4", x)
+        model.learn("s4", x, b)
+        served.set()
+
+    threading.Thread(target=session, daemon=True).start()
+    assert served.wait(30), "a session waited for the first fit"
+    assert model._model is not None and model._model.learned is None
+    held.release.set()
+    model.wait(60)
+    [fitted] = held.fitted
+    assert model._model.learned is fitted.model
+    assert model.num_population == 4
+    assert database.query("SELECT id FROM model_versions WHERE kind = 'fit'")
 
 
 def test_the_learners_hand_their_executor_to_every_learner(database: Database) -> None:

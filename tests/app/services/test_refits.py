@@ -77,29 +77,38 @@ def database() -> Iterator[Database]:
 
 @dataclass
 class Recording:
-    """Wraps an executor and keeps every refit it fitted (replaces nothing)."""
+    """Wraps an executor and keeps every fit it made (replaces nothing); the fits from
+    the ``hold_from``-th on (0: the population GP's first fit, 1: the first refit) are
+    handed back only once the test sets ``release``."""
 
     inner: FitExecutor
+    hold_from: int = 1
     fitted: list[Fitted] = field(default_factory=list)
     submitted: threading.Event = field(default_factory=threading.Event)
     release: threading.Event = field(default_factory=threading.Event)
+    jobs: int = 0
 
     def __call__(self, job: FitJob) -> PendingFit:
         pending = self.inner(job)
-        self.submitted.set()
-        return _Recorded(self, pending)
+        held = self.jobs >= self.hold_from
+        self.jobs += 1
+        if held:
+            self.submitted.set()
+        return _Recorded(self, pending, held)
 
 
 @dataclass
 class _Recorded:
     recording: Recording
     pending: PendingFit
+    held: bool
 
     def done(self) -> bool:
-        return self.recording.release.is_set() and self.pending.done()
+        return (not self.held or self.recording.release.is_set()) and self.pending.done()
 
     def result(self) -> Fitted:
-        assert self.recording.release.wait(120), "the test never released the refit"
+        if self.held:
+            assert self.recording.release.wait(120), "the test never released the fit"
         fitted = self.pending.result()
         self.recording.fitted.append(fitted)
         return fitted
@@ -166,7 +175,7 @@ def test_a_refit_runs_on_a_worker_and_installs_what_an_in_process_fit_would(
     teach(local, 24)
 
     # 24 population answers: fitted at 6, refitted at 12, 18 and 24, on a worker each
-    assert len(on_ray.fitted) == 3
+    assert len(on_ray.fitted) == len(in_process.fitted) == 4
     assert all(f.pid != os.getpid() and f.node for f in on_ray.fitted)
     assert all(f.pid == os.getpid() for f in in_process.fitted)
     accepted = refits(database)
@@ -196,7 +205,7 @@ def test_answers_taught_while_a_refit_runs_join_it(local_ray: None, database: Da
     assert refits(database) == []  # the refit is still held
     gated.release.set()
     model.wait(120)
-    assert len(gated.fitted) == 1 and gated.fitted[0].pid != os.getpid()
+    assert len(gated.fitted) == 2 and gated.fitted[1].pid != os.getpid()  # fit, refit
     [row] = refits(database)
     assert model.version == row["id"]
     assert model._model is not None and model._model.learned is not None
@@ -212,7 +221,7 @@ def test_a_refit_overtaken_by_a_withdrawal_is_dropped(local_ray: None, database:
     model.load()
     gated.release.set()
     model.wait(120)
-    assert len(gated.fitted) == 1, "the refit ran to the end on its worker"
+    assert len(gated.fitted) == 2, "the fit and the refit ran to the end on a worker"
     assert refits(database) == []
     assert events(database, "model_refit_failed") == []
     assert model.version is None

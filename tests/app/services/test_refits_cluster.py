@@ -1,5 +1,6 @@
-"""A refit placed on the second node of a two-node Ray cluster on this machine
-(:mod:`tests.ray_cluster`) runs there, and the front installs it."""
+"""Fits placed on the second node of a two-node Ray cluster on this machine
+(:mod:`tests.ray_cluster`) run there (the population GP's first fit and its refit),
+and the front installs them."""
 
 from __future__ import annotations
 
@@ -31,8 +32,9 @@ def test_a_refit_placed_on_the_second_node_runs_there(
         on_second = released(RayFits(resources={"second": 0.5}))
         model = learner(database, on_second)
         teach(model, 2 * REFIT_EVERY)
-    [fitted] = on_second.fitted
-    assert fitted.node == second != head
-    assert fitted.pid != os.getpid()
+    # the population GP's first fit and its refit, both on the second node
+    assert [f.node for f in on_second.fitted] == [second, second]
+    assert second != head
+    assert all(f.pid != os.getpid() for f in on_second.fitted)
     [row] = refits(database)
     assert model.version == row["id"]
