@@ -422,8 +422,9 @@ class HierarchicalPreference:
         return self._learned
 
     def population_inputs(self, X: ArrayLike) -> Array:
-        """``X (n, D)`` descriptors as the population model sees them (scaled by the
-        input weights): what a model for :meth:`replace_learned` is trained on."""
+        """``X (n, D)`` descriptors as the population model sees them (deviations from
+        the typical values, then scaled by the input weights): what a model for
+        :meth:`replace_learned` is trained on."""
         return self._inputs(as_matrix(X, "X"))
 
     def replace_learned(self, model: LinkModel) -> None:
