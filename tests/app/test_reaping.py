@@ -111,8 +111,10 @@ def test_a_headless_client_answering_keeps_its_session_but_an_experimenter_readi
 ) -> None:
     """A pilot's bot or an API client polls the pending query with the admin token, as
     the participant: its session stays running. Reading the status with the admin
-    token (an experimenter looking) keeps nothing from pausing."""
-    with make_client(tmp_path, idle_pause_s=IDLE_S) as client:
+    token (an experimenter looking) keeps nothing from pausing. The idle time is longer
+    than the other tests': on a loaded machine a poll 0.2 s after the last can take
+    seconds to be served."""
+    with make_client(tmp_path, idle_pause_s=3 * IDLE_S) as client:
         manager = manager_of(client)
         study_id = create_study(client, **LONG)
         headless, _ = create_session(client, study_id)

@@ -21,6 +21,7 @@ from app.services.refits import FitJob, PendingFit, RayFits, fit_in_process
 from db import Database, records
 from models import LinearPreference
 from sim.behaviour import RANGE_HIGH, RANGE_LOW
+from sim.descriptors import TYPICAL_OF
 from tests.app.services.test_learner import _answers
 from tests.app.services.test_refits import Recording
 
@@ -89,8 +90,9 @@ def test_a_refit_learns_the_inputs_the_population_model_is_queried_at(
     database: Database,
 ) -> None:
     """The hierarchy fits, queries and updates its population model on the descriptors
-    scaled by the input weights; a refit fitted on the raw descriptors (as refits once
-    were) would be queried at a quarter of the place descriptors' spread it learned."""
+    as deviations from their typical values, scaled by the input weights; a refit
+    fitted on the raw descriptors (as refits once were) would be queried at a quarter
+    of the place descriptors' spread it learned."""
     jobs: list[FitJob] = []
 
     def recording(job: FitJob) -> PendingFit:
@@ -102,8 +104,11 @@ def test_a_refit_learns_the_inputs_the_population_model_is_queried_at(
     assert (len(first.X), len(refit.X)) == (4, 6)
     raw = np.stack([x for x, _ in _answers(8)])
     assert model._model is not None
+    seen = raw.copy()  # each place descriptor as its deviation from its typical value
+    for place, typical in TYPICAL_OF:
+        seen[:, place] -= raw[:, typical]
     for job in jobs:
-        np.testing.assert_allclose(job.X, raw[: len(job.X)] * input_weights())
+        np.testing.assert_allclose(job.X, seen[: len(job.X)] * input_weights())
         np.testing.assert_allclose(job.X, model._model.population_inputs(raw[: len(job.X)]))
 
 
