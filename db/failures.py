@@ -59,10 +59,21 @@ def record_failure(
     Raises:
         ValueError: ``kind`` is not a failure kind.
     """
+    return record_cause(database, session_id, kind, failure_payload(exc, **context))
+
+
+def record_cause(database: Database, session_id: str, kind: str, cause: dict[str, Any]) -> bool:
+    """Record a failure of ``session_id`` whose ``cause`` (:func:`failure_payload`) was
+    taken where it happened (a session worker on another process or machine); as
+    :func:`record_failure`.
+
+    Raises:
+        ValueError: ``kind`` is not a failure kind.
+    """
     if kind not in FAILURE_KINDS:
         raise ValueError(f"kind must be one of {', '.join(FAILURE_KINDS)}, got {kind!r}")
     try:
-        add_session_event(database, session_id, kind, failure_payload(exc, **context))
+        add_session_event(database, session_id, kind, cause)
     except Exception:
         logger.exception("session %s: could not record a %s failure", session_id, kind)
         return False

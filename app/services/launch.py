@@ -2,8 +2,10 @@
 
 :class:`Services` is what the composition root (:func:`app.main.create_app`) takes:
 the learner factory (a condition's model preset), the mission factory and the viewer
-factory; :data:`CONSOLE` are the console's own, :data:`HEADLESS` the same without a
-3D view. A test hands in a tiny model preset or a mission of its own.
+factory, and where sessions run (``executor``: None runs each in a thread of this
+process; :class:`app.services.ray_sessions.RaySessions` runs each in a Ray actor);
+:data:`CONSOLE` are the console's own, :data:`HEADLESS` the same without a 3D view. A
+test hands in a tiny model preset or a mission of its own.
 """
 
 from __future__ import annotations
@@ -14,10 +16,12 @@ from typing import Any, Protocol
 
 from app.schemas import StudyConfig
 from app.services.learner import StudyLearner
-from app.services.runner import RunnerConfig, SessionRunner
+from app.services.runner import RunnerConfig, SessionRunner, read_history
+from app.services.sink import DatabaseSink
 from app.services.types import LiveMission, LiveView, MissionEnd, SessionView
 from db import Database, records
 from db import live_loop as store
+from db import mission_state as saved_missions
 from models import QueryPolicy
 from sim.records import MissionConfig
 from sim.site_cache import shared_site
@@ -92,7 +96,8 @@ def session_runner(
     view: SessionView | None,
     on_end: MissionEnd,
 ) -> LiveMission:
-    """The console's mission: a :class:`SessionRunner` with the study's query policy.
+    """The console's mission in this process: a :class:`SessionRunner` with the study's
+    query policy, writing to the database.
 
     Args:
         learner: the session's condition's learner.
@@ -100,28 +105,86 @@ def session_runner(
         view: the session's 3D view, or None.
         on_end: what the runner calls when its mission ends by itself.
     """
+    session_id = str(row["id"])
     return SessionRunner(
-        database=database,
-        session_id=row["id"],
-        study_id=row["study_id"],
+        sink=DatabaseSink(database, session_id, str(row["study_id"]), learner),
+        session_id=session_id,
         mission_config=mission,
-        runner_config=RunnerConfig(
-            speed=config.speed if speed is None else speed,
-            query_timeout_s=config.query_timeout_s,
-            first_query_after_s=config.first_query_after_s,
-            learn=not row["pilot"],
-        ),
-        learner=learner,
-        policy=QueryPolicy(
-            threshold=config.query_threshold,
-            min_interval_s=config.query_interval_s,
-            budget=config.query_budget,
-            entry_window_s=config.query_entry_window_s,
-            schedule=_yoked_schedule(database, row, config),
-        ),
+        runner_config=runner_config(row, config, speed),
+        preference=learner.for_session(session_id),
+        policy=QueryPolicy(**policy_settings(database, row, config)),
+        saved=saved_missions.load(database, session_id),
+        history=lambda: read_history(database, session_id),
         view=view,
         on_end=on_end,
     )
+
+
+def runner_config(row: dict[str, Any], config: StudyConfig, speed: float | None) -> RunnerConfig:
+    """How the session ``row`` runs at ``speed`` (None: the study's)."""
+    return RunnerConfig(
+        speed=config.speed if speed is None else speed,
+        query_timeout_s=config.query_timeout_s,
+        first_query_after_s=config.first_query_after_s,
+        learn=not row["pilot"],
+    )
+
+
+def policy_settings(database: Database, row: dict[str, Any], config: StudyConfig) -> dict[str, Any]:
+    """The keyword arguments of the session ``row``'s :class:`models.QueryPolicy` (plain
+    data: a session worker builds its policy from them)."""
+    return {
+        "threshold": config.query_threshold,
+        "min_interval_s": config.query_interval_s,
+        "budget": config.query_budget,
+        "entry_window_s": config.query_entry_window_s,
+        "schedule": _yoked_schedule(database, row, config),
+    }
+
+
+@dataclass(frozen=True)
+class SessionPlan:
+    """What a session's mission and view are built from, as plain data (it crosses to a
+    session worker).
+
+    Attributes:
+        session_id: the session.
+        study_id: its study.
+        title: the label of its 3D view (the study's name).
+        mission: its mission's configuration.
+        runner: how it runs.
+        policy: its query policy's settings (:func:`policy_settings`).
+    """
+
+    session_id: str
+    study_id: str
+    title: str
+    mission: MissionConfig
+    runner: RunnerConfig
+    policy: dict[str, Any]
+
+
+class SessionExecutor(Protocol):
+    """Runs sessions somewhere other than this process's threads (on Ray,
+    :class:`app.services.ray_sessions.RaySessions`): each session's mission and view
+    together, seen here through the :class:`LiveMission` and :class:`LiveView`
+    protocols."""
+
+    def build(
+        self,
+        database: Database,
+        plan: SessionPlan,
+        *,
+        learner: StudyLearner,
+        with_view: bool,
+        on_end: MissionEnd,
+    ) -> tuple[LiveMission, LiveView | None]:
+        """The session's mission (not started) and its view (None without one)."""
+        ...
+
+    def close(self) -> None:
+        """Release what runs the sessions (their missions were stopped first)."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -132,11 +195,15 @@ class Services:
         learner: builds a condition's learner (its model preset).
         mission: builds a session's mission.
         viewer: builds a session's 3D view; None for none (REST only).
+        executor: runs each session's mission and view elsewhere (on Ray) instead of
+            ``mission`` and ``viewer`` in this process (which then only says whether a
+            session has a view); None: in this process.
     """
 
     learner: LearnerFactory = console_learner
     mission: MissionFactory = session_runner
     viewer: ViewerFactory | None = session_viewer
+    executor: SessionExecutor | None = None
 
 
 CONSOLE = Services()
@@ -185,6 +252,22 @@ def build_session(
     study = records.get_study(database, row["study_id"])
     config = study_config(study)
     mission = mission_config(row, config)
+    if services.executor is not None:
+        plan = SessionPlan(
+            session_id=str(row["id"]),
+            study_id=str(row["study_id"]),
+            title=str(study["name"]),
+            mission=mission,
+            runner=runner_config(row, config, speed),
+            policy=policy_settings(database, row, config),
+        )
+        return services.executor.build(
+            database,
+            plan,
+            learner=learner,
+            with_view=services.viewer is not None,
+            on_end=on_end,
+        )
     view = None
     if services.viewer is not None:
         view = services.viewer(mission, title=study["name"], host=viser_host)

@@ -162,9 +162,14 @@ class LiveRuns:
     def viewer(self, session_id: str) -> LiveView | None:
         return self._viewers.get(session_id)
 
-    def viewer_port(self, session_id: str) -> int | None:
+    def viewer_address(self, session_id: str) -> tuple[str, int] | None:
+        """``(host, port)`` of the session's viser server (None: no view listens now)."""
         view = self._viewers.get(session_id)
-        return None if view is None else int(view.port)
+        return None if view is None else view.address
+
+    def viewer_port(self, session_id: str) -> int | None:
+        address = self.viewer_address(session_id)
+        return None if address is None else address[1]
 
     def figures(self, session_id: str) -> LiveMission | Figures | None:
         """Where the session's mission is (running) or had got to (released here)."""
@@ -372,14 +377,15 @@ class LiveRuns:
         Raises:
             db.live_loop.QueryConflict: the query is not pending in this session.
         """
+        # Stored (and so acknowledged) first, then handed to the mission: an answer the
+        # mission never receives (it stopped, its worker died) is flown when it continues.
+        record_answer(self._database, session_id, query_id, ratings, preferred, source)
         runner = self._runners.get(session_id)
         if runner is not None and runner.alive:
-            runner.submit_answer(query_id, ratings, preferred, source)
+            runner.submit_answer(query_id, preferred)
             view = self._viewers.get(session_id)
             if view is not None:
                 view.show_ratings(ratings)
-            return
-        record_answer(self._database, session_id, query_id, ratings, preferred, source)
 
     def preview(self, session_id: str, query_id: str, preferred: Behaviour) -> bool:
         """Draw the ghost of ``preferred`` in the session's 3D view while ``query_id``

@@ -79,6 +79,7 @@ class SessionManager:
         self.check_room_for = self.live.check_room_for
         self.viewer_client = self.live.viewer_client
         self.viewer_port = self.live.viewer_port
+        self.viewer_address = self.live.viewer_address
         self.answer = self.live.answer
         self.preview = self.live.preview
         self.page_left = self.live.page_left

@@ -1,4 +1,5 @@
-"""What a session's mission writes to the database (:class:`SessionRecorder`).
+"""What a session's mission writes (:class:`SessionRecorder`), through its
+:class:`~app.services.sink.SessionSink`.
 
 Each decision point is stored in one transaction with the trajectory flown up to it,
 the session's simulated time and the whole mission state (:mod:`db.mission_state`),
@@ -9,15 +10,12 @@ state neither loses a stretch of trajectory nor stores one twice.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import asdict
 from typing import Any
 
 import numpy as np
 
-from db import Database, records
-from db import live_loop as store
-from db import mission_state as saved_missions
+from app.services.sink import SavedProgress, SessionSink
 from sim.mission_state import MissionState
 from sim.records import DecisionRecord, MissionMetrics, SwarmSnapshot
 
@@ -26,22 +24,11 @@ class SessionRecorder:
     """Buffers a session's trajectory samples and writes them with each decision.
 
     Args:
-        database: where the mission's rows go.
-        session_id: the session.
-        model_version: the ``model_versions.id`` serving the session's predictions now
-            (``None``: the prior, or a condition with no learned model), stored with
-            each decision.
+        sink: where the mission's rows go.
     """
 
-    def __init__(
-        self,
-        database: Database,
-        session_id: str,
-        model_version: Callable[[], int | None] = lambda: None,
-    ) -> None:
-        self._database = database
-        self.session_id = session_id
-        self._model_version = model_version
+    def __init__(self, sink: SessionSink) -> None:
+        self._sink = sink
         self._trajectory: list[dict[str, Any]] = []
 
     @property
@@ -73,20 +60,11 @@ class SessionRecorder:
         mission's ``state`` after it, in one transaction; on an error nothing is written
         and the samples stay buffered."""
         samples, self._trajectory = self._trajectory, []
+        saved = None
+        if state is not None:
+            saved = SavedProgress(state.decisions, state.time_s, progress, state.to_bytes())
         try:
-            with self._database.transaction():
-                self._add_decision(record, idx)
-                store.add_trajectory(self._database, self.session_id, samples)
-                records.update_sim_time(self._database, self.session_id, record.sim_time_s)
-                if state is not None:
-                    saved_missions.save(
-                        self._database,
-                        self.session_id,
-                        decisions=state.decisions,
-                        sim_time_s=state.time_s,
-                        progress=progress,
-                        state=state.to_bytes(),
-                    )
+            self._sink.decision(self._decision_row(record, idx), samples, saved)
         except BaseException:
             self._trajectory = samples + self._trajectory
             raise
@@ -95,8 +73,7 @@ class SessionRecorder:
         """The last write: buffered samples and how far the mission has come."""
         samples, self._trajectory = self._trajectory, []
         try:
-            store.add_trajectory(self._database, self.session_id, samples)
-            records.update_sim_time(self._database, self.session_id, sim_time_s)
+            self._sink.flush(samples, sim_time_s)
         except BaseException:
             self._trajectory = samples + self._trajectory
             raise
@@ -107,29 +84,25 @@ class SessionRecorder:
             name: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for name, v in asdict(metrics).items()
         }
-        records.add_session_event(self._database, self.session_id, "mission_metrics", payload)
+        self._sink.event("mission_metrics", payload)
 
-    def _add_decision(self, record: DecisionRecord, idx: int) -> None:
+    @staticmethod
+    def _decision_row(record: DecisionRecord, idx: int) -> dict[str, Any]:
         estimate = record.estimate
-        store.add_decision(
-            self._database,
-            self.session_id,
-            {
-                "idx": idx,
-                "sim_time_s": record.sim_time_s,
-                "scene": record.scene,
-                "descriptors": record.descriptors.tolist(),
-                "features": record.features.tolist(),
-                "held": record.held,
-                "segment_idx": record.segment_index,
-                "pred": estimate.mean.as_tuple(),
-                "var": estimate.var_f.tolist(),
-                "var_norm_max": float(np.max(estimate.var_norm)),
-                "asked": record.asked,
-                "adj": record.adjusted.as_tuple(),
-                "formation": record.formation,
-                "loss": record.loss,
-                "region_area_m2": record.region_area_m2,
-            },
-            model_version=self._model_version(),
-        )
+        return {
+            "idx": idx,
+            "sim_time_s": record.sim_time_s,
+            "scene": record.scene,
+            "descriptors": record.descriptors.tolist(),
+            "features": record.features.tolist(),
+            "held": record.held,
+            "segment_idx": record.segment_index,
+            "pred": estimate.mean.as_tuple(),
+            "var": estimate.var_f.tolist(),
+            "var_norm_max": float(np.max(estimate.var_norm)),
+            "asked": record.asked,
+            "adj": record.adjusted.as_tuple(),
+            "formation": record.formation,
+            "loss": record.loss,
+            "region_area_m2": record.region_area_m2,
+        }

@@ -5,8 +5,12 @@ policy says so it raises a query (stored in the database, shown in the session's
 3D view, open over REST), lets the swarm hover until the query is answered or
 expires, and hands the answer to the study's learner.
 
-Each decision point is stored in one transaction with the trajectory flown up to it,
-the session's simulated time and the whole mission state
+The runner reads and writes no database row itself: what it stores goes through its
+:class:`~app.services.sink.SessionSink` (the database in this process, or a session
+worker's outbox that the console's process drains, :mod:`app.services.ray_sessions`),
+and what it needs of the stored rows to continue a mission (:class:`History`) is read
+for it before it starts. Each decision point is stored in one transaction with the
+trajectory flown up to it, the session's simulated time and the whole mission state
 (:mod:`sim.mission_state`, :mod:`db.mission_state`). A runner started for a session
 that has a saved state (after a crash, a restart of the console or a pause)
 continues the mission from it: the same simulated time, swarm, route, behaviour
@@ -27,23 +31,25 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any, Literal
 
 from app.core.ids import new_id
-from app.services.learner import StudyLearner
 from app.services.recorder import SessionRecorder
+from app.services.sink import SessionSink
 from app.services.types import MissionEnd, PendingQuery, SessionView
 from db import Database, NotFound, records
 from db import live_loop as store
 from db import mission_state as saved_missions
-from db.failures import record_failure
-from models import QueryPolicy
+from db.failures import failure_payload
+from db.mission_state import SavedMission
+from models.query import QueryPolicy
 from sim.behaviour import Behaviour
 from sim.mission import Mission
 from sim.mission_state import MissionState
-from sim.protocols import GuidanceQuery
+from sim.protocols import GuidanceQuery, PreferenceSource
 from sim.records import DecisionRecord, MissionConfig
 
 logger = logging.getLogger(__name__)
@@ -132,6 +138,35 @@ def record_answer(
     )
 
 
+@dataclass(frozen=True)
+class History:
+    """What a mission started again needs of the session's stored rows (read just before
+    it starts, after the questions its old mission left open were expired).
+
+    Attributes:
+        stored_decisions: decision rows stored (the next decision's ``idx``).
+        questions_asked: questions the session has raised (the query policy's count).
+        last_ask_s: simulated time of the latest (None: none yet).
+        replay: queries raised by decisions that were not stored (a crash, a stop while
+            asking), by decision idx, with their answer's ``pref_*`` columns.
+    """
+
+    stored_decisions: int
+    questions_asked: int
+    last_ask_s: float | None
+    replay: dict[int, dict[str, Any]]
+
+
+def read_history(database: Database, session_id: str) -> History:
+    """The session's :class:`History` as stored now."""
+    stored = store.next_decision_idx(database, session_id)
+    asked, last_ask_s = saved_missions.questions_asked(database, session_id)
+    replay = {
+        int(q["decision_idx"]): q for q in saved_missions.queries_from(database, session_id, stored)
+    }
+    return History(stored, asked, last_ask_s, replay)
+
+
 def policy_allows(policy: QueryPolicy, query: GuidanceQuery, first_query_after_s: float) -> bool:
     """Whether a session asks at ``query``: not before ``first_query_after_s`` simulated
     seconds (a person should see the swarm move first), then as ``policy`` says on the
@@ -171,28 +206,38 @@ def expired_notice(scene: str) -> str:
 
 
 class SessionRunner:
-    """Drives one session's :class:`sim.mission.Mission` in a thread."""
+    """Drives one session's :class:`sim.mission.Mission` in a thread.
+
+    Args:
+        sink: where the mission's rows go.
+        preference: the session's learner, as its mission sees it.
+        saved: the state a mission started again continues from (None: a new mission).
+        history: reads the session's :class:`History` when the mission starts.
+        view: the session's 3D view, or None.
+        on_end: what the runner calls when its mission ends by itself.
+    """
 
     def __init__(
         self,
         *,
-        database: Database,
+        sink: SessionSink,
         session_id: str,
-        study_id: str,
         mission_config: MissionConfig,
         runner_config: RunnerConfig,
-        learner: StudyLearner,
+        preference: PreferenceSource,
         policy: QueryPolicy,
+        saved: SavedMission | None,
+        history: Callable[[], History],
         view: SessionView | None,
         on_end: MissionEnd,
     ) -> None:
-        self._database = database
+        self._sink = sink
         self.session_id = session_id
-        self.study_id = study_id
         self._mission_config = mission_config
         self._config = runner_config
-        self._learner = learner
+        self._preference = preference
         self._policy = policy
+        self._history = history
         self.view = view
         self._on_end = on_end
         self._stop = threading.Event()
@@ -200,11 +245,10 @@ class SessionRunner:
         self._pending: PendingQuery | None = None
         self._pending_lock = threading.Lock()
         self._mission: Mission | None = None
-        self._recorder = SessionRecorder(database, session_id, lambda: learner.version)
+        self._recorder = SessionRecorder(sink)
         self.error: BaseException | None = None
         self._pending_resumed = False
-        # The state a mission started again continues from (None: a new mission).
-        self._saved = saved_missions.load(database, session_id)
+        self._saved = saved
         # Stored decision idx minus the mission's own decision index (set at start:
         # a mission that cannot continue from a saved state numbers after the stored).
         self._decision_offset = 0
@@ -260,18 +304,14 @@ class SessionRunner:
         except Exception as exc:  # the session ends; the cause is recorded
             logger.exception("session %s mission failed", self.session_id)
             self.error, failed = exc, True
-            record_failure(
-                self._database, self.session_id, "mission_failed", exc, sim_time_s=self.sim_time_s
-            )
+            self._failure("mission_failed", exc, sim_time_s=self.sim_time_s)
         finally:
             try:
                 self._recorder.flush(self.sim_time_s)
             except Exception as exc:  # the data since the last decision is lost
                 logger.exception("session %s: the last write failed", self.session_id)
                 self.error, failed = self.error or exc, True
-                record_failure(
-                    self._database,
-                    self.session_id,
+                self._failure(
                     "flush_failed",
                     exc,
                     sim_time_s=self.sim_time_s,
@@ -289,7 +329,13 @@ class SessionRunner:
             self._on_end(self.session_id, ended)
         except Exception as exc:
             logger.exception("session %s: ending it failed", self.session_id)
-            record_failure(self._database, self.session_id, "mission_failed", exc, ending_as=ended)
+            self._failure("mission_failed", exc, ending_as=ended)
+
+    def _failure(self, kind: str, exc: BaseException, **context: Any) -> None:
+        try:
+            self._sink.failure(kind, failure_payload(exc, **context))
+        except Exception:  # a caller handling a failure never gets a second exception
+            logger.exception("session %s: could not record a %s failure", self.session_id, kind)
 
     def _open_mission(self) -> Mission:
         """The session's mission: continued from its saved state when it has one (with
@@ -311,19 +357,14 @@ class SessionRunner:
                 self._state_unusable(exc, state.time_s)
                 mission, state = self._new_mission(self._mission_config), None
         try:
-            stored = store.next_decision_idx(self._database, self.session_id)
+            history = self._history()
+            stored, asked = history.stored_decisions, history.questions_asked
             self._decision_offset = stored - mission.decisions
-            asked, last_ask_s = saved_missions.questions_asked(self._database, self.session_id)
-            self._policy.restore(asked, last_ask_s)
-            self._replay = {
-                int(q["decision_idx"]): q
-                for q in saved_missions.queries_from(self._database, self.session_id, stored)
-            }
+            self._policy.restore(asked, history.last_ask_s)
+            self._replay = dict(history.replay)
             self.sim_time_s, self.progress = mission.sim_time_s, mission.progress
             if state is not None:
-                records.add_session_event(
-                    self._database,
-                    self.session_id,
+                self._sink.event(
                     "mission_restored",
                     {"sim_time_s": mission.sim_time_s, "decisions": stored, "questions": asked},
                 )
@@ -334,18 +375,12 @@ class SessionRunner:
 
     def _state_unusable(self, exc: ValueError, sim_time_s: float) -> None:
         logger.warning("session %s: saved mission state unusable: %s", self.session_id, exc)
-        record_failure(
-            self._database,
-            self.session_id,
-            "mission_state_unusable",
-            exc,
-            sim_time_s=sim_time_s,
-        )
+        self._failure("mission_state_unusable", exc, sim_time_s=sim_time_s)
 
     def _new_mission(self, config: MissionConfig) -> Mission:
         return Mission(
             config,
-            self._learner.for_session(self.session_id),
+            self._preference,
             self,
             on_decision=self._record_decision,
         )
@@ -429,21 +464,19 @@ class SessionRunner:
         # answered: it is asked again (the policy counted it once already)
         query_id = new_id("q")
         deadline = datetime.now(UTC) + timedelta(seconds=self._config.query_timeout_s)
-        store.open_query(
-            self._database,
-            query_id=query_id,
-            session_id=self.session_id,
-            study_id=self.study_id,
-            decision_idx=self._decision_offset + query.decision_index,
-            sim_time_s=query.sim_time_s,
-            scene=query.scene,
-            descriptors=query.descriptors.tolist(),
-            features=query.features.tolist(),
-            current=query.current.as_tuple(),
-            predicted=query.estimate.mean.as_tuple(),
-            variance=query.estimate.var_f.tolist(),
-            deadline_at=deadline.isoformat(timespec="microseconds"),
-            model_version=self._learner.version,
+        self._sink.open_query(
+            {
+                "query_id": query_id,
+                "decision_idx": self._decision_offset + query.decision_index,
+                "sim_time_s": query.sim_time_s,
+                "scene": query.scene,
+                "descriptors": query.descriptors.tolist(),
+                "features": query.features.tolist(),
+                "current": query.current.as_tuple(),
+                "predicted": query.estimate.mean.as_tuple(),
+                "variance": query.estimate.var_f.tolist(),
+                "deadline_at": deadline.isoformat(timespec="microseconds"),
+            }
         )
         pending = PendingQuery(query_id=query_id, query=query)
         with self._pending_lock:
@@ -464,41 +497,19 @@ class SessionRunner:
         if preferred is None:
             # Timed out, or the mission is stopping: the query expires unless an
             # answer reached the database first.
+            # The mission stops (paused, finished, shut down) before a person could
+            # answer: the question is withdrawn, not expired; this decision is not
+            # stored, and the continued mission asks its question again.
             stopping = self._stop.is_set()
-            if stopping:
-                # The mission stops (paused, finished, shut down) before a person could
-                # answer: the question is withdrawn, not expired; this decision is not
-                # stored, and the continued mission asks its question again.
-                closed = store.withdraw_query(self._database, self.session_id, query_id)
-            else:
-                closed = store.expire_query(self._database, self.session_id, query_id)
-            if closed:
+            preferred = self._sink.close_query(query_id, withdraw=stopping)
+            if preferred is None:
                 if stopping:
                     self._abandoned_decision = True
                     return None
                 self._say("No answer in time", expired_notice(query.scene), query.scene)
                 return None
-            feedback = store.get_feedback(self._database, query_id)
-            preferred = Behaviour.from_array(
-                [feedback[f"pref_{n}"] for n in records.BEHAVIOUR_COLUMNS]
-            )
-        try:
-            if self._config.learn:
-                self._learner.learn(
-                    self.session_id, query.descriptors, preferred, scene=query.scene
-                )
-        except Exception as exc:
-            # The answer is stored and flown; a model that cannot learn it (or a store
-            # that cannot record the model) must not end the participant's session.
-            logger.exception("session %s: the learner failed on an answer", self.session_id)
-            record_failure(
-                self._database,
-                self.session_id,
-                "learner_failed",
-                exc,
-                query_id=query_id,
-                kept_flying=True,
-            )
+        if self._config.learn:
+            self._sink.learn(query_id, query.descriptors.tolist(), preferred, query.scene)
         self._notify_flying(query)
         return preferred
 
@@ -510,36 +521,27 @@ class SessionRunner:
         decision was not stored): the stored answer, learned already (the learner loads
         the session's answers), or ``None`` when it was not answered (an open one is
         expired now)."""
-        query_id = str(stored["id"])
-        if stored["state"] == "pending" and not store.expire_query(
-            self._database, self.session_id, query_id
-        ):
-            stored = {**stored, **store.get_feedback(self._database, query_id), "state": "answered"}
-        if stored["state"] != "answered":
-            return None
-        self._notify_flying(query)
-        return Behaviour.from_array([stored[f"pref_{n}"] for n in records.BEHAVIOUR_COLUMNS])
+        if stored["state"] == "pending":
+            answer = self._sink.close_query(str(stored["id"]), withdraw=False)
+        elif stored["state"] == "answered":
+            answer = Behaviour.from_array([stored[f"pref_{n}"] for n in records.BEHAVIOUR_COLUMNS])
+        else:
+            answer = None
+        if answer is not None:
+            self._notify_flying(query)
+        return answer
 
     @property
     def pending_query_id(self) -> str | None:
         pending = self._pending
         return None if pending is None else pending.query_id
 
-    def submit_answer(
-        self,
-        query_id: str,
-        ratings: dict[str, int],
-        preferred: Behaviour,
-        source: Literal["rest", "viewer"],
-    ) -> None:
-        """Store an answer and release the waiting mission.
-
-        Raises:
-            db.live_loop.QueryConflict: the query is not pending in this session.
-        """
+    def submit_answer(self, query_id: str, preferred: Behaviour) -> None:
+        """Release the mission waiting for ``query_id`` with its answer, stored already
+        (:func:`record_answer`); an answer to another question is ignored (the mission
+        reads a stored answer when it closes its question)."""
         with self._pending_lock:
             pending = self._pending
-            record_answer(self._database, self.session_id, query_id, ratings, preferred, source)
             if pending is not None and pending.query_id == query_id:
                 pending.preferred = preferred
                 pending.answered.set()

@@ -1,4 +1,5 @@
-"""A session's 3D view: its own viser server on 127.0.0.1, drawn from the sim's site.
+"""A session's 3D view: its own viser server on a private address (127.0.0.1, or the Ray
+node's own address when the session runs on a worker), drawn from the sim's site.
 
 The server is never public: FastAPI serves the viser client page under the
 session's URL and proxies the websocket here (:mod:`app.viewer.proxy`).
@@ -103,6 +104,7 @@ class SessionViewer:
         self._server = viser.ViserServer(
             host=host, port=free_port(host), label=title, verbose=False
         )
+        self.host = host
         self.port = int(self._server.get_port())
         # viser's Share button would open a public tunnel to this unauthenticated
         # server; hide it (the relay drops the request in any case).
@@ -120,6 +122,11 @@ class SessionViewer:
         self._centre_m = np.array([site.size_m / 2.0, site.size_m / 2.0, 20.0])
         self._overlays = SwarmOverlays(self._server)
         self._server.on_client_connect(self._on_connect)
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """``(host, port)`` where its viser server listens."""
+        return self.host, self.port
 
     def _draw_site(self, site: Site) -> None:
         """The site once: lights, ground, water, bodies, flood line and the 10 m grid

@@ -265,10 +265,11 @@ async def watch_socket(websocket: WebSocket, key: str) -> None:
         await websocket.close(code=4401)
         return
     session_id, expires = watched
-    port = state.manager.viewer_port(session_id)
-    if port is None:
+    address = state.manager.viewer_address(session_id)
+    if address is None:
         await websocket.close(code=4404)
         return
+    host, port = address
     if not hasattr(websocket.app.state, "watchers"):
         websocket.app.state.watchers = {}
     watchers: dict[str, set[WebSocket]] = websocket.app.state.watchers
@@ -277,7 +278,7 @@ async def watch_socket(websocket: WebSocket, key: str) -> None:
         await relay(
             websocket,
             port,
-            host=state.settings.viser_host,
+            host=host,
             forward=watcher_may_send,
             who="watcher",
             until=expires,

@@ -90,9 +90,10 @@ async def view_socket(websocket: WebSocket, token: str) -> None:
         await websocket.close(code=4401)
         return
     session_id = str(row["id"])
-    port = manager.viewer_port(session_id)
-    if port is None:
+    address = manager.viewer_address(session_id)
+    if address is None:
         await websocket.close(code=NOT_RUNNING)
         return
+    host, port = address
     with manager.viewer_client(session_id):
-        await relay(websocket, port, host=state.settings.viser_host, forward=participant_may_send)
+        await relay(websocket, port, host=host, forward=participant_may_send)
