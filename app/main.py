@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -75,14 +76,25 @@ def create_app(
             logger.warning("generated admin token stored in %s", settings.admin_token_path)
         if settings.seed_demo:
             ensure_demo_study(database)
-        manager = SessionManager(database, settings, services=services, with_viewer=with_viewer)
+        executor = None
+        if settings.executor == "ray" and services.executor is None:
+            # Sessions run in Ray actors: a local Ray on this machine's cores, started
+            # here and stopped at exit, or the cluster at PLBA_RAY_ADDRESS.
+            from app.services.ray_sessions import RaySessions
+
+            executor = RaySessions(settings.ray_address)
+        run_with = services if executor is None else replace(services, executor=executor)
+        manager = SessionManager(database, settings, services=run_with, with_viewer=with_viewer)
         app.state.plba = AppState(
             settings=settings, database=database, manager=manager, admin_token=admin_token
         )
         try:
             yield
         finally:
-            if manager.shutdown():
+            stopped = manager.shutdown()
+            if executor is not None:
+                executor.close()
+            if stopped:
                 database.close()
 
     app = FastAPI(

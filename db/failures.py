@@ -26,12 +26,15 @@ FAILURE_KINDS: Final = (
     "learner_failed",
     "flush_failed",
     "mission_state_unusable",
+    "worker_lost",
 )
 """``mission_failed``: the mission raised and the session ended (aborted);
 ``learner_failed``: the learner could not learn a stored answer (the mission kept
 flying it); ``flush_failed``: the last write of the mission's data failed (the session
 ended as aborted); ``mission_state_unusable``: a saved mission state could not be
-restored (the mission started again from t = 0)."""
+restored (the mission started again from t = 0); ``worker_lost``: the session's worker
+(a Ray actor: its process or node) died, and the session continued from its saved state
+on a new one."""
 
 TRACEBACK_FRAMES: Final = 6
 """Innermost frames kept in a failure's traceback summary."""

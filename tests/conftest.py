@@ -37,6 +37,10 @@ from fastapi import FastAPI
 from app.core.config import Settings
 from app.main import create_app
 
+# Sessions run in threads of the test's process unless a test asks for Ray itself
+# (settings ``executor="ray"``); consoles started as processes inherit this too.
+os.environ["PLBA_EXECUTOR"] = "inprocess"
+
 ROOT = Path(__file__).resolve().parents[1]
 ADMIN = "admin-token-for-tests-0123456789abcdef"
 ADMIN_HEADERS = {"Authorization": f"Bearer {ADMIN}"}

@@ -68,7 +68,8 @@ class FailureOut(BaseModel):
     at: str
     """When it was recorded (ISO 8601, UTC)."""
     kind: str
-    """``mission_failed``, ``learner_failed``, ``flush_failed`` or ``mission_state_unusable``."""
+    """``mission_failed``, ``learner_failed``, ``flush_failed``, ``mission_state_unusable``
+    or ``worker_lost``."""
     error: str
     """The exception's type."""
     message: str

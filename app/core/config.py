@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -41,6 +42,12 @@ class Settings(BaseSettings):
         trust_forwarded_for: identify a client by the last ``X-Forwarded-For`` address
             (set this only behind a reverse proxy that sets that header); otherwise by
             the address of the connection.
+        executor: where sessions run (``PLBA_EXECUTOR``): ``ray``, each session's
+            mission and viser server in a Ray actor (:mod:`app.services.ray_sessions`);
+            ``inprocess``, each in a thread of the console's process.
+        ray_address: the Ray cluster to join (``PLBA_RAY_ADDRESS``, e.g.
+            ``10.0.0.5:6379`` or ``auto``); empty: the console starts a local Ray on this
+            machine's cores at start and stops it at exit.
     """
 
     model_config = SettingsConfigDict(env_prefix="PLBA_", extra="ignore")
@@ -61,6 +68,8 @@ class Settings(BaseSettings):
     consent_per_hour: int = Field(default=60, ge=1)
     events_per_minute: int = Field(default=120, ge=1)
     trust_forwarded_for: bool = False
+    executor: Literal["ray", "inprocess"] = "ray"
+    ray_address: str = ""
 
     @field_validator("admin_token")
     @classmethod

@@ -16,9 +16,9 @@ from typing import Any, Protocol
 
 from app.schemas import StudyConfig
 from app.services.learner import StudyLearner
-from app.services.runner import RunnerConfig, SessionRunner, read_history
+from app.services.runner import RunnerConfig, SessionPlan, SessionRunner, read_history
 from app.services.sink import DatabaseSink
-from app.services.types import LiveMission, LiveView, MissionEnd, SessionView
+from app.services.types import LiveMission, LiveView, LocalView, MissionEnd, SessionView
 from db import Database, records
 from db import live_loop as store
 from db import mission_state as saved_missions
@@ -57,10 +57,10 @@ class ViewerFactory(Protocol):
         *,
         title: str,
         host: str,
-    ) -> LiveView: ...
+    ) -> LocalView: ...
 
 
-def session_viewer(mission: MissionConfig, *, title: str, host: str) -> LiveView:
+def session_viewer(mission: MissionConfig, *, title: str, host: str) -> LocalView:
     """The console's 3D view: a :class:`app.viewer.scene.SessionViewer` of the site."""
     from app.viewer.scene import SessionViewer  # viser is loaded only with a viewer
 
@@ -140,28 +140,6 @@ def policy_settings(database: Database, row: dict[str, Any], config: StudyConfig
         "entry_window_s": config.query_entry_window_s,
         "schedule": _yoked_schedule(database, row, config),
     }
-
-
-@dataclass(frozen=True)
-class SessionPlan:
-    """What a session's mission and view are built from, as plain data (it crosses to a
-    session worker).
-
-    Attributes:
-        session_id: the session.
-        study_id: its study.
-        title: the label of its 3D view (the study's name).
-        mission: its mission's configuration.
-        runner: how it runs.
-        policy: its query policy's settings (:func:`policy_settings`).
-    """
-
-    session_id: str
-    study_id: str
-    title: str
-    mission: MissionConfig
-    runner: RunnerConfig
-    policy: dict[str, Any]
 
 
 class SessionExecutor(Protocol):

@@ -39,7 +39,7 @@ from typing import Any, Literal
 from app.core.ids import new_id
 from app.services.recorder import SessionRecorder
 from app.services.sink import SessionSink
-from app.services.types import MissionEnd, PendingQuery, SessionView
+from app.services.types import MissionEnd, MissionStopping, PendingQuery, SessionView
 from db import Database, NotFound, records
 from db import live_loop as store
 from db import mission_state as saved_missions
@@ -79,6 +79,28 @@ class RunnerConfig:
     query_timeout_s: float
     first_query_after_s: float = 0.0
     learn: bool = True
+
+
+@dataclass(frozen=True)
+class SessionPlan:
+    """What a session's mission and view are built from, as plain data (it crosses to a
+    session worker).
+
+    Attributes:
+        session_id: the session.
+        study_id: its study.
+        title: the label of its 3D view (the study's name).
+        mission: its mission's configuration.
+        runner: how it runs.
+        policy: its query policy's settings (:func:`app.services.launch.policy_settings`).
+    """
+
+    session_id: str
+    study_id: str
+    title: str
+    mission: MissionConfig
+    runner: RunnerConfig
+    policy: dict[str, Any]
 
 
 def response_time_s(asked_at: str, answered_at: datetime) -> float:
@@ -301,6 +323,8 @@ class SessionRunner:
                 if mission.finished:
                     ended = "mission_complete"
                 self._recorder.metrics(mission.metrics())
+        except MissionStopping:
+            pass  # stopped while waiting for a prediction: continued from the saved state
         except Exception as exc:  # the session ends; the cause is recorded
             logger.exception("session %s mission failed", self.session_id)
             self.error, failed = exc, True

@@ -25,6 +25,11 @@ MissionEnd = Callable[[str, MissionEnded], None]
 """What a runner calls with ``(session_id, state)`` when its mission ends by itself."""
 
 
+class MissionStopping(Exception):
+    """The mission stops while it waits for something it will not get now (a session
+    worker's request to the console): the runner ends it as stopped, not failed."""
+
+
 @dataclass
 class PendingQuery:
     """A raised query waiting for its answer (its deadline is stored with the query)."""
@@ -45,16 +50,23 @@ class SessionView(Protocol):
     def notify(self, title: str, body: str) -> None: ...
 
 
-class LiveView(SessionView, Protocol):
-    """A session's 3D view as the console holds it: where it listens, and its end."""
+class LiveView(Protocol):
+    """A session's 3D view as the console holds it: where it listens, what the console
+    draws in it (an answer's ratings, a previewed choice), and its end."""
 
     @property
     def address(self) -> tuple[str, int] | None:
         """``(host, port)`` of its viser server (None while it is not listening yet)."""
         ...
 
+    def show_ghost(self, query_id: str, preferred: Behaviour) -> bool: ...
     def show_ratings(self, ratings: dict[str, int]) -> None: ...
     def close(self) -> None: ...
+
+
+class LocalView(SessionView, LiveView, Protocol):
+    """A session's 3D view in this process: the runner draws in it, the console holds it
+    (:class:`app.viewer.scene.SessionViewer`)."""
 
 
 class LiveMission(Protocol):
