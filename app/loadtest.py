@@ -30,7 +30,9 @@ the console's process and its children from before the first session to the end 
 window, over the sessions (null against ``--base-url`` unless ``--pid`` names the
 console's processes). ``errors`` counts failed requests and dropped websockets.
 
-Without ``--base-url`` the run starts ``python -m app`` itself (loopback, a free port, a
+Without ``--base-url`` the run starts ``python -m app`` itself (``--executor ray``: the
+console and a local Ray, each session in a Ray actor, a process of its own;
+``--executor inprocess``: each session in a thread of the console; loopback, a free port, a
 temporary SQLite file, a generated admin token, ``PLBA_MAX_RUNNING_SESSIONS`` set to the
 sessions and the consent, page-event and label-resume limits raised, since every
 participant comes from 127.0.0.1: the join page's first call, a resume with the Prolific
@@ -255,12 +257,16 @@ class StartedConsole:
 
 
 @contextlib.contextmanager
-def started_console(max_running: int, *, timeout_s: float = 300.0) -> Iterator[StartedConsole]:
+def started_console(
+    max_running: int, *, executor: str | None = None, timeout_s: float = 300.0
+) -> Iterator[StartedConsole]:
     """Start a console of its own for a run and stop it (Ctrl-C, then kill) afterwards.
 
     Every ``PLBA_*`` variable of the environment passes through (``PLBA_EXECUTOR`` …)
     except those set here: host, port, database, admin token, no demo study, the running
-    cap at ``max_running`` and the consent, page-event and label-resume limits raised.
+    cap at ``max_running``, the consent, page-event and label-resume limits raised, and
+    ``PLBA_EXECUTOR`` when ``executor`` is given (``ray``: the console starts its local Ray
+    and every session runs in a Ray actor, a process of its own; ``inprocess``: threads).
 
     Raises:
         RuntimeError: the console exited or was not healthy within ``timeout_s``.
@@ -283,6 +289,8 @@ def started_console(max_running: int, *, timeout_s: float = 300.0) -> Iterator[S
             PLBA_EVENTS_PER_MINUTE="1000000",
             PLBA_LABEL_RESUME_PER_HOUR="1000000",
         )
+        if executor is not None:
+            env["PLBA_EXECUTOR"] = executor
         log_path = Path(tmp) / "console.log"
         with log_path.open("wb") as log:
             process = subprocess.Popen(
@@ -887,7 +895,7 @@ def run_once(args: argparse.Namespace, sessions: int) -> dict[str, Any]:
         result = asyncio.run(run_load(args.base_url, args.admin_token, options, pids))
         result["console"] = "given"
         return result
-    with started_console(max_running=sessions) as console:
+    with started_console(max_running=sessions, executor=args.executor) as console:
         result = asyncio.run(
             run_load(console.base_url, console.admin_token, options, [console.process.pid])
         )
@@ -896,6 +904,7 @@ def run_once(args: argparse.Namespace, sessions: int) -> dict[str, Any]:
         if args.console_log is not None:
             args.console_log.write_bytes(console.log_path.read_bytes())
     result["console"] = "started"
+    result["executor"] = args.executor or os.environ.get("PLBA_EXECUTOR") or "ray"
     return result
 
 
@@ -934,6 +943,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         "--base-url", help="a running console; without it the run starts one of its own"
     )
     parser.add_argument("--admin-token", help="the console's admin token (with --base-url)")
+    parser.add_argument(
+        "--executor",
+        choices=("ray", "inprocess"),
+        help="where the started console runs its sessions (PLBA_EXECUTOR): ray, each in a "
+        "Ray actor; inprocess, each in a thread of the console (default: the environment's "
+        "PLBA_EXECUTOR, else ray)",
+    )
     parser.add_argument("--sessions", type=_positive_int, default=3, help="participants (3)")
     parser.add_argument(
         "--duration-s",
@@ -997,6 +1013,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
             parser.error("--admin-token goes with --base-url (a started console makes its own)")
         if args.pid:
             parser.error("--pid goes with --base-url (the started console's pid is known)")
+    if args.base_url is not None and args.executor is not None:
+        parser.error("--executor is the started console's (it does not go with --base-url)")
     if args.base_url is not None and args.console_log is not None:
         parser.error("--console-log is the started console's (it does not go with --base-url)")
     if args.find_capacity and args.sessions > args.max_sessions:

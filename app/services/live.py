@@ -54,6 +54,9 @@ RETRY_WHEN_FULL_S = 30
 """Seconds a participant turned away by a full study is told to wait (``Retry-After``)."""
 STOP_WAIT_S = 60.0
 """Longest wait for a stopping mission to write its data."""
+READY_WAIT_S = 60.0
+"""Longest wait, after a start, for the mission to run and its view to listen (a session
+worker on Ray starts a process and builds its view first)."""
 PAUSED = "session_paused"
 RESUMED = "session_resumed"
 PAGE_GONE_PAUSE_S = 3.0
@@ -223,12 +226,15 @@ class LiveRuns:
                         self._check_room_locked()
                     if runner is not None:  # its thread died without ending the session
                         self._runners.pop(session_id)
-                    self._start_locked(row)
+                    started = self._start_locked(row)
                     self._start_reaper_locked()
-                    return
+                    break
             # Its old mission is still writing its data (it is being paused): wait.
             if not stopping.wait(STOP_WAIT_S):
                 return
+        # Outside the lock: a session worker on Ray takes a moment to build its view.
+        if not started.ready(READY_WAIT_S):
+            logger.warning("session %s: its mission was not ready in time", session_id)
 
     def running_here(self, session_id: str) -> bool:
         """Whether the session's mission runs in this process now."""
@@ -311,7 +317,7 @@ class LiveRuns:
         except Exception:
             logger.exception("pausing sessions whose page went away failed")
 
-    def _start_locked(self, row: dict[str, Any]) -> None:
+    def _start_locked(self, row: dict[str, Any]) -> LiveMission:
         session_id = row["id"]
         learner = self._learners.get(row["study_id"], row["condition"])
         old_view = self._viewers.pop(session_id, None)
@@ -340,6 +346,7 @@ class LiveRuns:
         else:
             records.set_session_state(self._database, session_id, "running")
         runner.start()
+        return runner
 
     def _on_mission_end(self, session_id: str, state: MissionEnded) -> None:
         try:

@@ -143,6 +143,7 @@ class RayMission:
         """Where the worker's viser server listens (None until it has reported)."""
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self._ready = threading.Event()
         self._thread: threading.Thread | None = None
         self._actor = sessions.new_worker(plan, with_view)
 
@@ -164,6 +165,11 @@ class RayMission:
             target=self._drain_loop, name=f"drain-{self.session_id}", daemon=True
         )
         self._thread.start()
+
+    def ready(self, timeout_s: float) -> bool:
+        """Wait until the worker has built the session's view and runs its mission (its
+        first drain), or its drain has ended."""
+        return self._ready.wait(timeout_s)
 
     def request_stop(self) -> None:
         self._stop.set()
@@ -219,6 +225,7 @@ class RayMission:
                     acked = 0
                     continue
                 self._figures(drained)
+                self._ready.set()
                 for item in drained.items:
                     if not self._apply(item):
                         self._stop.set()
@@ -232,6 +239,7 @@ class RayMission:
             self._end("aborted")
         finally:
             self.address = None
+            self._ready.set()
             self._kill()
 
     def _kill(self) -> None:

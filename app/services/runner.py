@@ -299,6 +299,10 @@ class SessionRunner:
     def alive(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
+    def ready(self, timeout_s: float) -> bool:
+        """A thread runs from :meth:`start` on, its view built before it: ready at once."""
+        return self._thread is not None
+
     def request_stop(self) -> None:
         """Ask the mission to stop without waiting for it."""
         self._stop.set()

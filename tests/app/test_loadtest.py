@@ -71,6 +71,8 @@ FIELDS = (
         (["--pid", "12"], "--pid"),
         (["--base-url", "http://h:1", "--admin-token", "t", "--console-log", "x"], "--console-log"),
         (["--find-capacity", "--sessions", "9", "--max-sessions", "8"], "--sessions"),
+        (["--executor", "threads"], "--executor"),
+        (["--base-url", "http://h:1", "--admin-token", "t", "--executor", "ray"], "--executor"),
     ],
 )
 def test_a_bad_argument_is_refused_by_name(
@@ -88,6 +90,8 @@ def test_good_arguments_parse() -> None:
     )
     assert args.pid == [5, 7] and args.sessions == 3 and args.duration_s == 60.0
     assert parse_args(["--sessions", "4", "--find-capacity"]).find_capacity
+    assert parse_args(["--executor", "inprocess"]).executor == "inprocess"
+    assert parse_args([]).executor is None  # the environment's PLBA_EXECUTOR
 
 
 # --- statistics --------------------------------------------------------------------------
