@@ -133,6 +133,9 @@ def test_a_session_runs_on_a_ray_worker_from_start_to_finish(client: TestClient)
     assert flown[0]["target_held"] == 1 and flown[0]["adj_height"] == 25.0
     status = client.get(f"/api/sessions/{session_id}", headers=headers).json()
     assert status["mission_running"] is True and status["sim_time_s"] > query["sim_time_s"]
+    # finishing while the next question is open withdraws it (a request the worker's
+    # stopping mission waits for) and still stores the mission's last rows
+    open_query = wait_pending(client, session_id, headers)
     finished = client.post(f"/api/sessions/{session_id}/finish", headers=headers)
     assert finished.status_code == 200, finished.text
     assert finished.json()["completion_code"]
@@ -144,11 +147,14 @@ def test_a_session_runs_on_a_ray_worker_from_start_to_finish(client: TestClient)
         (session_id,),
     )[0]
     assert samples["n"] > 0 and samples["t"] >= decisions[-1]["sim_time_s"]
-    answered = database.query(
-        "SELECT state FROM queries WHERE id = ?",
-        (query["query_id"],),
+    states = database.query(
+        "SELECT id, state FROM queries WHERE id IN (?, ?)",
+        (query["query_id"], open_query["query_id"]),
     )
-    assert answered == [{"state": "answered"}]
+    assert {r["id"]: r["state"] for r in states} == {
+        query["query_id"]: "answered",
+        open_query["query_id"]: "withdrawn",
+    }
 
 
 def test_a_killed_worker_is_restarted_from_the_saved_state(client: TestClient) -> None:
