@@ -59,6 +59,8 @@ TRAJECTORY_PERIOD_S = 1.0
 or after each multiple, so a continued mission samples the same times)."""
 VIEW_PERIOD_WALL_S = 1.0 / 20.0
 """Wall seconds between pose updates pushed to the 3D view (20 Hz)."""
+LOGGED_DRAW_FAILURES = 5
+"""Failed draws in the 3D view logged one by one per mission (then only counted)."""
 
 
 @dataclass(frozen=True)
@@ -286,6 +288,7 @@ class SessionRunner:
         """What the participant is told the swarm flies (an answer or the fallback held
         for its scene segment), while the swarm is over that scene; else None."""
         self._notice_scene: str | None = None
+        self._draw_failures = 0
 
     # --- lifecycle -----------------------------------------------------------------------
 
@@ -435,7 +438,7 @@ class SessionRunner:
             if self.view is not None and now - last_view >= VIEW_PERIOD_WALL_S:
                 snapshot = mission.snapshot()
                 self._set_scene(snapshot.scene)
-                self.view.update(snapshot)
+                self._draw("update", snapshot)
                 last_view = now
             if mission.sim_time_s >= next_k * period - 1e-9:
                 snapshot = mission.snapshot()
@@ -449,6 +452,26 @@ class SessionRunner:
             elif mission.sim_time_s == before:
                 break  # a mission that no longer advances has ended
 
+    def _draw(self, what: str, *args: Any) -> None:
+        """Draw in the 3D view, if there is one. The view is the participant's window on
+        the mission, not part of it: a draw that fails (viser 1.1.1 sets an asyncio
+        event from this thread, which races its event loop now and then: "deque mutated
+        during iteration") is logged and the mission flies on; the next draw, 50 ms
+        later, shows the swarm again."""
+        if self.view is None:
+            return
+        try:
+            getattr(self.view, what)(*args)
+        except Exception:
+            self._draw_failures += 1
+            if self._draw_failures <= LOGGED_DRAW_FAILURES:
+                logger.warning(
+                    "session %s: drawing %s in the 3D view failed",
+                    self.session_id,
+                    what,
+                    exc_info=True,
+                )
+
     def _set_scene(self, scene: str) -> None:
         self.scene = scene
         if self.notice is not None and scene != self._notice_scene:
@@ -458,8 +481,7 @@ class SessionRunner:
         """Tell the participant what the swarm flies now (the page's status bar reads
         :attr:`notice`; the 3D view shows it too)."""
         self.notice, self._notice_scene = text, scene
-        if self.view is not None:
-            self.view.notify(title, text)
+        self._draw("notify", title, text)
 
     # --- recording -----------------------------------------------------------------------
 
@@ -513,14 +535,12 @@ class SessionRunner:
             # query to wake; without this the mission would wait the whole timeout.
             if self._stop.is_set():
                 pending.answered.set()
-        if self.view is not None:
-            self.view.show_prompt(pending)
+        self._draw("show_prompt", pending)
         pending.answered.wait(self._config.query_timeout_s)
         with self._pending_lock:
             self._pending = None
         self._pending_resumed = True
-        if self.view is not None:
-            self.view.clear_prompt()
+        self._draw("clear_prompt")
         preferred = pending.preferred
         if preferred is None:
             # Timed out, or the mission is stopping: the query expires unless an

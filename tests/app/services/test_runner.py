@@ -273,6 +273,40 @@ def test_a_learner_error_is_recorded_and_the_answer_flown(
     assert _state(console.database, session_id) == "running"
 
 
+def test_a_failing_draw_in_the_view_does_not_end_the_mission(
+    path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """viser 1.1.1 sets an asyncio event from the mission's thread, which now and then
+    races its event loop ("deque mutated during iteration"): the mission flies on."""
+    from app.viewer.scene import SessionViewer
+
+    draws = itertools.count()
+    update = SessionViewer.update
+
+    def racy(self: SessionViewer, snapshot: Any) -> None:
+        if next(draws) % 3 == 0:
+            raise RuntimeError("deque mutated during iteration")
+        update(self, snapshot)
+
+    monkeypatch.setattr(SessionViewer, "update", racy)
+    database = Database(path)
+    database.migrate()
+    records.create_study(database, "st1", "study", STUDY)
+    settings = Settings(db_path=path, admin_token="t" * 32, seed_demo=False)
+    manager = SessionManager(database, settings)
+    try:
+        session_id, _ = manager.create_session("st1", "P-1", None)
+        manager.start(session_id)
+        wait_for(lambda: next(draws) > 10, what="draws, some failing")
+        wait_for(lambda: len(_decisions(database, session_id)) > 5, what="decisions")
+        assert _state(database, session_id) == "running"
+        assert _events(database, session_id, "mission_failed") == []
+        assert manager.live.running_here(session_id)
+    finally:
+        assert manager.shutdown()
+        database.close()
+
+
 def test_a_mission_error_is_recorded_with_its_cause(
     console: Console, monkeypatch: pytest.MonkeyPatch
 ) -> None:
