@@ -69,6 +69,14 @@ def _freeze(obj: object) -> None:
             value.flags.writeable = False
 
 
+def _freeze_all(shared: SharedSite) -> None:
+    for body in shared.site.bodies:
+        _freeze(body)
+    _freeze(shared.site)
+    _freeze(shared.obstacles)
+    _freeze(shared.places)
+
+
 def build_shared_site(
     seed: int, *, scene_types: tuple[str, ...] | None = None, size_m: float = 400.0
 ) -> SharedSite:
@@ -83,11 +91,7 @@ def build_shared_site(
         obstacles=ObstacleSet.from_site(site),
         places=compute_place_descriptors(site),
     )
-    for body in site.bodies:
-        _freeze(body)
-    _freeze(site)
-    _freeze(shared.obstacles)
-    _freeze(shared.places)
+    _freeze_all(shared)
     return shared
 
 
@@ -104,6 +108,19 @@ _ENTRIES: OrderedDict[SiteKey, _Entry] = OrderedDict()
 _builds = 0
 
 
+def _entry(key: SiteKey) -> _Entry:
+    """The slot of ``key``, made (evicting the least recently used) or marked used."""
+    with _LOCK:
+        entry = _ENTRIES.get(key)
+        if entry is None:
+            entry = _ENTRIES[key] = _Entry()
+            while len(_ENTRIES) > MAX_ENTRIES:
+                _ENTRIES.popitem(last=False)
+        else:
+            _ENTRIES.move_to_end(key)
+        return entry
+
+
 def shared_site(
     seed: int, *, scene_types: tuple[str, ...] | None = None, size_m: float = 400.0
 ) -> SharedSite:
@@ -117,14 +134,7 @@ def shared_site(
     """
     global _builds
     key = site_key(seed, scene_types=scene_types, size_m=size_m)
-    with _LOCK:
-        entry = _ENTRIES.get(key)
-        if entry is None:
-            entry = _ENTRIES[key] = _Entry()
-            while len(_ENTRIES) > MAX_ENTRIES:
-                _ENTRIES.popitem(last=False)
-        else:
-            _ENTRIES.move_to_end(key)
+    entry = _entry(key)
     with entry.lock:
         if entry.value is None:
             try:
@@ -136,6 +146,19 @@ def shared_site(
                 raise
             with _LOCK:
                 _builds += 1
+        return entry.value
+
+
+def install(shared: SharedSite, key: SiteKey) -> SharedSite:
+    """Cache ``shared``, built elsewhere (in another process, handed over by Ray's object
+    store), as the site of ``key`` (:func:`site_key`), so that :func:`shared_site` here
+    finds it instead of building it; a site cached already under ``key`` is kept.
+    Returns the one cached. Its arrays are made read-only if they are not."""
+    _freeze_all(shared)
+    entry = _entry(key)
+    with entry.lock:
+        if entry.value is None:
+            entry.value = shared
         return entry.value
 
 

@@ -40,6 +40,8 @@ from db import live_loop as store
 from db import mission_state as saved_missions
 from db.failures import failure_payload
 from sim.behaviour import Behaviour
+from sim.records import MissionConfig
+from sim.site_cache import SiteKey, shared_site, site_key
 
 if TYPE_CHECKING:
     from app.services.learner import StudyLearner
@@ -79,6 +81,20 @@ class RaySessions:
         # On a cluster each worker binds its node's address (None: the worker asks Ray).
         self._viser_host = None if address else LOCAL_VISER_HOST
         self._worker = ray.remote(SessionWorker)
+        self._sites: dict[SiteKey, Any] = {}
+        self._sites_lock = threading.Lock()
+
+    def site(self, mission: MissionConfig) -> Any:
+        """The study's site in Ray's object store, put there once from this process's
+        cache (:func:`sim.site_cache.shared_site`): every worker of the study gets it
+        instead of generating it."""
+        key = site_key(mission.seed, scene_types=mission.scene_types, size_m=mission.size_m)
+        with self._sites_lock:
+            ref = self._sites.get(key)
+            if ref is None:
+                shared = shared_site(key[0], scene_types=key[1], size_m=key[2])
+                ref = self._sites[key] = ray.put(shared)
+            return ref
 
     def new_worker(self, plan: SessionPlan, with_view: bool) -> Any:
         """A session worker (its actor starts building now, its viser server with it)."""
@@ -88,7 +104,7 @@ class RaySessions:
             scheduling_strategy="SPREAD",
             # Its own pool of worker processes: never one that ran a torch task.
             runtime_env={"env_vars": {"PLBA_SESSION_WORKER": "1"}},
-        ).remote(plan, with_view, self._viser_host)
+        ).remote(plan, with_view, self._viser_host, self.site(plan.mission))
 
     def build(
         self,

@@ -31,6 +31,7 @@ from db.mission_state import SavedMission
 from models.query import QueryPolicy
 from sim.behaviour import Behaviour
 from sim.protocols import PreferenceEstimate
+from sim.site_cache import SharedSite, builds, install, shared_site, site_key
 
 logger = logging.getLogger(__name__)
 
@@ -201,10 +202,22 @@ class SessionWorker:
         with_view: give the session its viser server.
         host: the address its viser server binds (None: the node's,
             ``ray.util.get_node_ip_address()``).
+        site: the study's site as the console built it once (from Ray's object store);
+            None: this process builds it.
     """
 
-    def __init__(self, plan: SessionPlan, with_view: bool, host: str | None = None) -> None:
+    def __init__(
+        self,
+        plan: SessionPlan,
+        with_view: bool,
+        host: str | None = None,
+        site: SharedSite | None = None,
+    ) -> None:
         self.plan = plan
+        config = plan.mission
+        if site is not None:
+            key = site_key(config.seed, scene_types=config.scene_types, size_m=config.size_m)
+            install(site, key)
         self._stopping = threading.Event()
         self._outbox = Outbox()
         self._requests = Requests(self._outbox, self._stopping)
@@ -212,9 +225,7 @@ class SessionWorker:
         self._runner: SessionRunner | None = None
         if with_view:
             from app.viewer.scene import SessionViewer
-            from sim.site_cache import shared_site
 
-            config = plan.mission
             if host is None:
                 import ray
 
@@ -298,6 +309,11 @@ class SessionWorker:
     def loaded(self, module: str) -> bool:
         """Whether ``module`` is imported in this worker's process (tests: never torch)."""
         return module in sys.modules
+
+    def site_builds(self) -> int:
+        """Sites this worker's process generated itself (0 when the console's was
+        installed)."""
+        return builds()
 
     def pid(self) -> int:
         return os.getpid()

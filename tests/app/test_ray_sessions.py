@@ -123,6 +123,8 @@ def test_a_session_runs_on_a_ray_worker_from_start_to_finish(client: TestClient)
     assert ray.get(mission.actor.loaded.remote("sim.mission"))
     assert ray.get(mission.actor.loaded.remote("viser"))
     assert not ray.get(mission.actor.loaded.remote("torch"))
+    # the study's site came from the console through Ray's object store
+    assert ray.get(mission.actor.site_builds.remote()) == 0
     query = _answer(client, session_id, headers)
     flown = wait_for(
         lambda: [

@@ -134,3 +134,17 @@ def test_a_mission_from_the_cache_flies_bit_for_bit_like_a_cold_one() -> None:
     # flying did not change the shared site: it still equals a fresh build
     fresh = build_shared_site(3, scene_types=SCENES)
     np.testing.assert_array_equal(fresh.site.victims_m, cold.site.victims_m)
+
+
+def test_a_site_built_in_another_process_is_installed_not_built_again() -> None:
+    """A session worker gets its study's site from Ray's object store (a copy) and
+    installs it: its missions then find it instead of building their own."""
+    handed = pickle.loads(pickle.dumps(build_shared_site(3, scene_types=SCENES)))
+    key = site_cache.site_key(3, scene_types=SCENES)
+    before = site_cache.builds()
+    assert site_cache.install(handed, key) is handed
+    assert shared_site(3, scene_types=SCENES) is handed
+    assert site_cache.builds() == before
+    assert not handed.places.raw.flags.writeable
+    other = pickle.loads(pickle.dumps(handed))
+    assert site_cache.install(other, key) is handed  # the one cached is kept
