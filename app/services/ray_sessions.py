@@ -24,6 +24,7 @@ and the participant's 3D view reconnects through the relay to the new viser serv
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 from typing import TYPE_CHECKING, Any
@@ -31,7 +32,7 @@ from typing import TYPE_CHECKING, Any
 import ray
 from ray.exceptions import GetTimeoutError, RayActorError
 
-from app.services.runner import SessionPlan, read_history
+from app.services.runner import History, SessionPlan, read_history
 from app.services.sink import DatabaseSink
 from app.services.types import MissionEnd, MissionEnded
 from app.services.worker import Drained, Item, SessionWorker
@@ -155,6 +156,8 @@ class RayMission:
         self.behaviour: Behaviour | None = None
         self.notice: str | None = None
         self.restarts = 0
+        self._learned: set[str] = set()
+        """Queries whose answer the learner was handed (an applied ``learn`` item)."""
         self.address: tuple[str, int] | None = None
         """Where the worker's viser server listens (None until it has reported)."""
         self._lock = threading.Lock()
@@ -202,10 +205,11 @@ class RayMission:
 
     # --- the worker ----------------------------------------------------------------------
 
-    def _start_worker(self) -> None:
+    def _start_worker(self) -> History:
         saved = saved_missions.load(self._database, self.session_id)
         history = read_history(self._database, self.session_id)
         self._actor.start.remote(saved, history)
+        return history
 
     def call(self, method: str, *args: Any) -> Any:
         """Call the worker without waiting (a dead worker is the drain's to find)."""
@@ -287,6 +291,8 @@ class RayMission:
             return True
         try:
             getattr(self._sink, kind)(*args)
+            if kind == "learn":
+                self._learned.add(args[0])
         except Exception as exc:
             logger.exception("session %s: storing its %s failed", self.session_id, kind)
             self._sink.failure(
@@ -341,11 +347,29 @@ class RayMission:
         store.expire_all_pending(self._database, self.session_id)
         with self._lock:
             self._actor = self._sessions.new_worker(self._plan, self._with_view)
-        self._start_worker()
+        self._learn_lost_answers(self._start_worker())
         records.add_session_event(
             self._database, self.session_id, "session_resumed", {"after": "worker_lost"}
         )
         return True
+
+    def _learn_lost_answers(self, history: History) -> None:
+        """Hand the learner the answers the lost worker took but had not yet passed on
+        (stored and acknowledged, their decision not stored: the new worker flies them
+        without learning them again, as after a restart of the console, whose learner
+        loads every stored answer)."""
+        if not self._plan.runner.learn:
+            return
+        for stored in history.replay.values():
+            query_id = str(stored["id"])
+            if stored["state"] != "answered" or query_id in self._learned:
+                continue
+            descriptors = json.loads(store.get_query(self._database, query_id)["descriptors"])
+            preferred = Behaviour.from_array(
+                [stored[f"pref_{n}"] for n in records.BEHAVIOUR_COLUMNS]
+            )
+            self._sink.learn(query_id, descriptors, preferred, str(stored["scene"]))
+            self._learned.add(query_id)
 
 
 class RayView:

@@ -256,3 +256,37 @@ def test_a_paused_session_continues_on_a_new_worker(tmp_path: Path, local_ray: N
         wait_for(lambda: len(_decisions(database, session_id)) > stored + 2, what="decisions")
         decisions = _decisions(database, session_id)
         assert [d["idx"] for d in decisions] == list(range(len(decisions)))
+
+
+def test_an_answer_a_lost_worker_had_not_passed_on_is_learned_once(
+    client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The worker took an acknowledged answer and died before the console drained what
+    followed (handing it to the learner, the decision that asked): the new worker flies
+    it, and the console's learner learns it, once."""
+    apply = RayMission._apply
+    lost = {"worker": False}
+
+    def dies_after_taking_the_answer(self: RayMission, item: Any) -> bool:
+        if lost["worker"]:
+            return True  # drained from a worker that is gone: never stored
+        if item[1] == "learn":
+            lost["worker"] = True
+            ray.kill(self.actor)
+            return True
+        return bool(apply(self, item))
+
+    monkeypatch.setattr(RayMission, "_apply", dies_after_taking_the_answer)
+    session_id, _, headers = _session(client, query_budget=1)
+    start_session(client, session_id, headers)
+    database = _database(client)
+    query = _answer(client, session_id, headers)
+    wait_for(lambda: _events(database, session_id, "worker_lost"), what="the loss")
+    monkeypatch.setattr(RayMission, "_apply", apply)
+    flown = wait_for(
+        lambda: [d for d in _decisions(database, session_id) if d["idx"] == query["decision_idx"]],
+        what="the decision that asked, flown by the new worker",
+    )[0]
+    assert flown["target_held"] == 1 and flown["adj_height"] == 25.0
+    updates = database.query("SELECT metrics FROM model_versions WHERE kind = 'update'")
+    assert len(updates) == 1, "learned once, by the console"
