@@ -17,9 +17,11 @@ import ray
 import viser
 from fastapi.testclient import TestClient
 
+from app.api.routes.admin import watch_key
 from app.services.ray_sessions import RayMission
 from db import Database
 from tests.app.conftest import (
+    ADMIN,
     ADMIN_HEADERS,
     create_study,
     make_client,
@@ -119,6 +121,11 @@ def test_a_session_runs_on_a_ray_worker_from_start_to_finish(client: TestClient)
     host, port = wait_for(lambda: manager.viewer_address(session_id), what="the worker's view")
     assert host == "127.0.0.1" and port > 0  # the node's address, never 0.0.0.0
     assert _view_handshake(client, token) > 0, "viser sends the scene on connect"
+    # an experimenter's watch link reaches the same worker's view through the relay
+    with client.websocket_connect(
+        f"/w/{watch_key(ADMIN, session_id)}/view", subprotocols=[PROTOCOL]
+    ) as ws:
+        assert ws.accepted_subprotocol == PROTOCOL and ws.receive_bytes()
     # the worker runs the mission, its viser server and the runner, but no torch
     assert ray.get(mission.actor.loaded.remote("sim.mission"))
     assert ray.get(mission.actor.loaded.remote("viser"))
