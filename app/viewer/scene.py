@@ -7,6 +7,7 @@ session's URL and proxies the websocket here (:mod:`app.viewer.proxy`).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import socket
 import threading
@@ -143,7 +144,22 @@ class SessionViewer:
     # --- SessionView ---------------------------------------------------------------------
 
     def update(self, snapshot: SwarmSnapshot) -> None:
-        """Move the drones and redraw the planned path."""
+        """Draw ``snapshot`` soon, on viser's own event loop thread (returns at once).
+
+        Not on the caller's (the mission's) thread: viser 1.1.1 sets an asyncio event
+        from whichever thread queues a message, which races its event loop when that is
+        another thread ("deque mutated during iteration"); on its own loop it cannot."""
+        with contextlib.suppress(RuntimeError):  # the server has stopped: nothing to draw
+            self._server.get_event_loop().call_soon_threadsafe(self._draw_logged, snapshot)
+
+    def _draw_logged(self, snapshot: SwarmSnapshot) -> None:
+        try:
+            self.draw(snapshot)
+        except Exception:
+            logger.exception("drawing the swarm failed")
+
+    def draw(self, snapshot: SwarmSnapshot) -> None:
+        """Move the drones and redraw the planned path, now, on the calling thread."""
         self._swarm.update(snapshot.positions_m, snapshot.velocities_mps)
         self._centre_m = np.asarray(snapshot.positions_m, dtype=np.float64).mean(axis=0)
         path = np.asarray(snapshot.path_m, dtype=np.float32)

@@ -53,7 +53,7 @@ def _snapshot(velocity: tuple[float, float, float]) -> SwarmSnapshot:
 def test_the_drones_are_coloured_quadcopters_with_shadows_and_drop_lines(
     viewer: SessionViewer,
 ) -> None:
-    viewer.update(_snapshot((2.0, 0.0, 0.0)))
+    viewer.draw(_snapshot((2.0, 0.0, 0.0)))
     nodes = _nodes(viewer)
     drones = nodes["/swarm/drones"]
     body_vertices, _ = quadcopter()
@@ -76,12 +76,12 @@ def test_the_drones_are_coloured_quadcopters_with_shadows_and_drop_lines(
 
 
 def test_the_nose_turns_to_where_the_swarm_flies(viewer: SessionViewer) -> None:
-    viewer.update(_snapshot((0.0, 3.0, 0.0)))  # north
+    viewer.draw(_snapshot((0.0, 3.0, 0.0)))  # north
     north = yaw_wxyz(np.full(NUM_DRONES, np.pi / 2))
     nodes = _nodes(viewer)
     np.testing.assert_allclose(nodes["/swarm/noses"].batched_wxyzs, north, atol=1e-5)
     np.testing.assert_allclose(nodes["/swarm/drones"].batched_wxyzs, north, atol=1e-5)
-    viewer.update(_snapshot((0.0, 0.0, 0.0)))  # hovering keeps the heading
+    viewer.draw(_snapshot((0.0, 0.0, 0.0)))  # hovering keeps the heading
     np.testing.assert_allclose(nodes["/swarm/noses"].batched_wxyzs, north, atol=1e-5)
 
 
@@ -107,7 +107,7 @@ def test_the_site_has_water_a_flood_line_lights_and_a_10_m_grid(viewer: SessionV
 
 
 def test_the_region_is_faint_and_outlined(viewer: SessionViewer) -> None:
-    viewer.update(_snapshot((2.0, 0.0, 0.0)))
+    viewer.draw(_snapshot((2.0, 0.0, 0.0)))
     nodes = _nodes(viewer)
     assert nodes["/swarm/region"].opacity is not None and nodes["/swarm/region"].opacity <= 0.2
     assert nodes["/swarm/region_outline"].points.shape == (4, 2, 3)
