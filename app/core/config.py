@@ -24,7 +24,9 @@ class Settings(BaseSettings):
         public_url: base URL put in participant links (``PLBA_PUBLIC_URL``); defaults
             to ``http://{host}:{port}``.
         seed_demo: create the demo study at start when it does not exist.
-        viser_host: interface the per-session viser servers bind (never public).
+        viser_host: interface the per-session viser servers bind (never public) when
+            sessions run in this process; a session on Ray binds 127.0.0.1 on a local Ray
+            and its node's own address on a cluster.
         max_body_bytes: largest request body accepted (``PLBA_MAX_BODY_BYTES``); a
             larger one is refused with 413 before it is read.
         watch_link_ttl_s: how long a read-only watch link works after it was issued.
