@@ -82,7 +82,7 @@ def create_app(
             # here and stopped at exit, or the cluster at PLBA_RAY_ADDRESS.
             from app.services.ray_sessions import RaySessions
 
-            executor = RaySessions(settings.ray_address)
+            executor = RaySessions(settings.ray_address, settings.ray_sessions_per_worker)
         run_with = services if executor is None else replace(services, executor=executor)
         manager = SessionManager(database, settings, services=run_with, with_viewer=with_viewer)
         app.state.plba = AppState(

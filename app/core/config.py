@@ -50,6 +50,10 @@ class Settings(BaseSettings):
         ray_address: the Ray cluster to join (``PLBA_RAY_ADDRESS``, e.g.
             ``10.0.0.5:6379`` or ``auto``); empty: the console starts a local Ray on this
             machine's cores at start and stops it at exit.
+        ray_sessions_per_worker: sessions one Ray worker process hosts at most
+            (``PLBA_RAY_SESSIONS_PER_WORKER``): 1 gives each session a process (and an
+            interpreter) of its own; more share one process's imports and Ray's
+            per-process cost, and its interpreter.
     """
 
     model_config = SettingsConfigDict(env_prefix="PLBA_", extra="ignore")
@@ -72,6 +76,7 @@ class Settings(BaseSettings):
     trust_forwarded_for: bool = False
     executor: Literal["ray", "inprocess"] = "ray"
     ray_address: str = ""
+    ray_sessions_per_worker: int = Field(default=1, ge=1, le=64)
 
     @field_validator("admin_token")
     @classmethod

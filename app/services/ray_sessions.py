@@ -35,7 +35,7 @@ from ray.exceptions import GetTimeoutError, RayActorError
 from app.services.runner import History, SessionPlan, read_history
 from app.services.sink import DatabaseSink
 from app.services.types import MissionEnd, MissionEnded
-from app.services.worker import Drained, Item, SessionWorker
+from app.services.worker import Drained, Item, SessionHost
 from db import Database, records
 from db import live_loop as store
 from db import mission_state as saved_missions
@@ -74,38 +74,72 @@ class RaySessions:
             process (a test's) is used as it is and left running.
     """
 
-    def __init__(self, address: str = "") -> None:
+    def __init__(self, address: str = "", sessions_per_worker: int = 1) -> None:
+        if sessions_per_worker < 1:
+            raise ValueError(f"sessions_per_worker must be >= 1, got {sessions_per_worker!r}")
+        self._per_worker = sessions_per_worker
         self._owned = False
         if not ray.is_initialized():
             ray.init(address=address or None, include_dashboard=False)
             self._owned = True
         # On a cluster each worker binds its node's address (None: the worker asks Ray).
         self._viser_host = None if address else LOCAL_VISER_HOST
-        self._worker = ray.remote(SessionWorker)
+        self._host_class = ray.remote(SessionHost)
         self._sites: dict[SiteKey, Any] = {}
-        self._sites_lock = threading.Lock()
+        self._lock = threading.Lock()
+        self._hosts: list[_Host] = []
 
     def site(self, mission: MissionConfig) -> Any:
         """The study's site in Ray's object store, put there once from this process's
         cache (:func:`sim.site_cache.shared_site`): every worker of the study gets it
         instead of generating it."""
         key = site_key(mission.seed, scene_types=mission.scene_types, size_m=mission.size_m)
-        with self._sites_lock:
+        with self._lock:
             ref = self._sites.get(key)
             if ref is None:
                 shared = shared_site(key[0], scene_types=key[1], size_m=key[2])
                 ref = self._sites[key] = ray.put(shared)
             return ref
 
-    def new_worker(self, plan: SessionPlan, with_view: bool) -> Any:
-        """A session worker (its actor starts building now, its viser server with it)."""
-        return self._worker.options(  # type: ignore[attr-defined]
-            num_cpus=SESSION_CPUS,
-            max_concurrency=8,
-            scheduling_strategy="SPREAD",
-            # Its own pool of worker processes: never one that ran a torch task.
-            runtime_env={"env_vars": {"PLBA_SESSION_WORKER": "1"}},
-        ).remote(plan, with_view, self._viser_host, self.site(plan.mission))
+    def place(self, plan: SessionPlan, with_view: bool) -> Any:
+        """The worker the session runs on: one with room for it, or a new one; the
+        session is built there now (its viser server with it)."""
+        site = self.site(plan.mission)
+        with self._lock:
+            host = next((h for h in self._hosts if h.sessions < self._per_worker), None)
+            if host is None:
+                host = _Host(
+                    self._host_class.options(  # type: ignore[attr-defined]
+                        num_cpus=SESSION_CPUS,
+                        max_concurrency=4 + 4 * self._per_worker,
+                        scheduling_strategy="SPREAD",
+                        # Its own pool of worker processes: never one that ran a torch task.
+                        runtime_env={"env_vars": {"PLBA_SESSION_WORKER": "1"}},
+                    ).remote()
+                )
+                self._hosts.append(host)
+            host.sessions += 1
+        host.actor.open.remote(plan, with_view, self._viser_host, site)
+        return host.actor
+
+    def release(self, actor: Any, session_id: str) -> None:
+        """The session has left its worker (its drain ended); a worker left with no
+        session is ended."""
+        with self._lock:
+            host = next((h for h in self._hosts if h.actor is actor), None)
+            if host is not None:
+                host.sessions -= 1
+                if host.sessions > 0:
+                    actor.close.remote(session_id)
+                    return
+                self._hosts.remove(host)
+        _kill(actor)
+
+    def lost(self, actor: Any) -> None:
+        """The worker died: no session is placed on it any more."""
+        with self._lock:
+            self._hosts = [h for h in self._hosts if h.actor is not actor]
+        _kill(actor)
 
     def build(
         self,
@@ -124,6 +158,21 @@ class RaySessions:
     def close(self) -> None:
         if self._owned and ray.is_initialized():
             ray.shutdown()
+
+
+class _Host:
+    """A session worker and how many sessions are placed on it."""
+
+    def __init__(self, actor: Any) -> None:
+        self.actor = actor
+        self.sessions = 0
+
+
+def _kill(actor: Any) -> None:
+    try:
+        ray.kill(actor, no_restart=True)
+    except Exception:  # Ray itself is going (the console shuts down)
+        logger.debug("a session worker could not be killed")
 
 
 class RayMission:
@@ -164,11 +213,11 @@ class RayMission:
         self._stop = threading.Event()
         self._ready = threading.Event()
         self._thread: threading.Thread | None = None
-        self._actor = sessions.new_worker(plan, with_view)
+        self._actor = sessions.place(plan, with_view)
 
     @property
     def actor(self) -> Any:
-        """The session's worker now (a new one after a restart)."""
+        """The actor hosting the session now (another one after a restart)."""
         return self._actor
 
     # --- LiveMission ---------------------------------------------------------------------
@@ -208,14 +257,15 @@ class RayMission:
     def _start_worker(self) -> History:
         saved = saved_missions.load(self._database, self.session_id)
         history = read_history(self._database, self.session_id)
-        self._actor.start.remote(saved, history)
+        self._actor.start.remote(self.session_id, saved, history)
         return history
 
     def call(self, method: str, *args: Any) -> Any:
-        """Call the worker without waiting (a dead worker is the drain's to find)."""
+        """Call the session on its worker without waiting (a dead worker is the drain's
+        to find)."""
         with self._lock:
             actor = self._actor
-        return getattr(actor, method).remote(*args)
+        return getattr(actor, method).remote(self.session_id, *args)
 
     def ask(self, method: str, *args: Any) -> Any:
         """Call the worker and wait up to :data:`CALL_TIMEOUT_S` for its answer.
@@ -231,7 +281,7 @@ class RayMission:
             while True:
                 try:
                     drained: Drained = ray.get(
-                        self._actor.drain.remote(acked, DRAIN_WAIT_S), timeout=DRAIN_TIMEOUT_S
+                        self.call("drain", acked, DRAIN_WAIT_S), timeout=DRAIN_TIMEOUT_S
                     )
                 except GetTimeoutError:
                     logger.warning("session %s: its worker did not drain in time", self.session_id)
@@ -260,13 +310,7 @@ class RayMission:
         finally:
             self.address = None
             self._ready.set()
-            self._kill()
-
-    def _kill(self) -> None:
-        try:
-            ray.kill(self._actor, no_restart=True)
-        except Exception:  # Ray itself is going (the console shuts down)
-            logger.debug("session %s: its worker could not be killed", self.session_id)
+            self._sessions.release(self._actor, self.session_id)
 
     def _figures(self, drained: Drained) -> None:
         if drained.address is not None:
@@ -343,10 +387,10 @@ class RayMission:
         if self.restarts > MAX_RESTARTS:
             return False
         # Its open question died with it; the continued mission asks it again.
-        self._kill()
+        self._sessions.lost(self._actor)
         store.expire_all_pending(self._database, self.session_id)
         with self._lock:
-            self._actor = self._sessions.new_worker(self._plan, self._with_view)
+            self._actor = self._sessions.place(self._plan, self._with_view)
         self._learn_lost_answers(self._start_worker())
         records.add_session_event(
             self._database, self.session_id, "session_resumed", {"after": "worker_lost"}

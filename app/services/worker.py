@@ -1,5 +1,6 @@
-"""A session worker: one session's mission, its viser server and its runner, in a Ray
-actor (:class:`SessionWorker`), driven from the console's process by
+"""Session workers: each session's mission, its viser server and its runner
+(:class:`SessionWorker`) in a Ray actor (:class:`SessionHost`, hosting one session or
+a few, ``PLBA_RAY_SESSIONS_PER_WORKER``), driven from the console's process by
 :mod:`app.services.ray_sessions`.
 
 The worker never touches the database and never loads torch: its runner writes through
@@ -38,6 +39,8 @@ logger = logging.getLogger(__name__)
 Item = tuple[int, str, tuple[Any, ...]]
 """An outbox item: its number (from 1, in the order put), its kind and its arguments."""
 
+OPEN_WAIT_S = 120.0
+"""Longest a call to a hosted session waits for the session to be built."""
 REQUEST_POLL_S = 0.5
 """Wall seconds between checks, while a request waits for its reply, that the mission is
 not stopping."""
@@ -194,8 +197,9 @@ class Drained:
 
 
 class SessionWorker:
-    """One session on a Ray worker: its viser server (bound to the node's own address,
-    never to every interface) and its runner, started by :meth:`start`.
+    """One session in a Ray worker process (hosted by a :class:`SessionHost`): its viser
+    server (bound to the node's own address, never to every interface) and its runner,
+    started by :meth:`start`.
 
     Args:
         plan: what the session's mission and view are built from.
@@ -306,12 +310,85 @@ class SessionWorker:
         if view is not None:
             view.close()
 
+
+class SessionHost:
+    """A Ray actor hosting the sessions the console places on it (each a
+    :class:`SessionWorker`; ``PLBA_RAY_SESSIONS_PER_WORKER`` at most), so that sessions
+    can share one worker process: its imports, and Ray's own per-process cost.
+
+    Every method but :meth:`open` names its session. Calls to a threaded actor may run
+    in any order, so each waits (up to :data:`OPEN_WAIT_S`) until its session's
+    :meth:`open` has built it.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._sessions: dict[str, SessionWorker] = {}
+        self._opened: dict[str, threading.Event] = {}
+
+    def _opened_event(self, session_id: str) -> threading.Event:
+        with self._lock:
+            return self._opened.setdefault(session_id, threading.Event())
+
+    def _session(self, session_id: str) -> SessionWorker:
+        if not self._opened_event(session_id).wait(OPEN_WAIT_S):
+            raise RuntimeError(f"session {session_id!r} was not opened on this worker")
+        with self._lock:
+            return self._sessions[session_id]
+
+    def open(
+        self,
+        plan: SessionPlan,
+        with_view: bool,
+        host: str | None = None,
+        site: SharedSite | None = None,
+    ) -> None:
+        """Build the session (its view listening) here; :meth:`start` starts it."""
+        worker = SessionWorker(plan, with_view, host, site)
+        with self._lock:
+            self._sessions[plan.session_id] = worker
+        self._opened_event(plan.session_id).set()
+
+    def start(self, session_id: str, saved: SavedMission | None, history: History) -> None:
+        self._session(session_id).start(saved, history)
+
+    def drain(self, session_id: str, acked: int, wait_s: float) -> Drained:
+        return self._session(session_id).drain(acked, wait_s)
+
+    def deliver(self, session_id: str, request_id: int, ok: bool, value: Any) -> None:
+        self._session(session_id).deliver(request_id, ok, value)
+
+    def submit_answer(self, session_id: str, query_id: str, preferred: Behaviour) -> None:
+        self._session(session_id).submit_answer(query_id, preferred)
+
+    def show_ghost(self, session_id: str, query_id: str, preferred: Behaviour) -> bool:
+        return self._session(session_id).show_ghost(query_id, preferred)
+
+    def show_ratings(self, session_id: str, ratings: dict[str, int]) -> None:
+        self._session(session_id).show_ratings(ratings)
+
+    def request_stop(self, session_id: str) -> None:
+        self._session(session_id).request_stop()
+
+    def close_view(self, session_id: str) -> None:
+        self._session(session_id).close_view()
+
+    def close(self, session_id: str) -> None:
+        """Forget the session (its drain has ended): its mission is stopped, its view
+        closed."""
+        worker = self._session(session_id)
+        worker.request_stop()
+        worker.close_view()
+        with self._lock:
+            self._sessions.pop(session_id, None)
+            self._opened.pop(session_id, None)
+
     def loaded(self, module: str) -> bool:
         """Whether ``module`` is imported in this worker's process (tests: never torch)."""
         return module in sys.modules
 
     def site_builds(self) -> int:
-        """Sites this worker's process generated itself (0 when the console's was
+        """Sites this worker's process generated itself (0 when the console's were
         installed)."""
         return builds()
 

@@ -297,3 +297,43 @@ def test_an_answer_a_lost_worker_had_not_passed_on_is_learned_once(
     assert flown["target_held"] == 1 and flown["adj_height"] == 25.0
     updates = database.query("SELECT metrics FROM model_versions WHERE kind = 'update'")
     assert len(updates) == 1, "learned once, by the console"
+
+
+def test_sessions_share_a_worker_and_both_survive_its_loss(tmp_path: Path, local_ray: None) -> None:
+    with make_client(
+        tmp_path, with_viewer=True, executor="ray", ray_sessions_per_worker=2
+    ) as client:
+        database = _database(client)
+        study_id = create_study(client, query_budget=0)
+        sessions = []
+        for _ in range(2):
+            created = client.post(
+                "/api/sessions", json={"study_id": study_id}, headers=ADMIN_HEADERS
+            ).json()
+            headers = {"Authorization": f"Bearer {created['token']}"}
+            start_session(client, created["session_id"], headers)
+            sessions.append((created["session_id"], created["token"], headers))
+        missions = [_mission(client, sid) for sid, _, _ in sessions]
+        assert missions[0].actor is missions[1].actor  # one worker process, two sessions
+        for sid, token, _ in sessions:
+            wait_for(lambda sid=sid: len(_decisions(database, sid)) > 3, what="decisions")
+            assert _view_handshake(client, token) > 0
+        old_pid = ray.get(missions[0].actor.pid.remote())
+        ray.kill(missions[0].actor)
+        for sid, token, _ in sessions:
+            resumed = wait_for(
+                lambda sid=sid: _events(database, sid, "mission_restored"), what="restore"
+            )[-1]
+            wait_for(
+                lambda sid=sid, n=resumed["decisions"]: len(_decisions(database, sid)) > n + 2,
+                what="decisions after the loss",
+            )
+            decisions = _decisions(database, sid)
+            assert [d["idx"] for d in decisions] == list(range(len(decisions)))
+            wait_for(lambda sid=sid: _manager(client).viewer_address(sid), what="the view")
+            assert _view_handshake(client, token) > 0
+        new_pids = {ray.get(m.actor.pid.remote()) for m in missions}
+        assert old_pid not in new_pids and len(new_pids) == 1
+        for sid, _, headers in sessions:
+            finished = client.post(f"/api/sessions/{sid}/finish", headers=headers)
+            assert finished.status_code == 200, finished.text
