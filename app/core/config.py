@@ -51,9 +51,10 @@ class Settings(BaseSettings):
             ``10.0.0.5:6379`` or ``auto``); empty: the console starts a local Ray on this
             machine's cores at start and stops it at exit.
         ray_sessions_per_worker: sessions one Ray worker process hosts at most
-            (``PLBA_RAY_SESSIONS_PER_WORKER``): 1 gives each session a process (and an
-            interpreter) of its own; more share one process's imports and Ray's
-            per-process cost, and its interpreter.
+            (``PLBA_RAY_SESSIONS_PER_WORKER``, 4): 1 gives each session a process (and
+            an interpreter) of its own; more share one process's imports and Ray's
+            per-process cost, and its interpreter (4 measured better than 1 at 24
+            sessions on a 2-core machine: README, "Running a large study").
     """
 
     model_config = SettingsConfigDict(env_prefix="PLBA_", extra="ignore")
@@ -76,7 +77,7 @@ class Settings(BaseSettings):
     trust_forwarded_for: bool = False
     executor: Literal["ray", "inprocess"] = "ray"
     ray_address: str = ""
-    ray_sessions_per_worker: int = Field(default=1, ge=1, le=64)
+    ray_sessions_per_worker: int = Field(default=4, ge=1, le=64)
 
     @field_validator("admin_token")
     @classmethod

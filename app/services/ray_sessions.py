@@ -74,7 +74,7 @@ class RaySessions:
             process (a test's) is used as it is and left running.
     """
 
-    def __init__(self, address: str = "", sessions_per_worker: int = 1) -> None:
+    def __init__(self, address: str = "", sessions_per_worker: int = 4) -> None:
         if sessions_per_worker < 1:
             raise ValueError(f"sessions_per_worker must be >= 1, got {sessions_per_worker!r}")
         self._per_worker = sessions_per_worker
