@@ -25,13 +25,20 @@ population models' parameters (:mod:`app.services.checkpoints`), is written when
 population model is first fitted (:data:`LEARN_AFTER_ROWS` answers) and at every
 accepted background refit (every :data:`REFIT_EVERY` population answers; a refit
 replaces the model only if, on the most recent answers held out, it is no worse than
-the online model was before learning them). Checkpoints are serialised and written on
-the population thread (or the caller's, without ``background``), never under the
-learner's lock, and never while a participant who withdrew since may be inside the
-model. :meth:`StudyLearner.load` restores the newest checkpoint of the condition
-whose answers are all still stored instead of fitting again, and fits only when
-there is none (an unreadable one is recorded as a ``model_checkpoint_invalid``
-event). :attr:`StudyLearner.version` names the checkpoint that serves predictions.
+the online model was before learning them). A refit's fit runs where the learner's fit
+executor puts it (:mod:`app.services.refits`: in the population thread by default, or
+as a Ray task on a worker, waited for by a refit thread of its own so population
+updates go on); the front validates, installs and checkpoints it. The first fit goes
+through the executor too, outside the learner's lock (the population thread waits for
+it; predictions and answers go on), and is adopted if the population is still the one
+it was fitted on; only :meth:`StudyLearner.load` fits under the lock. Checkpoints are
+serialised and written on the population thread or the refit thread (or the caller's,
+without ``background``), never under the learner's lock, and never while a participant
+who withdrew since may be inside the model. :meth:`StudyLearner.load` restores the
+newest checkpoint of the condition whose answers are all still stored instead of
+fitting again, and fits only when there is none (an unreadable one is recorded as a
+``model_checkpoint_invalid`` event). :attr:`StudyLearner.version` names the checkpoint
+that serves predictions.
 """
 
 from __future__ import annotations
@@ -39,6 +46,7 @@ from __future__ import annotations
 import logging
 import sqlite3
 import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Literal, get_args
@@ -48,7 +56,16 @@ from numpy.typing import NDArray
 
 from app.services import checkpoints
 from app.services.checkpoints import Adopted, SavedModel, row_key
+from app.services.refits import (
+    FitExecutor,
+    FitJob,
+    PendingFit,
+    PopulationKind,
+    PopulationPreset,
+    fit_in_process,
+)
 from db import Database
+from db.failures import failure_payload
 from db.live_loop import (
     add_checkpoint,
     add_model_version,
@@ -65,7 +82,7 @@ from models.hierarchy import (
     LinkModel,
 )
 from sim.behaviour import DEFAULT, RANGE_HIGH, RANGE_LOW, Behaviour
-from sim.descriptors import DESCRIPTOR_NAMES
+from sim.descriptors import DESCRIPTOR_NAMES, SCENE_COLUMNS, TYPICAL_OF
 from sim.protocols import PreferenceEstimate
 from sim.site import SCENE_TYPES
 
@@ -86,10 +103,8 @@ _SCALE = RANGE_HIGH - RANGE_LOW
 _BOUNDS = np.c_[RANGE_LOW, RANGE_HIGH]
 
 
-_SCENE_COLUMNS = slice(
-    DESCRIPTOR_NAMES.index(f"scene_{SCENE_TYPES[0]}"),
-    DESCRIPTOR_NAMES.index(f"scene_{SCENE_TYPES[0]}") + len(SCENE_TYPES),
-)
+_SCENE_COLUMNS = SCENE_COLUMNS
+_SCENE_INDICES = tuple(range(len(DESCRIPTOR_NAMES)))[SCENE_COLUMNS]
 
 
 def scaled_error(predicted: NDArray[np.float64], observed: NDArray[np.float64]) -> float:
@@ -102,15 +117,13 @@ def learned_population(kind: Literal["plba", "linear"], seed: int = 0) -> SavedM
     used by the console and by :mod:`app.closed_loop`)."""
     if kind == "plba":
         return presets.learned_gp(
-            bounds=_BOUNDS, output_scale=behaviour_prior_sd(_BOUNDS), seed=seed
+            bounds=_BOUNDS,
+            output_scale=behaviour_prior_sd(_BOUNDS),
+            seed=seed,
+            offset_columns=_SCENE_INDICES,
+            linear_columns=presets.linear_columns(len(DESCRIPTOR_NAMES), TYPICAL_OF),
         )
     return LinearPreference(seed=seed, output_bounds=_BOUNDS)
-
-
-PopulationPreset = Callable[[Literal["plba", "linear"], int], SavedModel]
-"""Builds a condition's population model that learns its hyperparameters, from the
-condition's kind and a seed (:func:`learned_population` in the console; a test hands
-a tiny one)."""
 
 
 PLACE_WEIGHT = presets.PLACE_WEIGHT
@@ -141,6 +154,8 @@ def hierarchical_model(
         make_learned=make_learned or (lambda: learned_population(kind, seed)),
         population_prior=POPULATION_PRIOR if kind == "plba" else POPULATION_PRIOR_LINEAR,
         learn_after_rows=learn_after_rows,
+        scene_columns=_SCENE_INDICES,
+        typical_of=TYPICAL_OF,
     )
 
 
@@ -175,6 +190,35 @@ _Models = tuple[HierarchicalPreference | None, HierarchicalPreference | None]
 
 
 @dataclass(frozen=True)
+class _FirstFits:
+    """Population models fitted off the lock on the population of ``population`` rows
+    (of ``generation``) plus the answers being taught, by member name."""
+
+    generation: int
+    population: int
+    models: dict[str, SavedModel]
+
+    def adoptable(self, generation: int, population: int) -> dict[str, SavedModel]:
+        """The models, if the population is still the one they were fitted on."""
+        same = generation == self.generation and population == self.population
+        return self.models if same else {}
+
+
+@dataclass(frozen=True)
+class _RefitPlan:
+    """A refit under way: its job, the model it may replace, the population it was
+    planned on (``X``: every row's population inputs, ``Y``: its answer; the last
+    ``held`` held out of the fit) and the online errors of the held-out answers."""
+
+    job: FitJob
+    model: HierarchicalPreference
+    X: NDArray[np.float64]
+    Y: NDArray[np.float64]
+    held: int
+    online: list[float]
+
+
+@dataclass(frozen=True)
 class _Snapshot:
     """What a checkpoint stores, taken under the learner's lock and written after it."""
 
@@ -205,7 +249,12 @@ class StudyLearner:
         learn_after_rows: population answers from which the population model learns
             its hyperparameters.
         population: the preset of the population model that learns them (None:
-            :func:`learned_population`).
+            :func:`learned_population`); refits build theirs from it too.
+        fit_executor: where full refits are fitted (:mod:`app.services.refits`):
+            :func:`~app.services.refits.fit_in_process` (None, the default: in the
+            background thread) or a :class:`~app.services.refits.RayFits` (a Ray task on
+            a worker); :attr:`fit_executor` may be replaced (a refit under way
+            finishes where it started).
     """
 
     def __init__(
@@ -221,8 +270,11 @@ class StudyLearner:
         prior_study_id: str | None = None,
         learn_after_rows: int = LEARN_AFTER_ROWS,
         population: PopulationPreset | None = None,
+        fit_executor: FitExecutor | None = None,
     ) -> None:
         self._database = database
+        self.fit_executor: FitExecutor = fit_executor or fit_in_process
+        """Where full refits are fitted (see the class's arguments)."""
         self._population_preset = population
         self.prior_study_id = prior_study_id
         self.study_id = study_id
@@ -234,6 +286,8 @@ class StudyLearner:
         self._background = background
         self._lock = threading.RLock()
         self.yoked = yoked
+        self._adopting: dict[str, SavedModel] = {}
+        """First fits made off the lock, by member, while they are taught (under it)."""
         self._model, self._schedule = self._new_models()
         self._answers: dict[str, list[_Answer]] = {}
         self._population: list[_Answer] = []
@@ -241,6 +295,10 @@ class StudyLearner:
         self._worker: threading.Thread | None = None
         self._worker_lock = threading.Lock()
         """Orders background work: held while one task is chained after the previous."""
+        self._refitting = False
+        """A refit is running (at most one at a time; under the lock)."""
+        self._refit_waiter: threading.Thread | None = None
+        """Waits for a refit fitted elsewhere (a Ray task) and installs it."""
         self._generation = 0
         self._version: int | None = None
         self._withdrawn = 0 if database is None else self._count_withdrawn(database)
@@ -250,22 +308,28 @@ class StudyLearner:
         (a plba model of the same answers when yoked, else the model itself); with
         ``restored``, each takes over the population model of that name when fitted."""
         restored = restored or {}
-        model = self._new_model(self.kind, restored.get("model"))
+        model = self._new_model("model", self.kind, restored.get("model"))
         schedule = (
-            self._new_model("plba", restored.get("schedule"))
+            self._new_model("schedule", "plba", restored.get("schedule"))
             if self.yoked and self.kind != "plba"
             else model
         )
         return model, schedule
 
     def _new_model(
-        self, kind: ModelKind, restored: SavedModel | None
+        self, name: str, kind: ModelKind, restored: SavedModel | None
     ) -> HierarchicalPreference | None:
+        """The member ``name``'s model; its population model is fitted where the
+        hierarchy first learns (the preset's), or adopted from a first fit made off the
+        lock (:meth:`_fit_first`) or from ``restored``."""
         if kind != "plba" and kind != "linear":
             return None
         preset, seed = self._population_preset, self._seed
 
-        def learned() -> SavedModel:
+        def learned() -> LinkModel:
+            adopted = self._adopting.get(name)
+            if adopted is not None:
+                return Adopted(adopted)
             return (preset or learned_population)(kind, seed)
 
         return hierarchical_model(
@@ -334,6 +398,18 @@ class StudyLearner:
             rows = [{**r, "session_state": "finished"} for r in prior] + rows
         running: list[_Answer] = []
         ended: list[_Answer] = []
+        stale = [r for r in rows if len(r["descriptors"]) != len(DESCRIPTOR_NAMES)]
+        if stale:
+            # stored before the descriptors had their scene-typical values: other inputs
+            logger.warning(
+                "%s (%s): %d answers with %d descriptors, not the %d of now, left out",
+                self.study_id,
+                self.condition,
+                len(stale),
+                len(stale[0]["descriptors"]),
+                len(DESCRIPTOR_NAMES),
+            )
+            rows = [r for r in rows if len(r["descriptors"]) == len(DESCRIPTOR_NAMES)]
         for r in rows:
             answer = _Answer(
                 session_id=str(r["session_id"]),
@@ -481,7 +557,19 @@ class StudyLearner:
         return len(answers)
 
     def wait(self, timeout_s: float | None = None) -> None:
-        """Wait for a background population update, refit or checkpoint write."""
+        """Wait for a background population update, refit or checkpoint write, and for
+        a refit fitted elsewhere (a Ray task) to be installed or dropped."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+
+        def left() -> float | None:
+            return None if deadline is None else max(0.0, deadline - time.monotonic())
+
+        self._wait_worker(left())
+        waiter = self._refit_waiter  # published only once started (see _refit)
+        if waiter is not None and waiter is not threading.current_thread():
+            waiter.join(left())
+
+    def _wait_worker(self, timeout_s: float | None = None) -> None:
         worker = self._worker  # only ever a started thread (see _in_background)
         if worker is not None and worker is not threading.current_thread():
             worker.join(timeout_s)
@@ -497,7 +585,7 @@ class StudyLearner:
             target(*args)
             return
         with self._worker_lock:
-            self.wait()
+            self._wait_worker()  # not a refit fitted elsewhere: that one waits apart
             worker = threading.Thread(
                 target=target,
                 args=args,
@@ -508,40 +596,110 @@ class StudyLearner:
             self._worker = worker
 
     def _teach_population(self, answers: Sequence[_Answer]) -> None:
+        first = self._fit_first(answers)
         with self._lock:
             generation = self._generation
-            snapshot = self._teach_locked(answers)
+            adopt = first.adoptable(generation, len(self._population)) if first else {}
+            snapshot = self._teach_locked(answers, adopt)
             model = self._model
             due = (
                 model is not None
                 and model.learns_hyperparameters
                 and self._refit_every > 0
                 and len(self._population) - self._rows_at_fit >= self._refit_every
+                and not self._refitting
             )
-        if snapshot is not None:
-            self._write_checkpoint(snapshot)
+            self._refitting = self._refitting or due
+        try:
+            if snapshot is not None:
+                self._write_checkpoint(snapshot)
+        except BaseException:
+            if due:
+                self._end_refit()
+            raise
         if due:
             self._refit(generation)
 
-    def _teach_locked(self, answers: Sequence[_Answer]) -> _Snapshot | None:
+    def _teach_locked(
+        self, answers: Sequence[_Answer], adopt: dict[str, SavedModel] | None = None
+    ) -> _Snapshot | None:
         """Teach every model the population ``answers``; the checkpoint to write when a
-        population model began to learn its hyperparameters now. Call under the lock."""
+        population model began to learn its hyperparameters now. A member whose model
+        starts learning them takes over its first fit from ``adopt`` (fitted off the
+        lock on these very rows) instead of fitting here. Call under the lock."""
         sessions = {a.session_id for a in answers}
         learning = set(self._learned_models())
-        for each in self._models():
-            for session in sessions:
-                each.drop_person(session)
-            if answers:
-                each.add_population(
-                    np.stack([a.descriptors for a in answers]),
-                    np.stack([a.behaviour for a in answers]),
-                )
+        self._adopting = dict(adopt or {})
+        try:
+            for each in self._models():
+                for session in sessions:
+                    each.drop_person(session)
+                if answers:
+                    each.add_population(
+                        np.stack([a.descriptors for a in answers]),
+                        np.stack([a.behaviour for a in answers]),
+                    )
+        finally:
+            self._adopting = {}
+        for name, each in self._named_models().items():
+            wrapper = each.learned
+            if isinstance(wrapper, Adopted) and wrapper.model is (adopt or {}).get(name):
+                each.replace_learned(wrapper.model)
         self._population.extend(answers)
         started = set(self._learned_models()) - learning
         if not started:
             return None
         self._rows_at_fit = len(self._population)
         return self._snapshot("fit", {})
+
+    def _fit_first(self, answers: Sequence[_Answer]) -> _FirstFits | None:
+        """Fit, off the lock and where :attr:`fit_executor` puts it, the population
+        models that teaching ``answers`` makes learn their hyperparameters (their first
+        fit, on every population answer), so predictions and answers go on meanwhile;
+        ``None`` when none starts now, or when a fit elsewhere fails (then the hierarchy
+        fits under the lock, as it always could)."""
+        if not answers:
+            return None
+        with self._lock:
+            generation, size = self._generation, len(self._population)
+            starting = {
+                name: each
+                for name, each in self._named_models().items()
+                if each.learned is None
+                and each.num_population == size
+                and size + len(answers) >= each.learn_after_rows
+            }
+            rows = [*self._population, *answers]
+        if not starting:
+            return None
+        Y = np.stack([a.behaviour for a in rows])
+        raw = np.stack([a.descriptors for a in rows])
+        try:
+            pending: dict[str, PendingFit] = {}
+            for name, each in starting.items():
+                # "model" is the condition's own (plba or linear), "schedule" a plba
+                kind: PopulationKind = (
+                    "linear" if name == "model" and self.kind == "linear" else "plba"
+                )
+                job = FitJob(
+                    kind=kind,
+                    seed=self._seed,
+                    X=each.population_inputs(raw),
+                    Y=Y,
+                    preset=self._population_preset or learned_population,
+                    loader=_LOADERS[kind],
+                )
+                pending[name] = self.fit_executor(job)
+            models = {name: p.result().model for name, p in pending.items()}
+        except Exception:
+            logger.warning(
+                "first fit of %s (%s) off the lock failed; fitting under it",
+                self.study_id,
+                self.condition,
+                exc_info=True,
+            )
+            return None
+        return _FirstFits(generation=generation, population=size, models=models)
 
     def _snapshot(self, kind: Literal["fit", "refit"], metrics: dict[str, float]) -> _Snapshot:
         return _Snapshot(
@@ -554,26 +712,88 @@ class StudyLearner:
         )
 
     def _refit(self, generation: int) -> None:
-        """Fit a fresh population model off the lock; swap it in only if it validates,
-        after its checkpoint is written (so :attr:`version` names it from the swap on)."""
+        """Start a full refit of the population model (called with :attr:`_refitting`
+        set): its fit runs where :attr:`fit_executor` puts it, and it is installed by
+        :meth:`_finish_refit`, here when the fit ran here (or without ``background``),
+        else by a waiter thread, so a refit fitted elsewhere holds up no population
+        update, mission or request."""
+        try:
+            plan = self._refit_plan()
+            pending = None if plan is None else self._submit_refit(plan)
+            elsewhere = pending is not None and self._background and not pending.done()
+        except BaseException:
+            self._end_refit()
+            raise
+        if plan is None or pending is None:
+            self._end_refit()
+            return
+        if elsewhere:
+            waiter = threading.Thread(
+                target=self._finish_refit,
+                args=(pending, plan, generation),
+                name=f"refit-{self.study_id}-{self.condition}",
+                daemon=True,
+            )
+            waiter.start()
+            self._refit_waiter = waiter
+            return
+        self._finish_refit(pending, plan, generation)
+
+    def _refit_plan(self) -> _RefitPlan | None:
+        """What a refit fits and validates on, from the population now (``None``: the
+        condition has no model to refit, or no held-out answer was predicted online)."""
         with self._lock:
             population = list(self._population)
             model = self._model
-        if model is None:
-            return
+        if model is None or (self.kind != "plba" and self.kind != "linear"):
+            return None
         n = len(population)
         held = max(1, round(HOLDOUT_FRACTION * n))
         online = [a.error_before for a in population[n - held :] if a.error_before is not None]
         if not online:
-            return
-        X = np.stack([a.descriptors for a in population])
+            return None
+        # the population model is fitted, queried and updated on the hierarchy's inputs
+        X = model.population_inputs(np.stack([a.descriptors for a in population]))
         Y = np.stack([a.behaviour for a in population])
-        candidate = learned_population(self.kind, self._seed)  # type: ignore[arg-type]
+        job = FitJob(
+            kind=self.kind,
+            seed=self._seed,
+            X=X[: n - held],
+            Y=Y[: n - held],
+            preset=self._population_preset or learned_population,
+            loader=_LOADERS[self.kind],
+        )
+        return _RefitPlan(job=job, model=model, X=X, Y=Y, held=held, online=online)
+
+    def _submit_refit(self, plan: _RefitPlan) -> PendingFit | None:
         try:
-            candidate.fit(X[: n - held], Y[: n - held])
+            return self.fit_executor(plan.job)
+        except Exception as exc:  # e.g. Ray is down: keep the model, record why
+            self._refit_failed(exc, plan)
+            return None
+
+    def _end_refit(self) -> None:
+        with self._lock:
+            self._refitting = False
+
+    def _finish_refit(self, pending: PendingFit, plan: _RefitPlan, generation: int) -> None:
+        """Validate the refit on the held-out answers and swap it in only if it is no
+        worse, after its checkpoint is written (so :attr:`version` names it from the swap
+        on); dropped if a withdrawal or newer answers overtook it meanwhile."""
+        try:
+            self._install_refit(pending, plan, generation)
+        finally:
+            self._end_refit()
+
+    def _install_refit(self, pending: PendingFit, plan: _RefitPlan, generation: int) -> None:
+        X, Y, held, model = plan.X, plan.Y, plan.held, plan.model
+        n = X.shape[0]
+        try:
+            fitted = pending.result()
+            candidate = fitted.model
             mean = candidate.predict_link(X[n - held :])[0]
-        except (ValueError, RuntimeError):
-            logger.exception("background refit of %s failed", self.study_id)
+        except Exception as exc:  # the fit failed, here or on a worker
+            self._refit_failed(exc, plan)
             return
         low, span = RANGE_LOW, RANGE_HIGH - RANGE_LOW
         predicted = low + span / (1.0 + np.exp(-mean))
@@ -585,8 +805,13 @@ class StudyLearner:
             if finite
             else float("inf")
         )
-        online_error = float(np.mean(online))
-        metrics = {"heldout": float(held), "refit_error": refit_error, "online_error": online_error}
+        online_error = float(np.mean(plan.online))
+        metrics = {
+            "heldout": float(held),
+            "refit_error": refit_error,
+            "online_error": online_error,
+            "fit_s": fitted.fit_s,
+        }
         if not (finite and refit_error <= online_error):
             if self._database is not None:
                 add_study_event(self._database, self.study_id, "model_refit_rejected", metrics)
@@ -599,7 +824,8 @@ class StudyLearner:
             snapshot = self._snapshot("refit", metrics)
         if extra:
             candidate.update(
-                np.stack([a.descriptors for a in extra]), np.stack([a.behaviour for a in extra])
+                model.population_inputs(np.stack([a.descriptors for a in extra])),
+                np.stack([a.behaviour for a in extra]),
             )
         version = self._store_checkpoint(
             replace(snapshot, models={**snapshot.models, "model": candidate})
@@ -610,6 +836,23 @@ class StudyLearner:
             model.replace_learned(candidate)
             self._rows_at_fit = len(self._population)
             self._version = version
+
+    def _refit_failed(self, exc: BaseException, plan: _RefitPlan) -> None:
+        """Log a refit that failed and record it as a ``model_refit_failed`` study event
+        with its cause; the learner keeps serving the model it has."""
+        logger.error(
+            "refit of %s (%s) failed; the model in place stays",
+            self.study_id,
+            self.condition,
+            exc_info=exc,
+        )
+        if self._database is None:
+            return
+        payload = failure_payload(exc, condition=self.condition, rows=float(plan.job.X.shape[0]))
+        try:
+            add_study_event(self._database, self.study_id, "model_refit_failed", payload)
+        except Exception:
+            logger.exception("study %s: could not record a failed refit", self.study_id)
 
     # ---------------------------------------------------------------- storing
     def _counts(self) -> tuple[int, int]:
