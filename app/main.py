@@ -76,15 +76,20 @@ def create_app(
             logger.warning("generated admin token stored in %s", settings.admin_token_path)
         if settings.seed_demo:
             ensure_demo_study(database)
-        executor = None
+        executor, fits = None, None
         if settings.executor == "ray" and services.executor is None:
-            # Sessions run in Ray actors: a local Ray on this machine's cores, started
-            # here and stopped at exit, or the cluster at PLBA_RAY_ADDRESS.
+            # Sessions run in Ray actors and full refits as Ray tasks: a local Ray on
+            # this machine's cores, started here and stopped at exit, or the cluster at
+            # PLBA_RAY_ADDRESS.
             from app.services.ray_sessions import RaySessions
+            from app.services.refits import RayFits
 
             executor = RaySessions(settings.ray_address, settings.ray_sessions_per_worker)
+            fits = RayFits()
         run_with = services if executor is None else replace(services, executor=executor)
-        manager = SessionManager(database, settings, services=run_with, with_viewer=with_viewer)
+        manager = SessionManager(
+            database, settings, services=run_with, with_viewer=with_viewer, fit_executor=fits
+        )
         app.state.plba = AppState(
             settings=settings, database=database, manager=manager, admin_token=admin_token
         )

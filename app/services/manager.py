@@ -22,6 +22,7 @@ from app.core.config import Settings
 from app.services.launch import CONSOLE, Services
 from app.services.learners import Learners
 from app.services.live import LiveRuns
+from app.services.refits import FitExecutor
 from app.services.sessions import Sessions
 from db import Database, records
 from db import live_loop as store
@@ -54,6 +55,8 @@ class SessionManager:
         settings: the console's settings.
         services: what learners, missions and views are built with.
         with_viewer: False is ``services`` without its 3D view.
+        fit_executor: where the learners' full fits run (:mod:`app.services.refits`;
+            None: in this process).
         clock: monotonic seconds, for the participants' absence (injected in tests).
     """
 
@@ -65,12 +68,13 @@ class SessionManager:
         services: Services = CONSOLE,
         with_viewer: bool = True,
         clock: Callable[[], float] = time.monotonic,
+        fit_executor: FitExecutor | None = None,
     ):
         if not with_viewer:
             services = replace(services, viewer=None)
         self._database = database
         self.sessions = Sessions(database)
-        self.learners = Learners(database, services.learner)
+        self.learners = Learners(database, services.learner, fit_executor=fit_executor)
         self.live = LiveRuns(database, settings, self.learners, services=services, clock=clock)
         # What the routes ask of the live runs and the learners, under the same names.
         self.start = self.live.start

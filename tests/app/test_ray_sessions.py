@@ -242,27 +242,27 @@ def test_a_mission_that_ends_on_its_worker_ends_its_session(client: TestClient) 
     assert decisions[-1]["sim_time_s"] >= 19.0
 
 
-def test_a_paused_session_continues_on_a_new_worker(tmp_path: Path, local_ray: None) -> None:
-    with make_client(tmp_path, with_viewer=True, executor="ray", idle_pause_s=4.0) as client:
-        session_id, _, headers = _session(client, query_budget=0)
-        start_session(client, session_id, headers)
-        database = _database(client)
-        first = _mission(client, session_id)
-        wait_for(lambda: len(_decisions(database, session_id)) > 3, what="decisions")
-        # nobody polls and no view is connected: the reaper pauses it
-        paused = wait_for(lambda: _events(database, session_id, "session_paused"), what="pause")
-        assert paused[0]["why"] == "idle" and not first.alive
-        stored = len(_decisions(database, session_id))
-        start_session(client, session_id, headers)
-        second = _mission(client, session_id)
-        assert second is not first
-        restored = wait_for(
-            lambda: _events(database, session_id, "mission_restored"), what="the restore"
-        )[0]
-        assert restored["decisions"] == stored
-        wait_for(lambda: len(_decisions(database, session_id)) > stored + 2, what="decisions")
-        decisions = _decisions(database, session_id)
-        assert [d["idx"] for d in decisions] == list(range(len(decisions)))
+def test_a_paused_session_continues_on_a_new_worker(client: TestClient) -> None:
+    session_id, _, headers = _session(client, query_budget=0)
+    start_session(client, session_id, headers)
+    manager, database = _manager(client), _database(client)
+    first = _mission(client, session_id)
+    wait_for(lambda: len(_decisions(database, session_id)) > 3, what="decisions")
+    # its page says it closed, no view is connected and no poll comes back: paused
+    manager.page_left(session_id)
+    paused = wait_for(lambda: _events(database, session_id, "session_paused"), what="pause")
+    assert paused[0]["why"] == "page_left" and not first.alive
+    stored = len(_decisions(database, session_id))
+    start_session(client, session_id, headers)
+    second = _mission(client, session_id)
+    assert second is not first
+    restored = wait_for(
+        lambda: _events(database, session_id, "mission_restored"), what="the restore"
+    )[0]
+    assert restored["decisions"] == stored
+    wait_for(lambda: len(_decisions(database, session_id)) > stored + 2, what="decisions")
+    decisions = _decisions(database, session_id)
+    assert [d["idx"] for d in decisions] == list(range(len(decisions)))
 
 
 def test_an_answer_a_lost_worker_had_not_passed_on_is_learned_once(
