@@ -26,12 +26,15 @@ FAILURE_KINDS: Final = (
     "learner_failed",
     "flush_failed",
     "mission_state_unusable",
+    "worker_lost",
 )
 """``mission_failed``: the mission raised and the session ended (aborted);
 ``learner_failed``: the learner could not learn a stored answer (the mission kept
 flying it); ``flush_failed``: the last write of the mission's data failed (the session
 ended as aborted); ``mission_state_unusable``: a saved mission state could not be
-restored (the mission started again from t = 0)."""
+restored (the mission started again from t = 0); ``worker_lost``: the session's worker
+(a Ray actor: its process or node) died, and the session continued from its saved state
+on a new one."""
 
 TRACEBACK_FRAMES: Final = 6
 """Innermost frames kept in a failure's traceback summary."""
@@ -59,10 +62,21 @@ def record_failure(
     Raises:
         ValueError: ``kind`` is not a failure kind.
     """
+    return record_cause(database, session_id, kind, failure_payload(exc, **context))
+
+
+def record_cause(database: Database, session_id: str, kind: str, cause: dict[str, Any]) -> bool:
+    """Record a failure of ``session_id`` whose ``cause`` (:func:`failure_payload`) was
+    taken where it happened (a session worker on another process or machine); as
+    :func:`record_failure`.
+
+    Raises:
+        ValueError: ``kind`` is not a failure kind.
+    """
     if kind not in FAILURE_KINDS:
         raise ValueError(f"kind must be one of {', '.join(FAILURE_KINDS)}, got {kind!r}")
     try:
-        add_session_event(database, session_id, kind, failure_payload(exc, **context))
+        add_session_event(database, session_id, kind, cause)
     except Exception:
         logger.exception("session %s: could not record a %s failure", session_id, kind)
         return False

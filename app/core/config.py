@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -23,7 +24,9 @@ class Settings(BaseSettings):
         public_url: base URL put in participant links (``PLBA_PUBLIC_URL``); defaults
             to ``http://{host}:{port}``.
         seed_demo: create the demo study at start when it does not exist.
-        viser_host: interface the per-session viser servers bind (never public).
+        viser_host: interface the per-session viser servers bind (never public) when
+            sessions run in this process; a session on Ray binds 127.0.0.1 on a local Ray
+            and its node's own address on a cluster.
         max_body_bytes: largest request body accepted (``PLBA_MAX_BODY_BYTES``); a
             larger one is refused with 413 before it is read.
         watch_link_ttl_s: how long a read-only watch link works after it was issued.
@@ -41,6 +44,17 @@ class Settings(BaseSettings):
         trust_forwarded_for: identify a client by the last ``X-Forwarded-For`` address
             (set this only behind a reverse proxy that sets that header); otherwise by
             the address of the connection.
+        executor: where sessions run (``PLBA_EXECUTOR``): ``ray``, each session's
+            mission and viser server in a Ray actor (:mod:`app.services.ray_sessions`);
+            ``inprocess``, each in a thread of the console's process.
+        ray_address: the Ray cluster to join (``PLBA_RAY_ADDRESS``, e.g.
+            ``10.0.0.5:6379`` or ``auto``); empty: the console starts a local Ray on this
+            machine's cores at start and stops it at exit.
+        ray_sessions_per_worker: sessions one Ray worker process hosts at most
+            (``PLBA_RAY_SESSIONS_PER_WORKER``, 4): 1 gives each session a process (and
+            an interpreter) of its own; more share one process's imports and Ray's
+            per-process cost, and its interpreter (4 measured better than 1 at 24
+            sessions on a 2-core machine: README, "Running a large study").
     """
 
     model_config = SettingsConfigDict(env_prefix="PLBA_", extra="ignore")
@@ -61,6 +75,9 @@ class Settings(BaseSettings):
     consent_per_hour: int = Field(default=60, ge=1)
     events_per_minute: int = Field(default=120, ge=1)
     trust_forwarded_for: bool = False
+    executor: Literal["ray", "inprocess"] = "ray"
+    ray_address: str = ""
+    ray_sessions_per_worker: int = Field(default=4, ge=1, le=64)
 
     @field_validator("admin_token")
     @classmethod

@@ -54,6 +54,9 @@ RETRY_WHEN_FULL_S = 30
 """Seconds a participant turned away by a full study is told to wait (``Retry-After``)."""
 STOP_WAIT_S = 60.0
 """Longest wait for a stopping mission to write its data."""
+READY_WAIT_S = 60.0
+"""Longest wait, after a start, for the mission to run and its view to listen (a session
+worker on Ray starts a process and builds its view first)."""
 PAUSED = "session_paused"
 RESUMED = "session_resumed"
 PAGE_GONE_PAUSE_S = 3.0
@@ -162,9 +165,14 @@ class LiveRuns:
     def viewer(self, session_id: str) -> LiveView | None:
         return self._viewers.get(session_id)
 
-    def viewer_port(self, session_id: str) -> int | None:
+    def viewer_address(self, session_id: str) -> tuple[str, int] | None:
+        """``(host, port)`` of the session's viser server (None: no view listens now)."""
         view = self._viewers.get(session_id)
-        return None if view is None else int(view.port)
+        return None if view is None else view.address
+
+    def viewer_port(self, session_id: str) -> int | None:
+        address = self.viewer_address(session_id)
+        return None if address is None else address[1]
 
     def figures(self, session_id: str) -> LiveMission | Figures | None:
         """Where the session's mission is (running) or had got to (released here)."""
@@ -218,12 +226,15 @@ class LiveRuns:
                         self._check_room_locked()
                     if runner is not None:  # its thread died without ending the session
                         self._runners.pop(session_id)
-                    self._start_locked(row)
+                    started = self._start_locked(row)
                     self._start_reaper_locked()
-                    return
+                    break
             # Its old mission is still writing its data (it is being paused): wait.
             if not stopping.wait(STOP_WAIT_S):
                 return
+        # Outside the lock: a session worker on Ray takes a moment to build its view.
+        if not started.ready(READY_WAIT_S):
+            logger.warning("session %s: its mission was not ready in time", session_id)
 
     def running_here(self, session_id: str) -> bool:
         """Whether the session's mission runs in this process now."""
@@ -306,7 +317,7 @@ class LiveRuns:
         except Exception:
             logger.exception("pausing sessions whose page went away failed")
 
-    def _start_locked(self, row: dict[str, Any]) -> None:
+    def _start_locked(self, row: dict[str, Any]) -> LiveMission:
         session_id = row["id"]
         learner = self._learners.get(row["study_id"], row["condition"])
         old_view = self._viewers.pop(session_id, None)
@@ -335,6 +346,7 @@ class LiveRuns:
         else:
             records.set_session_state(self._database, session_id, "running")
         runner.start()
+        return runner
 
     def _on_mission_end(self, session_id: str, state: MissionEnded) -> None:
         try:
@@ -372,14 +384,15 @@ class LiveRuns:
         Raises:
             db.live_loop.QueryConflict: the query is not pending in this session.
         """
+        # Stored (and so acknowledged) first, then handed to the mission: an answer the
+        # mission never receives (it stopped, its worker died) is flown when it continues.
+        record_answer(self._database, session_id, query_id, ratings, preferred, source)
         runner = self._runners.get(session_id)
         if runner is not None and runner.alive:
-            runner.submit_answer(query_id, ratings, preferred, source)
+            runner.submit_answer(query_id, preferred)
             view = self._viewers.get(session_id)
             if view is not None:
                 view.show_ratings(ratings)
-            return
-        record_answer(self._database, session_id, query_id, ratings, preferred, source)
 
     def preview(self, session_id: str, query_id: str, preferred: Behaviour) -> bool:
         """Draw the ghost of ``preferred`` in the session's 3D view while ``query_id``

@@ -5,8 +5,12 @@ policy says so it raises a query (stored in the database, shown in the session's
 3D view, open over REST), lets the swarm hover until the query is answered or
 expires, and hands the answer to the study's learner.
 
-Each decision point is stored in one transaction with the trajectory flown up to it,
-the session's simulated time and the whole mission state
+The runner reads and writes no database row itself: what it stores goes through its
+:class:`~app.services.sink.SessionSink` (the database in this process, or a session
+worker's outbox that the console's process drains, :mod:`app.services.ray_sessions`),
+and what it needs of the stored rows to continue a mission (:class:`History`) is read
+for it before it starts. Each decision point is stored in one transaction with the
+trajectory flown up to it, the session's simulated time and the whole mission state
 (:mod:`sim.mission_state`, :mod:`db.mission_state`). A runner started for a session
 that has a saved state (after a crash, a restart of the console or a pause)
 continues the mission from it: the same simulated time, swarm, route, behaviour
@@ -27,23 +31,25 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any, Literal
 
 from app.core.ids import new_id
-from app.services.learner import StudyLearner
 from app.services.recorder import SessionRecorder
-from app.services.types import MissionEnd, PendingQuery, SessionView
+from app.services.sink import SessionSink
+from app.services.types import MissionEnd, MissionStopping, PendingQuery, SessionView
 from db import Database, NotFound, records
 from db import live_loop as store
 from db import mission_state as saved_missions
-from db.failures import record_failure
-from models import QueryPolicy
+from db.failures import failure_payload
+from db.mission_state import SavedMission
+from models.query import QueryPolicy
 from sim.behaviour import Behaviour
 from sim.mission import Mission
 from sim.mission_state import MissionState
-from sim.protocols import GuidanceQuery
+from sim.protocols import GuidanceQuery, PreferenceSource
 from sim.records import DecisionRecord, MissionConfig
 
 logger = logging.getLogger(__name__)
@@ -53,6 +59,8 @@ TRAJECTORY_PERIOD_S = 1.0
 or after each multiple, so a continued mission samples the same times)."""
 VIEW_PERIOD_WALL_S = 1.0 / 20.0
 """Wall seconds between pose updates pushed to the 3D view (20 Hz)."""
+LOGGED_DRAW_FAILURES = 5
+"""Failed draws in the 3D view logged one by one per mission (then only counted)."""
 
 
 @dataclass(frozen=True)
@@ -73,6 +81,28 @@ class RunnerConfig:
     query_timeout_s: float
     first_query_after_s: float = 0.0
     learn: bool = True
+
+
+@dataclass(frozen=True)
+class SessionPlan:
+    """What a session's mission and view are built from, as plain data (it crosses to a
+    session worker).
+
+    Attributes:
+        session_id: the session.
+        study_id: its study.
+        title: the label of its 3D view (the study's name).
+        mission: its mission's configuration.
+        runner: how it runs.
+        policy: its query policy's settings (:func:`app.services.launch.policy_settings`).
+    """
+
+    session_id: str
+    study_id: str
+    title: str
+    mission: MissionConfig
+    runner: RunnerConfig
+    policy: dict[str, Any]
 
 
 def response_time_s(asked_at: str, answered_at: datetime) -> float:
@@ -132,6 +162,35 @@ def record_answer(
     )
 
 
+@dataclass(frozen=True)
+class History:
+    """What a mission started again needs of the session's stored rows (read just before
+    it starts, after the questions its old mission left open were expired).
+
+    Attributes:
+        stored_decisions: decision rows stored (the next decision's ``idx``).
+        questions_asked: questions the session has raised (the query policy's count).
+        last_ask_s: simulated time of the latest (None: none yet).
+        replay: queries raised by decisions that were not stored (a crash, a stop while
+            asking), by decision idx, with their answer's ``pref_*`` columns.
+    """
+
+    stored_decisions: int
+    questions_asked: int
+    last_ask_s: float | None
+    replay: dict[int, dict[str, Any]]
+
+
+def read_history(database: Database, session_id: str) -> History:
+    """The session's :class:`History` as stored now."""
+    stored = store.next_decision_idx(database, session_id)
+    asked, last_ask_s = saved_missions.questions_asked(database, session_id)
+    replay = {
+        int(q["decision_idx"]): q for q in saved_missions.queries_from(database, session_id, stored)
+    }
+    return History(stored, asked, last_ask_s, replay)
+
+
 def policy_allows(policy: QueryPolicy, query: GuidanceQuery, first_query_after_s: float) -> bool:
     """Whether a session asks at ``query``: not before ``first_query_after_s`` simulated
     seconds (a person should see the swarm move first), then as ``policy`` says on the
@@ -171,28 +230,38 @@ def expired_notice(scene: str) -> str:
 
 
 class SessionRunner:
-    """Drives one session's :class:`sim.mission.Mission` in a thread."""
+    """Drives one session's :class:`sim.mission.Mission` in a thread.
+
+    Args:
+        sink: where the mission's rows go.
+        preference: the session's learner, as its mission sees it.
+        saved: the state a mission started again continues from (None: a new mission).
+        history: reads the session's :class:`History` when the mission starts.
+        view: the session's 3D view, or None.
+        on_end: what the runner calls when its mission ends by itself.
+    """
 
     def __init__(
         self,
         *,
-        database: Database,
+        sink: SessionSink,
         session_id: str,
-        study_id: str,
         mission_config: MissionConfig,
         runner_config: RunnerConfig,
-        learner: StudyLearner,
+        preference: PreferenceSource,
         policy: QueryPolicy,
+        saved: SavedMission | None,
+        history: Callable[[], History],
         view: SessionView | None,
         on_end: MissionEnd,
     ) -> None:
-        self._database = database
+        self._sink = sink
         self.session_id = session_id
-        self.study_id = study_id
         self._mission_config = mission_config
         self._config = runner_config
-        self._learner = learner
+        self._preference = preference
         self._policy = policy
+        self._history = history
         self.view = view
         self._on_end = on_end
         self._stop = threading.Event()
@@ -200,11 +269,10 @@ class SessionRunner:
         self._pending: PendingQuery | None = None
         self._pending_lock = threading.Lock()
         self._mission: Mission | None = None
-        self._recorder = SessionRecorder(database, session_id, lambda: learner.version)
+        self._recorder = SessionRecorder(sink)
         self.error: BaseException | None = None
         self._pending_resumed = False
-        # The state a mission started again continues from (None: a new mission).
-        self._saved = saved_missions.load(database, session_id)
+        self._saved = saved
         # Stored decision idx minus the mission's own decision index (set at start:
         # a mission that cannot continue from a saved state numbers after the stored).
         self._decision_offset = 0
@@ -220,6 +288,7 @@ class SessionRunner:
         """What the participant is told the swarm flies (an answer or the fallback held
         for its scene segment), while the swarm is over that scene; else None."""
         self._notice_scene: str | None = None
+        self._draw_failures = 0
 
     # --- lifecycle -----------------------------------------------------------------------
 
@@ -232,6 +301,10 @@ class SessionRunner:
     @property
     def alive(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
+
+    def ready(self, timeout_s: float) -> bool:
+        """A thread runs from :meth:`start` on, its view built before it: ready at once."""
+        return self._thread is not None
 
     def request_stop(self) -> None:
         """Ask the mission to stop without waiting for it."""
@@ -257,21 +330,19 @@ class SessionRunner:
                 if mission.finished:
                     ended = "mission_complete"
                 self._recorder.metrics(mission.metrics())
+        except MissionStopping:
+            pass  # stopped while waiting for a prediction: continued from the saved state
         except Exception as exc:  # the session ends; the cause is recorded
             logger.exception("session %s mission failed", self.session_id)
             self.error, failed = exc, True
-            record_failure(
-                self._database, self.session_id, "mission_failed", exc, sim_time_s=self.sim_time_s
-            )
+            self._failure("mission_failed", exc, sim_time_s=self.sim_time_s)
         finally:
             try:
                 self._recorder.flush(self.sim_time_s)
             except Exception as exc:  # the data since the last decision is lost
                 logger.exception("session %s: the last write failed", self.session_id)
                 self.error, failed = self.error or exc, True
-                record_failure(
-                    self._database,
-                    self.session_id,
+                self._failure(
                     "flush_failed",
                     exc,
                     sim_time_s=self.sim_time_s,
@@ -289,7 +360,13 @@ class SessionRunner:
             self._on_end(self.session_id, ended)
         except Exception as exc:
             logger.exception("session %s: ending it failed", self.session_id)
-            record_failure(self._database, self.session_id, "mission_failed", exc, ending_as=ended)
+            self._failure("mission_failed", exc, ending_as=ended)
+
+    def _failure(self, kind: str, exc: BaseException, **context: Any) -> None:
+        try:
+            self._sink.failure(kind, failure_payload(exc, **context))
+        except Exception:  # a caller handling a failure never gets a second exception
+            logger.exception("session %s: could not record a %s failure", self.session_id, kind)
 
     def _open_mission(self) -> Mission:
         """The session's mission: continued from its saved state when it has one (with
@@ -311,19 +388,14 @@ class SessionRunner:
                 self._state_unusable(exc, state.time_s)
                 mission, state = self._new_mission(self._mission_config), None
         try:
-            stored = store.next_decision_idx(self._database, self.session_id)
+            history = self._history()
+            stored, asked = history.stored_decisions, history.questions_asked
             self._decision_offset = stored - mission.decisions
-            asked, last_ask_s = saved_missions.questions_asked(self._database, self.session_id)
-            self._policy.restore(asked, last_ask_s)
-            self._replay = {
-                int(q["decision_idx"]): q
-                for q in saved_missions.queries_from(self._database, self.session_id, stored)
-            }
+            self._policy.restore(asked, history.last_ask_s)
+            self._replay = dict(history.replay)
             self.sim_time_s, self.progress = mission.sim_time_s, mission.progress
             if state is not None:
-                records.add_session_event(
-                    self._database,
-                    self.session_id,
+                self._sink.event(
                     "mission_restored",
                     {"sim_time_s": mission.sim_time_s, "decisions": stored, "questions": asked},
                 )
@@ -334,18 +406,12 @@ class SessionRunner:
 
     def _state_unusable(self, exc: ValueError, sim_time_s: float) -> None:
         logger.warning("session %s: saved mission state unusable: %s", self.session_id, exc)
-        record_failure(
-            self._database,
-            self.session_id,
-            "mission_state_unusable",
-            exc,
-            sim_time_s=sim_time_s,
-        )
+        self._failure("mission_state_unusable", exc, sim_time_s=sim_time_s)
 
     def _new_mission(self, config: MissionConfig) -> Mission:
         return Mission(
             config,
-            self._learner.for_session(self.session_id),
+            self._preference,
             self,
             on_decision=self._record_decision,
         )
@@ -372,7 +438,7 @@ class SessionRunner:
             if self.view is not None and now - last_view >= VIEW_PERIOD_WALL_S:
                 snapshot = mission.snapshot()
                 self._set_scene(snapshot.scene)
-                self.view.update(snapshot)
+                self._draw("update", snapshot)
                 last_view = now
             if mission.sim_time_s >= next_k * period - 1e-9:
                 snapshot = mission.snapshot()
@@ -386,6 +452,26 @@ class SessionRunner:
             elif mission.sim_time_s == before:
                 break  # a mission that no longer advances has ended
 
+    def _draw(self, what: str, *args: Any) -> None:
+        """Draw in the 3D view, if there is one. The view is the participant's window on
+        the mission, not part of it: a draw that fails (viser 1.1.1 sets an asyncio
+        event from this thread, which races its event loop now and then: "deque mutated
+        during iteration") is logged and the mission flies on; the next draw, 50 ms
+        later, shows the swarm again."""
+        if self.view is None:
+            return
+        try:
+            getattr(self.view, what)(*args)
+        except Exception:
+            self._draw_failures += 1
+            if self._draw_failures <= LOGGED_DRAW_FAILURES:
+                logger.warning(
+                    "session %s: drawing %s in the 3D view failed",
+                    self.session_id,
+                    what,
+                    exc_info=True,
+                )
+
     def _set_scene(self, scene: str) -> None:
         self.scene = scene
         if self.notice is not None and scene != self._notice_scene:
@@ -395,8 +481,7 @@ class SessionRunner:
         """Tell the participant what the swarm flies now (the page's status bar reads
         :attr:`notice`; the 3D view shows it too)."""
         self.notice, self._notice_scene = text, scene
-        if self.view is not None:
-            self.view.notify(title, text)
+        self._draw("notify", title, text)
 
     # --- recording -----------------------------------------------------------------------
 
@@ -429,21 +514,19 @@ class SessionRunner:
         # answered: it is asked again (the policy counted it once already)
         query_id = new_id("q")
         deadline = datetime.now(UTC) + timedelta(seconds=self._config.query_timeout_s)
-        store.open_query(
-            self._database,
-            query_id=query_id,
-            session_id=self.session_id,
-            study_id=self.study_id,
-            decision_idx=self._decision_offset + query.decision_index,
-            sim_time_s=query.sim_time_s,
-            scene=query.scene,
-            descriptors=query.descriptors.tolist(),
-            features=query.features.tolist(),
-            current=query.current.as_tuple(),
-            predicted=query.estimate.mean.as_tuple(),
-            variance=query.estimate.var_f.tolist(),
-            deadline_at=deadline.isoformat(timespec="microseconds"),
-            model_version=self._learner.version,
+        self._sink.open_query(
+            {
+                "query_id": query_id,
+                "decision_idx": self._decision_offset + query.decision_index,
+                "sim_time_s": query.sim_time_s,
+                "scene": query.scene,
+                "descriptors": query.descriptors.tolist(),
+                "features": query.features.tolist(),
+                "current": query.current.as_tuple(),
+                "predicted": query.estimate.mean.as_tuple(),
+                "variance": query.estimate.var_f.tolist(),
+                "deadline_at": deadline.isoformat(timespec="microseconds"),
+            }
         )
         pending = PendingQuery(query_id=query_id, query=query)
         with self._pending_lock:
@@ -452,53 +535,29 @@ class SessionRunner:
             # query to wake; without this the mission would wait the whole timeout.
             if self._stop.is_set():
                 pending.answered.set()
-        if self.view is not None:
-            self.view.show_prompt(pending)
+        self._draw("show_prompt", pending)
         pending.answered.wait(self._config.query_timeout_s)
         with self._pending_lock:
             self._pending = None
         self._pending_resumed = True
-        if self.view is not None:
-            self.view.clear_prompt()
+        self._draw("clear_prompt")
         preferred = pending.preferred
         if preferred is None:
             # Timed out, or the mission is stopping: the query expires unless an
             # answer reached the database first.
+            # The mission stops (paused, finished, shut down) before a person could
+            # answer: the question is withdrawn, not expired; this decision is not
+            # stored, and the continued mission asks its question again.
             stopping = self._stop.is_set()
-            if stopping:
-                # The mission stops (paused, finished, shut down) before a person could
-                # answer: the question is withdrawn, not expired; this decision is not
-                # stored, and the continued mission asks its question again.
-                closed = store.withdraw_query(self._database, self.session_id, query_id)
-            else:
-                closed = store.expire_query(self._database, self.session_id, query_id)
-            if closed:
+            preferred = self._sink.close_query(query_id, withdraw=stopping)
+            if preferred is None:
                 if stopping:
                     self._abandoned_decision = True
                     return None
                 self._say("No answer in time", expired_notice(query.scene), query.scene)
                 return None
-            feedback = store.get_feedback(self._database, query_id)
-            preferred = Behaviour.from_array(
-                [feedback[f"pref_{n}"] for n in records.BEHAVIOUR_COLUMNS]
-            )
-        try:
-            if self._config.learn:
-                self._learner.learn(
-                    self.session_id, query.descriptors, preferred, scene=query.scene
-                )
-        except Exception as exc:
-            # The answer is stored and flown; a model that cannot learn it (or a store
-            # that cannot record the model) must not end the participant's session.
-            logger.exception("session %s: the learner failed on an answer", self.session_id)
-            record_failure(
-                self._database,
-                self.session_id,
-                "learner_failed",
-                exc,
-                query_id=query_id,
-                kept_flying=True,
-            )
+        if self._config.learn:
+            self._sink.learn(query_id, query.descriptors.tolist(), preferred, query.scene)
         self._notify_flying(query)
         return preferred
 
@@ -510,36 +569,27 @@ class SessionRunner:
         decision was not stored): the stored answer, learned already (the learner loads
         the session's answers), or ``None`` when it was not answered (an open one is
         expired now)."""
-        query_id = str(stored["id"])
-        if stored["state"] == "pending" and not store.expire_query(
-            self._database, self.session_id, query_id
-        ):
-            stored = {**stored, **store.get_feedback(self._database, query_id), "state": "answered"}
-        if stored["state"] != "answered":
-            return None
-        self._notify_flying(query)
-        return Behaviour.from_array([stored[f"pref_{n}"] for n in records.BEHAVIOUR_COLUMNS])
+        if stored["state"] == "pending":
+            answer = self._sink.close_query(str(stored["id"]), withdraw=False)
+        elif stored["state"] == "answered":
+            answer = Behaviour.from_array([stored[f"pref_{n}"] for n in records.BEHAVIOUR_COLUMNS])
+        else:
+            answer = None
+        if answer is not None:
+            self._notify_flying(query)
+        return answer
 
     @property
     def pending_query_id(self) -> str | None:
         pending = self._pending
         return None if pending is None else pending.query_id
 
-    def submit_answer(
-        self,
-        query_id: str,
-        ratings: dict[str, int],
-        preferred: Behaviour,
-        source: Literal["rest", "viewer"],
-    ) -> None:
-        """Store an answer and release the waiting mission.
-
-        Raises:
-            db.live_loop.QueryConflict: the query is not pending in this session.
-        """
+    def submit_answer(self, query_id: str, preferred: Behaviour) -> None:
+        """Release the mission waiting for ``query_id`` with its answer, stored already
+        (:func:`record_answer`); an answer to another question is ignored (the mission
+        reads a stored answer when it closes its question)."""
         with self._pending_lock:
             pending = self._pending
-            record_answer(self._database, self.session_id, query_id, ratings, preferred, source)
             if pending is not None and pending.query_id == query_id:
                 pending.preferred = preferred
                 pending.answered.set()

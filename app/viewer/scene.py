@@ -1,4 +1,5 @@
-"""A session's 3D view: its own viser server on 127.0.0.1, drawn from the sim's site.
+"""A session's 3D view: its own viser server on a private address (127.0.0.1, or the Ray
+node's own address when the session runs on a worker), drawn from the sim's site.
 
 The server is never public: FastAPI serves the viser client page under the
 session's URL and proxies the websocket here (:mod:`app.viewer.proxy`).
@@ -6,6 +7,7 @@ session's URL and proxies the websocket here (:mod:`app.viewer.proxy`).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import socket
 import threading
@@ -103,6 +105,7 @@ class SessionViewer:
         self._server = viser.ViserServer(
             host=host, port=free_port(host), label=title, verbose=False
         )
+        self.host = host
         self.port = int(self._server.get_port())
         # viser's Share button would open a public tunnel to this unauthenticated
         # server; hide it (the relay drops the request in any case).
@@ -121,6 +124,11 @@ class SessionViewer:
         self._overlays = SwarmOverlays(self._server)
         self._server.on_client_connect(self._on_connect)
 
+    @property
+    def address(self) -> tuple[str, int]:
+        """``(host, port)`` where its viser server listens."""
+        return self.host, self.port
+
     def _draw_site(self, site: Site) -> None:
         """The site once: lights, ground, water, bodies, flood line and the 10 m grid
         (:func:`app.viewer.site_drawing.draw_site`)."""
@@ -136,7 +144,22 @@ class SessionViewer:
     # --- SessionView ---------------------------------------------------------------------
 
     def update(self, snapshot: SwarmSnapshot) -> None:
-        """Move the drones and redraw the planned path."""
+        """Draw ``snapshot`` soon, on viser's own event loop thread (returns at once).
+
+        Not on the caller's (the mission's) thread: viser 1.1.1 sets an asyncio event
+        from whichever thread queues a message, which races its event loop when that is
+        another thread ("deque mutated during iteration"); on its own loop it cannot."""
+        with contextlib.suppress(RuntimeError):  # the server has stopped: nothing to draw
+            self._server.get_event_loop().call_soon_threadsafe(self._draw_logged, snapshot)
+
+    def _draw_logged(self, snapshot: SwarmSnapshot) -> None:
+        try:
+            self.draw(snapshot)
+        except Exception:
+            logger.exception("drawing the swarm failed")
+
+    def draw(self, snapshot: SwarmSnapshot) -> None:
+        """Move the drones and redraw the planned path, now, on the calling thread."""
         self._swarm.update(snapshot.positions_m, snapshot.velocities_mps)
         self._centre_m = np.asarray(snapshot.positions_m, dtype=np.float64).mean(axis=0)
         path = np.asarray(snapshot.path_m, dtype=np.float32)
