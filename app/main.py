@@ -84,7 +84,11 @@ def create_app(
             from app.services.ray_sessions import RaySessions
             from app.services.refits import RayFits
 
-            executor = RaySessions(settings.ray_address, settings.ray_sessions_per_worker)
+            executor = RaySessions(
+                settings.ray_address,
+                settings.ray_sessions_per_worker,
+                resources=settings.ray_session_resources,
+            )
             fits = RayFits()
         run_with = services if executor is None else replace(services, executor=executor)
         manager = SessionManager(

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
+import math
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, field_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 MIN_ADMIN_TOKEN_LENGTH = 32
 """Shortest admin token accepted (a generated one has 43 characters)."""
@@ -55,6 +57,11 @@ class Settings(BaseSettings):
             an interpreter) of its own; more share one process's imports and Ray's
             per-process cost, and its interpreter (4 measured better than 1 at 24
             sessions on a 2-core machine: README, "Running a large study").
+        ray_session_resources: Ray custom resources each session worker requests
+            (``PLBA_RAY_SESSION_RESOURCES``, a JSON object of positive numbers, e.g.
+            ``{"sessions": 1}``; empty: none): Ray places the workers only on nodes that
+            have them, so an operator pins sessions to the machines started with
+            ``ray start --resources '{"sessions": 8}'`` (8 workers at most on each).
     """
 
     model_config = SettingsConfigDict(env_prefix="PLBA_", extra="ignore")
@@ -78,6 +85,7 @@ class Settings(BaseSettings):
     executor: Literal["ray", "inprocess"] = "ray"
     ray_address: str = ""
     ray_sessions_per_worker: int = Field(default=4, ge=1, le=64)
+    ray_session_resources: Annotated[dict[str, float], NoDecode] = Field(default_factory=dict)
 
     @field_validator("admin_token")
     @classmethod
@@ -90,6 +98,11 @@ class Settings(BaseSettings):
                 "or unset it to have one generated"
             )
         return token
+
+    @field_validator("ray_session_resources", mode="before")
+    @classmethod
+    def _resources(cls, value: Any) -> dict[str, float]:
+        return session_resources(value, name="PLBA_RAY_SESSION_RESOURCES")
 
     @property
     def base_url(self) -> str:
@@ -112,3 +125,46 @@ class Settings(BaseSettings):
     @property
     def admin_token_path(self) -> Path:
         return self.db_path.parent / "admin_token"
+
+
+RAY_BUILTIN_RESOURCES = frozenset({"CPU", "GPU", "memory", "object_store_memory"})
+"""Resources Ray reserves (an actor asks for them by ``num_cpus`` and the like)."""
+
+
+def session_resources(value: Any, *, name: str = "session_resources") -> dict[str, float]:
+    """Ray custom resources a session worker requests, checked: a mapping (or its JSON
+    text; an empty text is none) of custom resource names to positive finite numbers.
+
+    Raises:
+        ValueError: naming ``name``, when it is not such a mapping.
+    """
+    if isinstance(value, str):
+        if not value.strip():
+            return {}
+        try:
+            value = json.loads(value)
+        except json.JSONDecodeError as exc:
+            raise ValueError(
+                f"{name} must be a JSON object of Ray resources, e.g. "
+                f"'{{\"sessions\": 1}}'; it is not JSON ({exc.msg} at character {exc.pos}): "
+                f"{value!r}"
+            ) from None
+    if not isinstance(value, dict):
+        raise ValueError(
+            f"{name} must be an object of Ray resource names and amounts, got {value!r}"
+        )
+    checked: dict[str, float] = {}
+    for resource, amount in value.items():
+        if not isinstance(resource, str) or not resource:
+            raise ValueError(f"{name} has a resource name that is not a text: {resource!r}")
+        if resource in RAY_BUILTIN_RESOURCES:
+            raise ValueError(
+                f"{name} names {resource!r}, one of Ray's own resources; name a custom "
+                "resource of the session nodes (e.g. 'sessions')"
+            )
+        if isinstance(amount, bool) or not isinstance(amount, int | float):
+            raise ValueError(f"{name}[{resource!r}] must be a number, got {amount!r}")
+        if not math.isfinite(amount) or amount <= 0:
+            raise ValueError(f"{name}[{resource!r}] must be a positive number, got {amount!r}")
+        checked[resource] = float(amount)
+    return checked

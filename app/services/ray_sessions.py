@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 import ray
 from ray.exceptions import GetTimeoutError, RayActorError
 
+from app.core.config import session_resources
 from app.services.runner import History, SessionPlan, read_history
 from app.services.sink import DatabaseSink
 from app.services.types import MissionEnd, MissionEnded
@@ -71,12 +72,23 @@ class RaySessions:
     Args:
         address: the cluster to join (``PLBA_RAY_ADDRESS``); empty: start a local Ray on
             this machine's cores, stopped by :meth:`close`. A Ray already started in this
-            process (a test's) is used as it is and left running.
+            process (a test's) is used as it is and left running. A cluster joined is
+            left running at :meth:`close` (this process only disconnects from it).
+        sessions_per_worker: sessions one worker hosts at most.
+        resources: Ray custom resources each worker requests
+            (``PLBA_RAY_SESSION_RESOURCES``): Ray places the workers only on the nodes
+            that have them (none: on any node).
     """
 
-    def __init__(self, address: str = "", sessions_per_worker: int = 4) -> None:
+    def __init__(
+        self,
+        address: str = "",
+        sessions_per_worker: int = 4,
+        resources: dict[str, float] | None = None,
+    ) -> None:
         if sessions_per_worker < 1:
             raise ValueError(f"sessions_per_worker must be >= 1, got {sessions_per_worker!r}")
+        self._resources = session_resources(resources or {}, name="resources")
         self._per_worker = sessions_per_worker
         self._owned = False
         if not ray.is_initialized():
@@ -111,6 +123,7 @@ class RaySessions:
                 host = _Host(
                     self._host_class.options(  # type: ignore[attr-defined]
                         num_cpus=SESSION_CPUS,
+                        resources=self._resources,
                         max_concurrency=4 + 4 * self._per_worker,
                         scheduling_strategy="SPREAD",
                         # Its own pool of worker processes: never one that ran a torch task.
