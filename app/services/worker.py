@@ -394,3 +394,9 @@ class SessionHost:
 
     def pid(self) -> int:
         return os.getpid()
+
+    def node_id(self) -> str:
+        """The Ray node this worker runs on (where its resources placed it)."""
+        import ray
+
+        return str(ray.get_runtime_context().get_node_id())

@@ -110,3 +110,28 @@ VALID_ANSWER: dict[str, Any] = {
     "ratings": {"quality": 5, "progress": 4, "safety": 6},
     "preferred": {"inner": 10.0, "height": 25.0, "speed": 5.0, "safety": 6.0, "formation": 0.7},
 }
+
+
+def answer_pending(
+    client: TestClient,
+    session_id: str,
+    headers: dict[str, str],
+    answer: dict[str, Any] = VALID_ANSWER,
+) -> dict[str, Any]:
+    """Wait for the session's pending query and answer it over REST (201); the query."""
+    query = wait_pending(client, session_id, headers)
+    response = client.post(
+        f"/api/sessions/{session_id}/queries/{query['query_id']}/answer",
+        json=answer,
+        headers=headers,
+    )
+    assert response.status_code == 201, response.text
+    return query
+
+
+def finish(client: TestClient, session_id: str, headers: dict[str, str]) -> dict[str, Any]:
+    """``POST /api/sessions/{id}/finish`` by its participant (200); its body."""
+    response = client.post(f"/api/sessions/{session_id}/finish", headers=headers)
+    assert response.status_code == 200, response.text
+    body: dict[str, Any] = response.json()
+    return body

@@ -23,7 +23,9 @@ from db import Database
 from tests.app.conftest import (
     ADMIN,
     ADMIN_HEADERS,
+    answer_pending,
     create_study,
+    finish,
     make_client,
     start_session,
     wait_for,
@@ -32,10 +34,6 @@ from tests.app.conftest import (
 
 pytestmark = pytest.mark.slow
 
-ANSWER = {
-    "ratings": {"quality": 5, "progress": 4, "safety": 6},
-    "preferred": {"inner": 10.0, "height": 25.0, "speed": 5.0, "safety": 6.0, "formation": 0.7},
-}
 PROTOCOL = f"viser-v{viser.__version__}"
 
 
@@ -102,17 +100,6 @@ def _view_handshake(client: TestClient, token: str) -> int:
         return len(ws.receive_bytes())
 
 
-def _answer(client: TestClient, session_id: str, headers: dict[str, str]) -> dict[str, Any]:
-    query = wait_pending(client, session_id, headers)
-    response = client.post(
-        f"/api/sessions/{session_id}/queries/{query['query_id']}/answer",
-        json=ANSWER,
-        headers=headers,
-    )
-    assert response.status_code == 201, response.text
-    return query
-
-
 def test_a_session_runs_on_a_ray_worker_from_start_to_finish(client: TestClient) -> None:
     session_id, token, headers = _session(client)
     start_session(client, session_id, headers)
@@ -132,7 +119,7 @@ def test_a_session_runs_on_a_ray_worker_from_start_to_finish(client: TestClient)
     assert not ray.get(mission.actor.loaded.remote("torch"))
     # the study's site came from the console through Ray's object store
     assert ray.get(mission.actor.site_builds.remote()) == 0
-    query = _answer(client, session_id, headers)
+    query = answer_pending(client, session_id, headers)
     flown = wait_for(
         lambda: [
             d for d in _decisions(database, session_id) if d["idx"] > query["decision_idx"] + 1
@@ -145,9 +132,7 @@ def test_a_session_runs_on_a_ray_worker_from_start_to_finish(client: TestClient)
     # finishing while the next question is open withdraws it (a request the worker's
     # stopping mission waits for) and still stores the mission's last rows
     open_query = wait_pending(client, session_id, headers)
-    finished = client.post(f"/api/sessions/{session_id}/finish", headers=headers)
-    assert finished.status_code == 200, finished.text
-    assert finished.json()["completion_code"]
+    assert finish(client, session_id, headers)["completion_code"]
     assert not mission.alive and manager.viewer_address(session_id) is None
     decisions = _decisions(database, session_id)
     assert [d["idx"] for d in decisions] == list(range(len(decisions)))
@@ -171,7 +156,7 @@ def test_a_killed_worker_is_restarted_from_the_saved_state(client: TestClient) -
     start_session(client, session_id, headers)
     manager, database = _manager(client), _database(client)
     wait_for(lambda: manager.viewer_address(session_id), what="the worker's view")
-    first = _answer(client, session_id, headers)
+    first = answer_pending(client, session_id, headers)
     wait_for(
         lambda: len(_decisions(database, session_id)) > first["decision_idx"] + 3,
         what="decisions after the answer",
@@ -211,7 +196,7 @@ def test_a_killed_worker_is_restarted_from_the_saved_state(client: TestClient) -
     )
     assert dupes == []
     # an answer after the restart reaches the new worker's mission
-    second = _answer(client, session_id, headers)
+    second = answer_pending(client, session_id, headers)
     wait_for(
         lambda: any(
             d["idx"] == second["decision_idx"] + 1 and d["target_held"]
@@ -287,7 +272,7 @@ def test_an_answer_a_lost_worker_had_not_passed_on_is_learned_once(
     session_id, _, headers = _session(client, query_budget=1)
     start_session(client, session_id, headers)
     database = _database(client)
-    query = _answer(client, session_id, headers)
+    query = answer_pending(client, session_id, headers)
     wait_for(lambda: _events(database, session_id, "worker_lost"), what="the loss")
     monkeypatch.setattr(RayMission, "_apply", apply)
     flown = wait_for(
