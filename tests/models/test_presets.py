@@ -14,6 +14,7 @@ from models.presets import (
     console_hierarchy,
     input_weights,
     learned_gp,
+    linear_columns,
 )
 from models.research.experiments import Protocol, adaptation_curve, population_sd, synthetic_pool
 from models.research.search import Spec
@@ -141,6 +142,8 @@ def test_the_console_preset_matches_the_consoles_model() -> None:
         output_scale=behaviour_prior_sd(),
         seed=0,
         learn_after_rows=learner.LEARN_AFTER_ROWS,
+        scene_columns=scenes,
+        typical_of=descriptors.TYPICAL_OF,
     )
     theirs = learner.hierarchical_model("plba", 0)
     for model in (ours, theirs):
@@ -149,8 +152,15 @@ def test_the_console_preset_matches_the_consoles_model() -> None:
             model.add_answer("p", X[i], Y[i])
     assert ours.learn_after_rows == theirs.learn_after_rows
     # the learned stage: the same population GP, configured alike (not fitted here)
-    gp = learned_gp(bounds=learner._BOUNDS, output_scale=behaviour_prior_sd(), seed=0)
+    gp = learned_gp(
+        bounds=learner._BOUNDS,
+        output_scale=behaviour_prior_sd(),
+        seed=0,
+        offset_columns=scenes,
+        linear_columns=linear_columns(len(names), descriptors.TYPICAL_OF),
+    )
     assert gp.config == learner.learned_population("plba", 0).config
+    assert gp.config["offset_columns"] == scenes
     a, b = ours.predict(X, "p"), theirs.predict(X, "p")
     np.testing.assert_allclose(a.mean, b.mean, rtol=1e-12)
     np.testing.assert_allclose(a.var_f, b.var_f, rtol=1e-12)
