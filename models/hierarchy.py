@@ -388,6 +388,16 @@ class HierarchicalPreference:
                 np.atleast_2d(np.asarray(input_weights, dtype=np.float64)), "input_weights"
             )[0]
         )
+        self._dev_top = int(max(self._dev_cols.max(), self._dev_refs.max())) if pairs else -1
+        if self._weights is not None and self._dev_top >= self._weights.shape[0]:
+            raise ValueError(
+                f"deviations name column {self._dev_top}, input_weights has "
+                f"{self._weights.shape[0]}"
+            )
+        # a deviation's weight, for the one-point path's (x − x_ref) · w = x·w − x_ref·w
+        self._dev_scale = (
+            np.ones(len(pairs)) if self._weights is None else self._weights[self._dev_cols]
+        )
         mean = np.asarray(prior_mean, dtype=np.float64)
         d = self.bounds.shape[0]
         if mean.shape != (d,):
@@ -448,8 +458,8 @@ class HierarchicalPreference:
         return int(self.bounds.shape[0])
 
     def _inputs(self, X: Array) -> Array:
-        if self._dev_cols.size:
-            top = int(max(self._dev_cols.max(), self._dev_refs.max()))
+        if self._dev_top >= 0:
+            top = self._dev_top
             if X.shape[1] <= top:
                 raise ValueError(f"X has {X.shape[1]} columns but deviations name column {top}")
             X = X.copy()
@@ -461,6 +471,22 @@ class HierarchicalPreference:
             raise ValueError(f"X has {X.shape[1]} columns but input_weights {w.shape[0]}")
         out: Array = X * w
         return out
+
+    def _input_one(self, row: Array) -> Array | None:
+        """:meth:`_inputs` of one row ``(D,)`` without its checks and copies (the
+        console's call, once per decision); ``None`` when the row's width does not fit."""
+        w = self._weights
+        if w is None:
+            x = row.copy()
+        elif row.shape[0] != w.shape[0]:
+            return None
+        else:
+            x = row * w
+        if self._dev_top >= 0:
+            if row.shape[0] <= self._dev_top:
+                return None
+            x[self._dev_cols] -= row[self._dev_refs] * self._dev_scale
+        return x
 
     def _link(self, Y: Array, name: str) -> Array:
         return _link.to_link(Y, np.ones(Y.shape, bool), self.bounds, name)
@@ -543,8 +569,8 @@ class HierarchicalPreference:
         :mod:`models._onepoint`, which gives the same numbers to rounding.
         """
         if type(X) is np.ndarray and X.dtype == np.float64 and X.ndim == 2 and X.shape[0] == 1:
-            x = self._inputs(X)[0]
-            if math.isfinite(x @ x):  # all finite (else as_matrix below names the problem)
+            x = self._input_one(X[0])
+            if x is not None and math.isfinite(x @ x):  # else the general path names it
                 return self._predict_one(x, person)
         Xa = self._inputs(as_matrix(X, "X"))
         if Xa.shape[0] == 1:

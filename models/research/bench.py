@@ -105,7 +105,8 @@ def live_model(
 
     :func:`models.presets.console_hierarchy` with :func:`~models.presets.input_weights`
     over the evaluation's inputs (:func:`models.research.experiments.synthetic_pool`'s place
-    features followed by the scene indicators, standardised pool-wide), the
+    features, their scene-typical values and the scene indicators, standardised
+    pool-wide; the features seen as deviations from their typical values), the
     behaviours' ranges and the middle of each as the prior. Earlier participants
     (:class:`models.participants.Population`) teach the population
     ``population_rows`` answers, :data:`ANSWERS_PER_PERSON` each at random places
@@ -116,13 +117,16 @@ def live_model(
     pool = synthetic_pool(per_scene, seed)
     X = pool.scene_inputs()
     num_inputs = X.shape[1]
+    places = num_inputs - len(SCENES)  # the features, then their typical values
     bounds = behaviour_bounds()
     model = console_hierarchy(
         bounds=bounds,
         prior_mean=bounds.mean(axis=1),
-        weights=input_weights(num_inputs, slice(num_inputs - len(SCENES), num_inputs)),
+        weights=input_weights(num_inputs, slice(places, num_inputs)),
         output_scale=behaviour_prior_sd(bounds),
         seed=seed,
+        scene_columns=range(places, num_inputs),
+        typical_of=[(j, places // 2 + j) for j in range(places // 2)],
     )
     rng = np.random.default_rng(seed)
     people = Population.sample(size=population_rows // ANSWERS_PER_PERSON + 2, seed=seed)

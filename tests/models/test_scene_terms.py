@@ -99,3 +99,32 @@ def test_deviations_replace_a_column_by_its_difference_to_the_typical_one() -> N
 def test_the_linear_columns_leave_out_the_deviations() -> None:
     assert linear_columns(5, ()) is None
     assert linear_columns(5, [(0, 2), (1, 3)]) == [2, 3, 4]
+
+
+def test_the_one_point_path_applies_the_deviations_and_weights_as_the_general_one() -> None:
+    bounds = behaviour_bounds()[:2]
+    model = HierarchicalPreference(
+        bounds=bounds,
+        prior_mean=bounds.mean(axis=1),
+        learn_after_rows=200,
+        deviations=[(0, 2), (1, 3)],
+        input_weights=[0.25, 0.25, 0.25, 0.25, 1.0],
+    )
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(20, 5))
+    Y = bounds[:, 0] + (bounds[:, 1] - bounds[:, 0]) * rng.uniform(0.1, 0.9, size=(20, 2))
+    model.add_population(X[:15], Y[:15])
+    for i in range(15, 20):
+        model.add_answer("p", X[i], Y[i])
+    x = rng.normal(size=(1, 5))
+    one = model.predict(x, "p")
+    general = model._predict_general(model._inputs(x), "p")
+    np.testing.assert_allclose(one.mean, general.mean, rtol=1e-12)
+    np.testing.assert_allclose(one.var_f, general.var_f, rtol=1e-9)
+    with pytest.raises(ValueError, match="deviations"):
+        HierarchicalPreference(
+            bounds=bounds,
+            prior_mean=bounds.mean(axis=1),
+            deviations=[(0, 7)],
+            input_weights=[1.0] * 5,
+        )
