@@ -103,7 +103,6 @@ _SCALE = RANGE_HIGH - RANGE_LOW
 _BOUNDS = np.c_[RANGE_LOW, RANGE_HIGH]
 
 
-_SCENE_COLUMNS = SCENE_COLUMNS
 _SCENE_INDICES = tuple(range(len(DESCRIPTOR_NAMES)))[SCENE_COLUMNS]
 
 
@@ -133,7 +132,7 @@ fixed kernels (:data:`models.presets.PLACE_WEIGHT`)."""
 
 def input_weights() -> NDArray[np.float64]:
     """``(D,)`` the fixed kernels' input weights (:data:`PLACE_WEIGHT`; scenes 1)."""
-    return presets.input_weights(len(DESCRIPTOR_NAMES), _SCENE_COLUMNS)
+    return presets.input_weights(len(DESCRIPTOR_NAMES), SCENE_COLUMNS)
 
 
 def hierarchical_model(
@@ -938,7 +937,7 @@ class SessionPreference:
 def _scene_of(descriptors: NDArray[np.float64]) -> str:
     """The scene type of a place: the largest scene indicator among its descriptors
     (inside a tile its own indicator is the only one above the site mean)."""
-    return SCENE_TYPES[int(np.argmax(descriptors[_SCENE_COLUMNS]))]
+    return SCENE_TYPES[int(np.argmax(descriptors[SCENE_COLUMNS]))]
 
 
 def _latest_for_scene(answers: Sequence[_Answer], scene: str) -> _Answer | None:
