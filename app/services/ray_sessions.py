@@ -36,7 +36,7 @@ from app.core.config import session_resources
 from app.services.runner import History, SessionPlan, read_history
 from app.services.sink import DatabaseSink
 from app.services.types import MissionEnd, MissionEnded
-from app.services.worker import Drained, Item, SessionHost
+from app.services.worker import Drained, Item, Reply, SessionHost
 from db import Database, records
 from db import live_loop as store
 from db import mission_state as saved_missions
@@ -50,8 +50,10 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-DRAIN_WAIT_S = 0.2
-"""Longest a drain waits for an item before it returns with the mission's figures."""
+DRAIN_WAIT_S = 0.5
+"""Longest a drain waits before it returns with the mission's figures (and the rows
+queued meanwhile): about twice a second while nothing else brings it back, which
+keeps the status a page polls within half a second of the mission."""
 DRAIN_TIMEOUT_S = 30.0
 """A drain that has not returned after this long is given up (and made again)."""
 CALL_TIMEOUT_S = 5.0
@@ -290,12 +292,15 @@ class RayMission:
 
     def _drain_loop(self) -> None:
         acked = 0
+        replies: list[Reply] = []
         try:
             while True:
                 try:
                     drained: Drained = ray.get(
-                        self.call("drain", acked, DRAIN_WAIT_S), timeout=DRAIN_TIMEOUT_S
+                        self.call("drain", acked, DRAIN_WAIT_S, replies),
+                        timeout=DRAIN_TIMEOUT_S,
                     )
+                    replies = []
                 except GetTimeoutError:
                     logger.warning("session %s: its worker did not drain in time", self.session_id)
                     continue
@@ -305,12 +310,12 @@ class RayMission:
                     if not self._restart(exc):
                         self._end("aborted")
                         return
-                    acked = 0
+                    acked, replies = 0, []
                     continue
                 self._figures(drained)
                 self._ready.set()
                 for item in drained.items:
-                    if not self._apply(item):
+                    if not self._apply(item, replies):
                         self._stop.set()
                         self._end("aborted")
                         return
@@ -336,12 +341,13 @@ class RayMission:
             self.behaviour = figures["behaviour"]
             self.notice = figures["notice"]
 
-    def _apply(self, item: Item) -> bool:
-        """Store (or answer) one outbox item; False when a write failed (the session
-        ends aborted, as a mission whose write fails in this process)."""
+    def _apply(self, item: Item, replies: list[Reply]) -> bool:
+        """Store one outbox item (or answer it: the reply goes to ``replies``, which the
+        next drain carries); False when a write failed (the session ends aborted, as a
+        mission whose write fails in this process)."""
         _, kind, args = item
         if kind == "request":
-            self._answer(*args)
+            replies.append(self._answer(*args))
             return True
         if kind == "end":
             self._end(args[0])
@@ -359,7 +365,7 @@ class RayMission:
             return False
         return True
 
-    def _answer(self, request_id: int, name: str, args: tuple[Any, ...]) -> None:
+    def _answer(self, request_id: int, name: str, args: tuple[Any, ...]) -> Reply:
         try:
             if name == "predict":
                 descriptors, scene = args
@@ -371,9 +377,8 @@ class RayMission:
                 raise ValueError(f"request must be predict or close_query, got {name!r}")
         except Exception as exc:
             logger.exception("session %s: its %s request failed", self.session_id, name)
-            self.call("deliver", request_id, False, f"{type(exc).__name__}: {exc}")
-            return
-        self.call("deliver", request_id, True, value)
+            return request_id, False, f"{type(exc).__name__}: {exc}"
+        return request_id, True, value
 
     def _end(self, state: MissionEnded) -> None:
         try:

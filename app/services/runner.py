@@ -39,7 +39,7 @@ from typing import Any, Literal
 from app.core.ids import new_id
 from app.services.recorder import SessionRecorder
 from app.services.sink import SessionSink
-from app.services.types import MissionEnd, MissionStopping, PendingQuery, SessionView
+from app.services.types import MissionEnd, MissionStopping, PendingQuery, SessionView, ViewFrame
 from db import Database, NotFound, records
 from db import live_loop as store
 from db import mission_state as saved_missions
@@ -58,7 +58,9 @@ TRAJECTORY_PERIOD_S = 1.0
 """Simulated seconds between stored trajectory samples (one at the first control step at
 or after each multiple, so a continued mission samples the same times)."""
 VIEW_PERIOD_WALL_S = 1.0 / 20.0
-"""Wall seconds between pose updates pushed to the 3D view (20 Hz)."""
+"""Wall seconds between pose updates drawn in the 3D view (20 Hz)."""
+BURST_WALL_S = 0.25
+"""How far (wall seconds) a mission runs ahead of the clock before it sleeps."""
 LOGGED_DRAW_FAILURES = 5
 """Failed draws in the 3D view logged one by one per mission (then only counted)."""
 
@@ -289,6 +291,7 @@ class SessionRunner:
         for its scene segment), while the swarm is over that scene; else None."""
         self._notice_scene: str | None = None
         self._draw_failures = 0
+        self._frames: list[ViewFrame] = []
 
     # --- lifecycle -----------------------------------------------------------------------
 
@@ -417,9 +420,20 @@ class SessionRunner:
         )
 
     def _loop(self, mission: Mission) -> None:
+        """Fly ``mission`` at the study's speed, in bursts.
+
+        The loop steps until the mission is :data:`BURST_WALL_S` ahead of the wall
+        clock, then sleeps until the clock has caught up with it. A paced step after a
+        50 ms sleep costs about twice the CPU of the same step run back to back (the
+        caches have gone cold), so stepping in bursts is what lets one core fly many
+        sessions. The 3D view does not see the bursts: each pose is handed to it with
+        the wall time it belongs to (:data:`app.services.types.ViewFrame`) and drawn
+        then, at :data:`VIEW_PERIOD_WALL_S`; what the console reports (simulated time,
+        progress) runs up to one burst ahead of the view.
+        """
         wall_start = time.monotonic()
         sim_start = mission.sim_time_s
-        last_view = 0.0
+        last_frame = -math.inf
         # Samples at the first step at or after each multiple of the period; a continued
         # mission has sampled every multiple up to its state's time already.
         period = TRAJECTORY_PERIOD_S
@@ -431,26 +445,38 @@ class SessionRunner:
                 # The swarm hovered while a query was open: restart the pacing clock.
                 self._pending_resumed = False
                 wall_start, sim_start = time.monotonic(), mission.sim_time_s
+                last_frame = -math.inf
             self.sim_time_s = mission.sim_time_s
-            self.progress = mission.progress
             self.behaviour = mission.behaviour
-            now = time.monotonic()
-            if self.view is not None and now - last_view >= VIEW_PERIOD_WALL_S:
+            due = wall_start + (mission.sim_time_s - sim_start) / self._config.speed
+            if self.view is not None and due - last_frame >= VIEW_PERIOD_WALL_S - 1e-9:
                 snapshot = mission.snapshot()
                 self._set_scene(snapshot.scene)
-                self._draw("update", snapshot)
-                last_view = now
+                self._frames.append((due, snapshot))
+                last_frame = due
             if mission.sim_time_s >= next_k * period - 1e-9:
                 snapshot = mission.snapshot()
                 self._set_scene(snapshot.scene)
                 self._recorder.sample(snapshot)
+                self.progress = mission.progress
                 next_k = math.floor(mission.sim_time_s / period + 1e-9) + 1
-            target = wall_start + (mission.sim_time_s - sim_start) / self._config.speed
-            delay = target - time.monotonic()
-            if delay > 0:
-                self._stop.wait(delay)
-            elif mission.sim_time_s == before:
-                break  # a mission that no longer advances has ended
+            ahead = due - time.monotonic()
+            if ahead >= BURST_WALL_S:
+                self.progress = mission.progress
+                self._show_frames()
+                self._stop.wait(ahead)
+            elif ahead <= 0.0:
+                self._show_frames()  # behind the clock: draw as it goes
+                if mission.sim_time_s == before:
+                    break  # a mission that no longer advances has ended
+        self.progress = mission.progress
+        self._show_frames()
+
+    def _show_frames(self) -> None:
+        """Hand the poses taken since the last call to the 3D view."""
+        if self._frames:
+            frames, self._frames = self._frames, []
+            self._draw("update", frames)
 
     def _draw(self, what: str, *args: Any) -> None:
         """Draw in the 3D view, if there is one. The view is the participant's window on
@@ -529,6 +555,7 @@ class SessionRunner:
             }
         )
         pending = PendingQuery(query_id=query_id, query=query)
+        self._show_frames()  # the swarm hovers from here: the view catches up first
         with self._pending_lock:
             self._pending = pending
             # A stop requested while the query was being opened found no pending

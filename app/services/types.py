@@ -10,7 +10,7 @@ them.
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
@@ -40,10 +40,18 @@ class PendingQuery:
     preferred: Behaviour | None = None
 
 
+ViewFrame = tuple[float, SwarmSnapshot]
+"""A pose update for the 3D view and the wall time it belongs to (``time.monotonic()``)."""
+
+
 class SessionView(Protocol):
     """What the runner needs of the session's 3D view."""
 
-    def update(self, snapshot: SwarmSnapshot) -> None: ...
+    def update(self, frames: Sequence[ViewFrame]) -> None:
+        """Draw each frame at its wall time (at once when that has passed); returns at
+        once."""
+        ...
+
     def show_prompt(self, query: PendingQuery) -> None: ...
     def clear_prompt(self) -> None: ...
     def show_ghost(self, query_id: str, preferred: Behaviour) -> bool: ...

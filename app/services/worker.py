@@ -7,7 +7,7 @@ The worker never touches the database and never loads torch: its runner writes t
 an :class:`OutboxSink` and predicts through a :class:`RemotePreference`, both of which
 put numbered items in the worker's :class:`Outbox`. The console drains the outbox
 (:meth:`SessionWorker.drain`, a long poll), writes each item, answers each request
-(:meth:`SessionWorker.deliver`) and acknowledges what it has applied; an item leaves the
+(with its next drain) and acknowledges what it has applied; an item leaves the
 outbox only once acknowledged. Its imports are the runner's (``sim``, numpy, ``db``'s
 pure functions, the query policy), viser and ray.
 """
@@ -19,6 +19,7 @@ import logging
 import os
 import sys
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -50,12 +51,24 @@ class RemoteFailure(RuntimeError):
     """A request failed in the console's process (its exception's type and message)."""
 
 
+LAZY_KINDS = frozenset({"decision", "flush", "event"})
+"""Outbox items the console may take late (stored rows nobody waits for): a drain does
+not return for them before its wait is over, so they travel in batches. Every other kind
+(a request the mission waits on, a question the page must show, an answer learned, a
+failure, the end) returns a waiting drain at once, with whatever is queued."""
+
+Reply = tuple[int, bool, Any]
+"""The console's reply to a request: its id, whether it succeeded, and its value (or
+why it failed)."""
+
+
 class Outbox:
     """The worker's numbered items for the console, kept until acknowledged."""
 
     def __init__(self) -> None:
         self._changed = threading.Condition()
         self._items: list[Item] = []
+        self._urgent = 0  # items of a kind not in LAZY_KINDS among self._items
         self._numbers = itertools.count(1)
 
     def put(self, kind: str, *args: Any) -> int:
@@ -63,16 +76,20 @@ class Outbox:
         with self._changed:
             number = next(self._numbers)
             self._items.append((number, kind, args))
-            self._changed.notify_all()
+            if kind not in LAZY_KINDS:
+                self._urgent += 1
+                self._changed.notify_all()
         return number
 
     def take(self, acked: int, wait_s: float) -> list[Item]:
         """Drop the items numbered up to ``acked`` (applied by the console) and return
-        the others, waiting up to ``wait_s`` for one when there are none."""
+        the others: at once when one of them is not of a :data:`LAZY_KINDS` kind, else
+        after ``wait_s`` (or sooner, when such an item comes)."""
         with self._changed:
             self._items = [item for item in self._items if item[0] > acked]
-            if not self._items:
-                self._changed.wait(wait_s)
+            self._urgent = sum(1 for item in self._items if item[1] not in LAZY_KINDS)
+            if not self._urgent:
+                self._changed.wait_for(lambda: self._urgent > 0, wait_s)
             return list(self._items)
 
     def __len__(self) -> int:
@@ -261,9 +278,13 @@ class SessionWorker:
 
     # --- the console's side -------------------------------------------------------------
 
-    def drain(self, acked: int, wait_s: float) -> Drained:
+    def drain(self, acked: int, wait_s: float, replies: Sequence[Reply] = ()) -> Drained:
         """The items after ``acked`` (the last the console applied), waiting up to
-        ``wait_s`` for one, and where the mission is."""
+        ``wait_s`` for one the console should not keep waiting (:meth:`Outbox.take`),
+        and where the mission is. ``replies`` answer the requests of the last drain
+        (as :meth:`deliver` does, without a call of their own)."""
+        for request_id, ok, value in replies:
+            self._requests.deliver(request_id, ok, value)
         items = self._outbox.take(acked, wait_s)
         runner = self._runner
         figures: dict[str, Any] = {}
@@ -282,11 +303,6 @@ class SessionWorker:
             address=None if view is None else view.address,
             figures=figures,
         )
-
-    def deliver(self, request_id: int, ok: bool, value: Any) -> None:
-        """The console's reply to request ``request_id`` (``ok`` False: ``value`` says
-        why it failed)."""
-        self._requests.deliver(request_id, ok, value)
 
     def submit_answer(self, query_id: str, preferred: Behaviour) -> None:
         if self._runner is not None:
@@ -352,11 +368,10 @@ class SessionHost:
     def start(self, session_id: str, saved: SavedMission | None, history: History) -> None:
         self._session(session_id).start(saved, history)
 
-    def drain(self, session_id: str, acked: int, wait_s: float) -> Drained:
-        return self._session(session_id).drain(acked, wait_s)
-
-    def deliver(self, session_id: str, request_id: int, ok: bool, value: Any) -> None:
-        self._session(session_id).deliver(request_id, ok, value)
+    def drain(
+        self, session_id: str, acked: int, wait_s: float, replies: Sequence[Reply] = ()
+    ) -> Drained:
+        return self._session(session_id).drain(acked, wait_s, replies)
 
     def submit_answer(self, session_id: str, query_id: str, preferred: Behaviour) -> None:
         self._session(session_id).submit_answer(query_id, preferred)

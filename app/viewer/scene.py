@@ -12,6 +12,7 @@ import logging
 import socket
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,7 +20,7 @@ import numpy as np
 import viser
 from numpy.typing import NDArray
 
-from app.services.types import PendingQuery
+from app.services.types import PendingQuery, ViewFrame
 from app.viewer.meshes import unit_box
 from app.viewer.overlays import SwarmOverlays
 from app.viewer.site_drawing import draw_site
@@ -143,18 +144,32 @@ class SessionViewer:
 
     # --- SessionView ---------------------------------------------------------------------
 
-    def update(self, snapshot: SwarmSnapshot) -> None:
-        """Draw ``snapshot`` soon, on viser's own event loop thread (returns at once).
+    def update(self, frames: Sequence[ViewFrame]) -> None:
+        """Draw each ``(wall time, snapshot)`` frame at its time (at once when it has
+        passed), on viser's own event loop thread; returns at once.
 
         Not on the caller's (the mission's) thread: viser 1.1.1 sets an asyncio event
         from whichever thread queues a message, which races its event loop when that is
-        another thread ("deque mutated during iteration"); on its own loop it cannot."""
+        another thread ("deque mutated during iteration"); on its own loop it cannot.
+        The times are ``time.monotonic()``."""
         with contextlib.suppress(RuntimeError):  # the server has stopped: nothing to draw
-            self._server.get_event_loop().call_soon_threadsafe(self._draw_logged, snapshot)
+            self._server.get_event_loop().call_soon_threadsafe(self._schedule, list(frames))
+
+    def _schedule(self, frames: list[ViewFrame]) -> None:
+        loop = self._server.get_event_loop()
+        now = time.monotonic()
+        for at_s, snapshot in frames:
+            if at_s <= now:
+                self._draw_logged(snapshot)
+            else:  # in the loop's own clock, whichever loop it is
+                loop.call_later(at_s - now, self._draw_logged, snapshot)
 
     def _draw_logged(self, snapshot: SwarmSnapshot) -> None:
         try:
-            self.draw(snapshot)
+            # One frame's messages as one group: viser wakes its sender once for the
+            # group, not once for each message (and the page applies them together).
+            with self._server.atomic():
+                self.draw(snapshot)
         except Exception:
             logger.exception("drawing the swarm failed")
 

@@ -259,14 +259,14 @@ def test_an_answer_a_lost_worker_had_not_passed_on_is_learned_once(
     apply = RayMission._apply
     lost = {"worker": False}
 
-    def dies_after_taking_the_answer(self: RayMission, item: Any) -> bool:
+    def dies_after_taking_the_answer(self: RayMission, item: Any, replies: Any) -> bool:
         if lost["worker"]:
             return True  # drained from a worker that is gone: never stored
         if item[1] == "learn":
             lost["worker"] = True
             ray.kill(self.actor)
             return True
-        return bool(apply(self, item))
+        return bool(apply(self, item, replies))
 
     monkeypatch.setattr(RayMission, "_apply", dies_after_taking_the_answer)
     session_id, _, headers = _session(client, query_budget=1)

@@ -32,11 +32,26 @@ def test_a_drain_waits_for_an_item_and_returns_as_soon_as_one_is_there() -> None
     started = time.monotonic()
     assert outbox.take(0, 0.05) == []
     assert time.monotonic() - started >= 0.04
-    threading.Timer(0.05, outbox.put, args=("event", "late", {})).start()
+    threading.Timer(0.05, outbox.put, args=("open_query", {"query_id": "q1"})).start()
     started = time.monotonic()
     items = outbox.take(0, 30.0)
-    assert [kind for _, kind, _ in items] == ["event"]
+    assert [kind for _, kind, _ in items] == ["open_query"]
     assert time.monotonic() - started < 10.0
+
+
+def test_rows_nobody_waits_for_travel_in_batches_with_the_next_urgent_item() -> None:
+    outbox = Outbox()
+    outbox.put("decision", {}, [], None)
+    outbox.put("flush", [], 1.0)
+    started = time.monotonic()
+    assert [kind for _, kind, _ in outbox.take(0, 0.2)] == ["decision", "flush"]
+    assert time.monotonic() - started >= 0.15, "lazy rows alone do not end the wait"
+    threading.Timer(0.05, outbox.put, args=("request", 1, "predict", ())).start()
+    started = time.monotonic()
+    items = outbox.take(0, 30.0)
+    assert [kind for _, kind, _ in items] == ["decision", "flush", "request"]
+    assert time.monotonic() - started < 10.0
+    assert [kind for _, kind, _ in outbox.take(3, 0.0)] == [], "all acknowledged"
 
 
 def _reply(outbox: Outbox, requests: Requests, name: str, ok: bool, value: object) -> None:
