@@ -62,6 +62,9 @@ def main() -> None:
         # The client address is the connection's; X-Forwarded-For counts only when
         # PLBA_TRUST_FORWARDED_FOR says so (app.core.ratelimit.client_key).
         proxy_headers=False,
+        # The 3D view's frames are binary poses that deflate shrinks little; compressing
+        # them cost a fifth of the event loop's time at 16 sessions.
+        ws_per_message_deflate=False,
         log_level=args.log_level.lower(),
     )
 

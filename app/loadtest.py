@@ -258,7 +258,11 @@ class StartedConsole:
 
 @contextlib.contextmanager
 def started_console(
-    max_running: int, *, executor: str | None = None, timeout_s: float = 300.0
+    max_running: int,
+    *,
+    executor: str | None = None,
+    cpus: int | None = None,
+    timeout_s: float = 300.0,
 ) -> Iterator[StartedConsole]:
     """Start a console of its own for a run and stop it (Ctrl-C, then kill) afterwards.
 
@@ -267,6 +271,9 @@ def started_console(
     cap at ``max_running``, the consent, page-event and label-resume limits raised, and
     ``PLBA_EXECUTOR`` when ``executor`` is given (``ray``: the console starts its local Ray
     and every session runs in a Ray actor, a process of its own; ``inprocess``: threads).
+    With ``cpus``, the console and every process it starts (its local Ray, the session
+    workers) run on the machine's first ``cpus`` cores only (CPU affinity; its local Ray
+    counts the cores it may use).
 
     Raises:
         RuntimeError: the console exited or was not healthy within ``timeout_s``.
@@ -291,6 +298,16 @@ def started_console(
         )
         if executor is not None:
             env["PLBA_EXECUTOR"] = executor
+        pin: Callable[[], None] | None = None
+        if cpus is not None:
+            cores = sorted(os.sched_getaffinity(0))
+            if not 1 <= cpus <= len(cores):
+                raise ValueError(f"cpus must lie in 1…{len(cores)} (this machine's), not {cpus}")
+            chosen = set(cores[:cpus])
+
+            def pin() -> None:
+                os.sched_setaffinity(0, chosen)
+
         log_path = Path(tmp) / "console.log"
         with log_path.open("wb") as log:
             process = subprocess.Popen(
@@ -299,6 +316,7 @@ def started_console(
                 env=env,
                 stdout=log,
                 stderr=subprocess.STDOUT,
+                preexec_fn=pin,
             )
         console = StartedConsole(f"http://127.0.0.1:{port}", token, process, log_path)
         try:
@@ -895,7 +913,7 @@ def run_once(args: argparse.Namespace, sessions: int) -> dict[str, Any]:
         result = asyncio.run(run_load(args.base_url, args.admin_token, options, pids))
         result["console"] = "given"
         return result
-    with started_console(max_running=sessions, executor=args.executor) as console:
+    with started_console(max_running=sessions, executor=args.executor, cpus=args.cpus) as console:
         result = asyncio.run(
             run_load(console.base_url, console.admin_token, options, [console.process.pid])
         )
@@ -905,6 +923,8 @@ def run_once(args: argparse.Namespace, sessions: int) -> dict[str, Any]:
             args.console_log.write_bytes(console.log_path.read_bytes())
     result["console"] = "started"
     result["executor"] = args.executor or os.environ.get("PLBA_EXECUTOR") or "ray"
+    if args.cpus is not None:
+        result["console_cpus"] = args.cpus
     return result
 
 
@@ -1000,6 +1020,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         default=128,
         help="the most sessions --find-capacity tries (128)",
     )
+    parser.add_argument(
+        "--cpus",
+        type=_positive_int,
+        help="run the started console (and its Ray and session workers) on this many of "
+        "the machine's cores only (default: all); this load test's own participants run "
+        "on any core",
+    )
     parser.add_argument("--json", action="store_true", help="print the JSON line only")
     args = parser.parse_args(argv)
     if args.base_url is not None:
@@ -1013,8 +1040,14 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
             parser.error("--admin-token goes with --base-url (a started console makes its own)")
         if args.pid:
             parser.error("--pid goes with --base-url (the started console's pid is known)")
+        if args.cpus is not None and args.cpus > len(os.sched_getaffinity(0)):
+            parser.error(
+                f"--cpus ({args.cpus}) is above this machine's {len(os.sched_getaffinity(0))} cores"
+            )
     if args.base_url is not None and args.executor is not None:
         parser.error("--executor is the started console's (it does not go with --base-url)")
+    if args.base_url is not None and args.cpus is not None:
+        parser.error("--cpus is the started console's (it does not go with --base-url)")
     if args.base_url is not None and args.console_log is not None:
         parser.error("--console-log is the started console's (it does not go with --base-url)")
     if args.find_capacity and args.sessions > args.max_sessions:
@@ -1040,9 +1073,10 @@ def find_capacity(args: argparse.Namespace) -> dict[str, Any]:
         return ok
 
     capacity = search_capacity(passes, start=args.sessions, limit=args.max_sessions)
-    cores = os.cpu_count() or 1
+    cores = args.cpus or os.cpu_count() or 1
     return {
         "capacity": capacity,
+        "console_cpus": cores,
         "rtf_5": round(rtf_5, 2),
         "capacity_over_cores_rtf5": round(capacity / (cores * rtf_5), 4),
         "criteria": {

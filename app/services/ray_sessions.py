@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import threading
 from typing import TYPE_CHECKING, Any
 
@@ -94,7 +95,11 @@ class RaySessions:
         self._per_worker = sessions_per_worker
         self._owned = False
         if not ray.is_initialized():
-            ray.init(address=address or None, include_dashboard=False)
+            # A local Ray gets the cores this process may run on (taskset, a container's
+            # cpuset), not every core of the machine, which is what Ray counts itself.
+            joins = address or os.environ.get("RAY_ADDRESS")
+            cpus = None if joins else len(os.sched_getaffinity(0))
+            ray.init(address=address or None, num_cpus=cpus, include_dashboard=False)
             self._owned = True
         # On a cluster each worker binds its node's address (None: the worker asks Ray).
         self._viser_host = None if address else LOCAL_VISER_HOST

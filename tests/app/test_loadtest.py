@@ -29,6 +29,7 @@ from app.loadtest import (
     rss_mib,
     search_capacity,
     sim_rate,
+    started_console,
 )
 from app.schemas import AnswerCreate
 from app.vocabulary import vocabulary
@@ -73,6 +74,9 @@ FIELDS = (
         (["--find-capacity", "--sessions", "9", "--max-sessions", "8"], "--sessions"),
         (["--executor", "threads"], "--executor"),
         (["--base-url", "http://h:1", "--admin-token", "t", "--executor", "ray"], "--executor"),
+        (["--cpus", "0"], "--cpus"),
+        (["--cpus", "4096"], "--cpus"),
+        (["--base-url", "http://h:1", "--admin-token", "t", "--cpus", "1"], "--cpus"),
     ],
 )
 def test_a_bad_argument_is_refused_by_name(
@@ -237,3 +241,11 @@ def test_a_short_run_against_its_own_console(capsys: pytest.CaptureFixture[str])
         assert result[name] is None or (math.isfinite(result[name]) and result[name] > 0)
     assert result["machine"]["cores"] == os.cpu_count()
     assert result["machine"]["load_avg_1m"] >= 0
+
+
+def test_a_started_console_runs_on_the_cores_it_is_given() -> None:
+    first = min(os.sched_getaffinity(0))
+    with started_console(max_running=1, executor="inprocess", cpus=1) as console:
+        assert os.sched_getaffinity(console.process.pid) == {first}
+    with pytest.raises(ValueError, match="cpus"), started_console(max_running=1, cpus=0):
+        pass
