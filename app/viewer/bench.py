@@ -18,6 +18,11 @@ Printed (JSON with ``--json``):
 - ``budget_kib_per_s`` and ``within_budget``: the budget per session (:data:`BUDGET_KIB_PER_S`).
 
 Needs the ``dev`` extra (Playwright) and ``/usr/bin/chromium``.
+
+``python -m app.viewer.bench --cpu --json`` measures instead the CPU time of one view's
+frame on viser's thread, with no browser and no console (:mod:`app.viewer.cpu_bench`):
+``view_cpu_ms_per_frame``, ``messages_per_frame``, ``view_kib_per_frame`` and the
+mission's own CPU per frame as the reference (``view_over_mission``).
 """
 
 from __future__ import annotations
@@ -160,18 +165,28 @@ def _positive(text: str) -> float:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m app.viewer.bench", description=__doc__)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--seconds", type=_positive, default=10.0, help="counting window (s)")
-    parser.add_argument("--warmup", type=_positive, default=8.0, help="wait before counting (s)")
+    parser.add_argument(
+        "--cpu", action="store_true", help="the view's CPU per frame, no browser (cpu_bench)"
+    )
+    parser.add_argument("--seconds", type=_positive, help="counting window (s; 10, with --cpu 20)")
+    parser.add_argument(
+        "--warmup", type=_positive, help="wait before counting (s; 8, with --cpu 3)"
+    )
     parser.add_argument("--viewport", type=_viewport, default=(1280, 800), help="WIDTHxHEIGHT")
     args = parser.parse_args(argv)
-    with started_console(max_running=2) as console:
-        result = measure(
-            console.base_url,
-            console.admin_token,
-            seconds=args.seconds,
-            warmup_s=args.warmup,
-            viewport=args.viewport,
-        )
+    if args.cpu:
+        from app.viewer.cpu_bench import measure as measure_cpu
+
+        result = measure_cpu(seconds=args.seconds or 20.0, warmup_s=args.warmup or 3.0)
+    else:
+        with started_console(max_running=2) as console:
+            result = measure(
+                console.base_url,
+                console.admin_token,
+                seconds=args.seconds or 10.0,
+                warmup_s=args.warmup or 8.0,
+                viewport=args.viewport,
+            )
     if args.json:
         print(json.dumps(result, sort_keys=True))
     else:
