@@ -1,6 +1,9 @@
 """What the 3D view draws over the site besides the drones: the current free convex
 region, the formation slots, the swarm's trail coloured by the last ratings, and
-the camera that follows the swarm."""
+the camera that follows the swarm.
+
+The region and the slots are sent when they differ from what was sent last by more than
+a tolerance (:func:`app.viewer.swarm.differs`), not at every update."""
 
 from __future__ import annotations
 
@@ -12,6 +15,7 @@ import numpy as np
 import viser
 from numpy.typing import NDArray
 
+from app.viewer.swarm import differs
 from sim.records import SwarmSnapshot
 
 RIBBON_PERIOD_S = 1.0
@@ -27,6 +31,11 @@ REGION_RGB = (176, 150, 255)
 (not the water's blue, not the path's amber)."""
 SLOT_RGB = (190, 196, 210)
 """The formation slots: small grey dots, so that the drones stand out from them."""
+SLOT_TOLERANCE_M = 0.5
+"""The slots are redrawn when one is this far from where it was drawn (they move with
+the swarm's carrot): less than a dot's width behind."""
+REGION_TOLERANCE_M = 0.05
+"""The region is redrawn when a corner moved this far (a new decision's region)."""
 UNRATED_RGB = (120, 140, 210)
 """Trail colour before the first answer."""
 CAMERA_OFFSET_M = np.array([-70.0, -70.0, 60.0])
@@ -109,7 +118,7 @@ class SwarmOverlays:
                     point_size=0.6,
                     point_shape="circle",
                 )
-            else:
+            elif differs(self._slots.points, slots, SLOT_TOLERANCE_M):
                 self._slots.points = slots
         if snapshot.sim_time_s >= self._next_trail_s:
             self._extend_trail(centre)
@@ -124,22 +133,25 @@ class SwarmOverlays:
             self._move_cameras(centre)
 
     def _draw_region(self, region: NDArray[np.float64], positions: NDArray[np.float64]) -> None:
-        if len(region) < 3:
+        if len(region) < 3 or not differs(self._region, region, REGION_TOLERANCE_M):
             return
-        if self._region is not None and np.array_equal(region, self._region):
-            return
+        same_corners = self._region is not None and len(self._region) == len(region)
         self._region = region
         vertices, faces = prism(region, float(positions[:, 2].max()) + REGION_HEADROOM_M)
-        self._region_handle = self._server.scene.add_mesh_simple(
-            "/swarm/region",
-            vertices=vertices,
-            faces=faces,
-            color=REGION_RGB,
-            opacity=0.12,
-            side="double",
-            cast_shadow=False,
-            receive_shadow=False,
-        )
+        if same_corners and self._region_handle is not None:
+            # the same faces: moving the corners is one message (a new mesh is three)
+            self._region_handle.vertices = vertices
+        else:
+            self._region_handle = self._server.scene.add_mesh_simple(
+                "/swarm/region",
+                vertices=vertices,
+                faces=faces,
+                color=REGION_RGB,
+                opacity=0.12,
+                side="double",
+                cast_shadow=False,
+                receive_shadow=False,
+            )
         top = vertices[len(region) :]
         outline = np.stack([top, np.roll(top, -1, axis=0)], axis=1)
         if self._outline is None:
@@ -184,7 +196,13 @@ class SwarmOverlays:
                 offset = np.asarray(camera.position, dtype=np.float64) - look_at
             self._offsets[client_id] = offset
             self._look_ats[client_id] = centre.copy()
+            position = centre + offset
+            # viser moves look_at along with a new position (and recomputes the
+            # camera's orientation): when the camera already sits at this offset from
+            # its look-at point, the position alone aims it at the centre; otherwise
+            # (a late report) the look-at point is set after it.
+            aimed = np.asarray(camera.position, dtype=np.float64) - look_at
             with client.atomic():
-                # Position first: viser moves look_at along with a new position.
-                camera.position = tuple(centre + offset)
-                camera.look_at = tuple(centre)
+                camera.position = tuple(position)
+                if np.linalg.norm(aimed - offset) > 1e-3:
+                    camera.look_at = tuple(centre)

@@ -23,7 +23,7 @@ from app.services.types import PendingQuery
 from app.viewer.meshes import unit_box
 from app.viewer.overlays import SwarmOverlays
 from app.viewer.site_drawing import draw_site
-from app.viewer.swarm import SwarmMarkers
+from app.viewer.swarm import SwarmMarkers, differs
 from sim.behaviour import Behaviour
 from sim.formations import nearest_prototype, prototype_offsets
 from sim.records import SwarmSnapshot
@@ -33,6 +33,10 @@ logger = logging.getLogger(__name__)
 
 PATH_RGB = (255, 205, 60)
 """The planned path's colour (a thin amber line: visible, not dominant)."""
+PATH_TOLERANCE_M = 0.5
+"""The path is redrawn when a point of it is this far from where it was drawn (its first
+point, the carrot the swarm follows, moves with the swarm) or it has another number of
+points: a line a fraction of a metre behind the carrot, never more."""
 
 
 @dataclass(frozen=True)
@@ -159,19 +163,25 @@ class SessionViewer:
             logger.exception("drawing the swarm failed")
 
     def draw(self, snapshot: SwarmSnapshot) -> None:
-        """Move the drones and redraw the planned path, now, on the calling thread."""
-        self._swarm.update(snapshot.positions_m, snapshot.velocities_mps)
-        self._centre_m = np.asarray(snapshot.positions_m, dtype=np.float64).mean(axis=0)
-        path = np.asarray(snapshot.path_m, dtype=np.float32)
-        if len(path) >= 2:
-            segments = np.stack([path[:-1], path[1:]], axis=1)
-            if self._path is None:
-                self._path = self._server.scene.add_line_segments(
-                    "/swarm/path", points=segments, colors=PATH_RGB, thickness=0.35
-                )
-            else:
-                self._path.points = segments
-        self._overlays.update(snapshot, time.monotonic())
+        """Move the drones and redraw the planned path (where it moved more than
+        :data:`PATH_TOLERANCE_M`), now, on the calling thread.
+
+        In one atomic block of the server: viser wakes its event loop once for the
+        frame's messages (outside one, once for each), and a viewer applies them
+        together (the drones, their shadows and lines move in the same frame)."""
+        with self._server.atomic():
+            self._swarm.update(snapshot.positions_m, snapshot.velocities_mps)
+            self._centre_m = np.asarray(snapshot.positions_m, dtype=np.float64).mean(axis=0)
+            path = np.asarray(snapshot.path_m, dtype=np.float32)
+            if len(path) >= 2:
+                segments = np.stack([path[:-1], path[1:]], axis=1)
+                if self._path is None:
+                    self._path = self._server.scene.add_line_segments(
+                        "/swarm/path", points=segments, colors=PATH_RGB, thickness=0.35
+                    )
+                elif differs(self._path.points, segments, PATH_TOLERANCE_M):
+                    self._path.points = segments
+            self._overlays.update(snapshot, time.monotonic())
 
     def show_prompt(self, query: PendingQuery) -> None:
         """A question is open: the participant answers it in the page's panel beside

@@ -36,7 +36,7 @@ def _nodes(view: SessionViewer) -> dict[str, Any]:
     return dict(server.scene._handle_from_node_name)
 
 
-def _snapshot(velocity: tuple[float, float, float]) -> SwarmSnapshot:
+def swarm_snapshot(velocity: tuple[float, float, float]) -> SwarmSnapshot:
     positions = np.array([[100.0 + 6 * i, 120.0, 20.0 + i] for i in range(NUM_DRONES)])
     return SwarmSnapshot(
         positions_m=positions,
@@ -53,7 +53,7 @@ def _snapshot(velocity: tuple[float, float, float]) -> SwarmSnapshot:
 def test_the_drones_are_coloured_quadcopters_with_shadows_and_drop_lines(
     viewer: SessionViewer,
 ) -> None:
-    viewer.draw(_snapshot((2.0, 0.0, 0.0)))
+    viewer.draw(swarm_snapshot((2.0, 0.0, 0.0)))
     nodes = _nodes(viewer)
     drones = nodes["/swarm/drones"]
     body_vertices, _ = quadcopter()
@@ -63,7 +63,7 @@ def test_the_drones_are_coloured_quadcopters_with_shadows_and_drop_lines(
     assert np.all(span > 0.8 * QUAD_SPAN_M / np.sqrt(2)), "rotors reach out along x and y"
     colours = {tuple(int(c) for c in rgb) for rgb in drones.batched_colors}
     assert colours == set(DRONE_RGB[:NUM_DRONES]), "each drone has its own colour"
-    snapshot = _snapshot((2.0, 0.0, 0.0))
+    snapshot = swarm_snapshot((2.0, 0.0, 0.0))
     np.testing.assert_allclose(drones.batched_positions, snapshot.positions_m, atol=1e-4)
     shadows = nodes["/swarm/shadows"].batched_positions
     np.testing.assert_allclose(shadows[:, :2], snapshot.positions_m[:, :2], atol=1e-4)
@@ -76,12 +76,12 @@ def test_the_drones_are_coloured_quadcopters_with_shadows_and_drop_lines(
 
 
 def test_the_nose_turns_to_where_the_swarm_flies(viewer: SessionViewer) -> None:
-    viewer.draw(_snapshot((0.0, 3.0, 0.0)))  # north
+    viewer.draw(swarm_snapshot((0.0, 3.0, 0.0)))  # north
     north = yaw_wxyz(np.full(NUM_DRONES, np.pi / 2))
     nodes = _nodes(viewer)
     np.testing.assert_allclose(nodes["/swarm/noses"].batched_wxyzs, north, atol=1e-5)
     np.testing.assert_allclose(nodes["/swarm/drones"].batched_wxyzs, north, atol=1e-5)
-    viewer.draw(_snapshot((0.0, 0.0, 0.0)))  # hovering keeps the heading
+    viewer.draw(swarm_snapshot((0.0, 0.0, 0.0)))  # hovering keeps the heading
     np.testing.assert_allclose(nodes["/swarm/noses"].batched_wxyzs, north, atol=1e-5)
 
 
@@ -107,7 +107,7 @@ def test_the_site_has_water_a_flood_line_lights_and_a_10_m_grid(viewer: SessionV
 
 
 def test_the_region_is_faint_and_outlined(viewer: SessionViewer) -> None:
-    viewer.draw(_snapshot((2.0, 0.0, 0.0)))
+    viewer.draw(swarm_snapshot((2.0, 0.0, 0.0)))
     nodes = _nodes(viewer)
     assert nodes["/swarm/region"].opacity is not None and nodes["/swarm/region"].opacity <= 0.2
     assert nodes["/swarm/region_outline"].points.shape == (4, 2, 3)
