@@ -170,10 +170,7 @@ class SessionViewer:
 
     def _draw_logged(self, snapshot: SwarmSnapshot) -> None:
         try:
-            # One frame's messages as one group: viser wakes its sender once for the
-            # group, not once for each message (and the page applies them together).
-            with self._server.atomic():
-                self.draw(snapshot)
+            self.draw(snapshot)
         except Exception:
             logger.exception("drawing the swarm failed")
 
