@@ -7,8 +7,10 @@ a tolerance (:func:`app.viewer.swarm.differs`), not at every update."""
 
 from __future__ import annotations
 
+import itertools
 import threading
 from collections import deque
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -21,7 +23,11 @@ from sim.records import SwarmSnapshot
 RIBBON_PERIOD_S = 1.0
 """Simulated seconds between points of the trail."""
 RIBBON_POINTS = 400
-"""Longest trail kept (points)."""
+"""Longest trail kept (points, about)."""
+RIBBON_CHUNK = 25
+"""Segments in one piece of the trail. A new point redraws only the newest piece (and
+the oldest piece goes whole once the trail is longer than :data:`RIBBON_POINTS`), so
+the view does not resend the whole trail every second."""
 FOLLOW_PERIOD_WALL_S = 0.2
 """Wall seconds between camera moves while it follows the swarm."""
 REGION_HEADROOM_M = 5.0
@@ -40,6 +46,18 @@ UNRATED_RGB = (120, 140, 210)
 """Trail colour before the first answer."""
 CAMERA_OFFSET_M = np.array([-70.0, -70.0, 60.0])
 """Camera position relative to the swarm's centre until the person moves it (metres)."""
+
+
+TrailPoint = tuple[NDArray[np.float64], tuple[int, int, int]]
+"""A point of the trail and its colour."""
+
+
+@dataclass
+class _Piece:
+    """Up to :data:`RIBBON_CHUNK` segments of the trail, drawn as one node."""
+
+    points: list[TrailPoint]
+    handle: Any = None
 
 
 def rating_rgb(ratings: dict[str, int]) -> tuple[int, int, int]:
@@ -83,10 +101,9 @@ class SwarmOverlays:
         self._region_handle: Any = None
         self._outline: Any = None
         self._slots: Any = None
-        self._ribbon: Any = None
-        self._trail: deque[tuple[NDArray[np.float64], tuple[int, int, int]]] = deque(
-            maxlen=RIBBON_POINTS
-        )
+        self._first: TrailPoint | None = None  # the trail's first point, until a second
+        self._pieces: deque[_Piece] = deque()  # oldest first
+        self._piece_names = itertools.count()
         self._next_trail_s = 0.0
         self._colour = UNRATED_RGB
         self._centre: NDArray[np.float64] | None = None
@@ -162,21 +179,34 @@ class SwarmOverlays:
             self._outline.points = outline
 
     def _extend_trail(self, centre: NDArray[np.float64]) -> None:
+        """Add ``centre`` to the trail's newest piece, or to a new piece that starts at
+        the last point of the newest one once that one is full."""
         with self._lock:
-            self._trail.append((centre.copy(), self._colour))
-            trail = list(self._trail)
-        if len(trail) < 2:
-            return
-        points = np.array([p for p, _ in trail], dtype=np.float32)
-        segments = np.stack([points[:-1], points[1:]], axis=1)
-        colours = np.array([[c, c] for _, c in trail[1:]], dtype=np.uint8)
-        if self._ribbon is None:
-            self._ribbon = self._server.scene.add_line_segments(
-                "/swarm/trail", points=segments, colors=colours, thickness=0.45
+            point = (centre.copy(), self._colour)
+        if not self._pieces:
+            if self._first is None:
+                self._first = point
+                return
+            self._pieces.append(_Piece([self._first]))
+        elif len(self._pieces[-1].points) > RIBBON_CHUNK:
+            self._pieces.append(_Piece([self._pieces[-1].points[-1]]))
+        piece = self._pieces[-1]
+        piece.points.append(point)
+        xyz = np.array([p for p, _ in piece.points], dtype=np.float32)
+        segments = np.stack([xyz[:-1], xyz[1:]], axis=1)
+        colours = np.array([[c, c] for _, c in piece.points[1:]], dtype=np.uint8)
+        if piece.handle is None:
+            piece.handle = self._server.scene.add_line_segments(
+                f"/swarm/trail/{next(self._piece_names)}",
+                points=segments,
+                colors=colours,
+                thickness=0.45,
             )
         else:
-            self._ribbon.points = segments
-            self._ribbon.colors = colours
+            piece.handle.points = segments
+            piece.handle.colors = colours
+        while len(self._pieces) * RIBBON_CHUNK > RIBBON_POINTS:
+            self._pieces.popleft().handle.remove()
 
     def _move_cameras(self, centre: NDArray[np.float64]) -> None:
         """Keep each viewer's camera at its offset from the swarm while the swarm moves.

@@ -16,6 +16,7 @@ import zstandard
 from websockets.sync.client import ClientConnection, connect
 
 from app.loadtest import camera_message
+from app.viewer import overlays
 from app.viewer.cpu_bench import frame_messages
 from app.viewer.overlays import SLOT_TOLERANCE_M
 from app.viewer.scene import PATH_TOLERANCE_M, SessionViewer
@@ -196,3 +197,34 @@ def test_the_cpu_bench_measures_a_real_view() -> None:
     assert result["view_cpu_ms_per_frame"] > 0 and result["mission_cpu_ms_per_frame"] > 0
     assert result["messages_per_frame"] >= 4, "the drones, noses, shadows and lines move"
     assert result["view_kib_per_frame"] > 0 and result["websocket_frames_per_frame"] >= 1
+
+
+def test_the_trail_redraws_only_its_newest_piece_and_drops_its_oldest(
+    page: Page, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(overlays, "RIBBON_CHUNK", 3)
+    monkeypatch.setattr(overlays, "RIBBON_POINTS", 9)
+    base = _snapshot()
+    touched: list[set[str]] = []
+    removed: list[str] = []
+    for k in range(16):
+        moved = replace(
+            base,
+            positions_m=base.positions_m + _east(5.0 * k),
+            sim_time_s=base.sim_time_s + k * overlays.RIBBON_PERIOD_S,
+        )
+        messages = page.draw(moved)
+        trail = {
+            str(m["name"]) for m in messages if str(m.get("name", "")).startswith("/swarm/trail/")
+        }
+        touched.append(trail)
+        removed += [str(m["name"]) for m in messages if m.get("type") == "RemoveSceneNodeMessage"]
+    assert touched[0] == set(), "one point is no trail yet"
+    assert all(len(names) <= 2 for names in touched[1:]), touched  # the newest, or the oldest goes
+    drawn = page.view._overlays._pieces
+    assert 1 <= len(drawn) <= 3
+    for older, newer in itertools.pairwise(drawn):
+        assert len(older.points) == 4, "a full piece holds RIBBON_CHUNK segments"
+        assert np.array_equal(older.points[-1][0], newer.points[0][0]), "the pieces join"
+    assert removed and all(name.startswith("/swarm/trail/") for name in removed)
+    assert len(removed) + len(drawn) == len(set().union(*touched)), "each piece drawn once"
