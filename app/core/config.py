@@ -53,10 +53,11 @@ class Settings(BaseSettings):
             ``10.0.0.5:6379`` or ``auto``); empty: the console starts a local Ray on this
             machine's cores at start and stops it at exit.
         ray_sessions_per_worker: sessions one Ray worker process hosts at most
-            (``PLBA_RAY_SESSIONS_PER_WORKER``, 4): 1 gives each session a process (and
+            (``PLBA_RAY_SESSIONS_PER_WORKER``, 8): 1 gives each session a process (and
             an interpreter) of its own; more share one process's imports and Ray's
-            per-process cost, and its interpreter (4 measured better than 1 at 24
-            sessions on a 2-core machine: README, "Running a large study").
+            per-process cost, and its interpreter (at 24 sessions on a 2-core machine
+            8 took 14 % less CPU than 4, and 12 at 32 sessions held one interpreter
+            past what it can run: README, "Running a large study").
         ray_session_resources: Ray custom resources each session worker requests
             (``PLBA_RAY_SESSION_RESOURCES``, a JSON object of positive numbers, e.g.
             ``{"sessions": 1}``; empty: none): Ray places the workers only on nodes that
@@ -84,7 +85,7 @@ class Settings(BaseSettings):
     trust_forwarded_for: bool = False
     executor: Literal["ray", "inprocess"] = "ray"
     ray_address: str = ""
-    ray_sessions_per_worker: int = Field(default=4, ge=1, le=64)
+    ray_sessions_per_worker: int = Field(default=8, ge=1, le=64)
     ray_session_resources: Annotated[dict[str, float], NoDecode] = Field(default_factory=dict)
 
     @field_validator("admin_token")

@@ -86,7 +86,7 @@ class RaySessions:
     def __init__(
         self,
         address: str = "",
-        sessions_per_worker: int = 4,
+        sessions_per_worker: int = 8,
         resources: dict[str, float] | None = None,
     ) -> None:
         if sessions_per_worker < 1:
