@@ -46,6 +46,8 @@ from the load generator's address: raise ``PLBA_CONSENT_PER_HOUR``,
 ``answer_ms_p99 <= 250`` and no errors (doubling, then bisection; a fresh console for
 each step when it starts its own), after measuring the machine's ``rtf_5``
 (:func:`sim.bench.bench_rtf`, one 120 s five-drone mission in a process of its own).
+``--cpus N`` runs the started console, its local Ray and the session workers on the
+machine's first N cores (CPU affinity), for the capacity on one core against two.
 """
 
 from __future__ import annotations
