@@ -1042,10 +1042,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
             parser.error("--admin-token goes with --base-url (a started console makes its own)")
         if args.pid:
             parser.error("--pid goes with --base-url (the started console's pid is known)")
-        if args.cpus is not None and args.cpus > len(os.sched_getaffinity(0)):
-            parser.error(
-                f"--cpus ({args.cpus}) is above this machine's {len(os.sched_getaffinity(0))} cores"
-            )
+        cores = len(os.sched_getaffinity(0))
+        if args.cpus is not None and args.cpus > cores:
+            parser.error(f"--cpus ({args.cpus}) is above this machine's {cores} cores")
     if args.base_url is not None and args.executor is not None:
         parser.error("--executor is the started console's (it does not go with --base-url)")
     if args.base_url is not None and args.cpus is not None:

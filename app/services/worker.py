@@ -68,7 +68,6 @@ class Outbox:
     def __init__(self) -> None:
         self._changed = threading.Condition()
         self._items: list[Item] = []
-        self._urgent = 0  # items of a kind not in LAZY_KINDS among self._items
         self._numbers = itertools.count(1)
 
     def put(self, kind: str, *args: Any) -> int:
@@ -77,7 +76,6 @@ class Outbox:
             number = next(self._numbers)
             self._items.append((number, kind, args))
             if kind not in LAZY_KINDS:
-                self._urgent += 1
                 self._changed.notify_all()
         return number
 
@@ -87,10 +85,11 @@ class Outbox:
         after ``wait_s`` (or sooner, when such an item comes)."""
         with self._changed:
             self._items = [item for item in self._items if item[0] > acked]
-            self._urgent = sum(1 for item in self._items if item[1] not in LAZY_KINDS)
-            if not self._urgent:
-                self._changed.wait_for(lambda: self._urgent > 0, wait_s)
+            self._changed.wait_for(self._has_urgent, wait_s)
             return list(self._items)
+
+    def _has_urgent(self) -> bool:
+        return any(kind not in LAZY_KINDS for _, kind, _ in self._items)
 
     def __len__(self) -> int:
         with self._changed:
