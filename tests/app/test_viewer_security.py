@@ -4,6 +4,7 @@ validated like an answer and drawn only for the open question."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -97,41 +98,50 @@ def _viser(live: dict[str, Any]) -> Any:
     return live["manager"].live.viewer(live["created"]["session_id"])._server
 
 
-def _camera_z(server: Any) -> list[float]:
-    return [float(c.camera.position[2]) for c in server.get_clients().values()]
-
-
-def test_share_button_hidden_and_share_request_never_reaches_viser(live: dict[str, Any]) -> None:
+def test_share_button_hidden_and_share_request_never_reaches_viser(
+    live: dict[str, Any], caplog: pytest.LogCaptureFixture
+) -> None:
     assert live["themes"] and all(t.get("show_share_button") is False for t in live["themes"])
     client: TestClient = live["client"]
     server = _viser(live)
     protocol = f"viser-v{viser.__version__}"
     token = live["created"]["token"]
     key = watch_key(ADMIN, live["created"]["session_id"])
-    # The camera that follows the swarm would move a test camera away again within
-    # 0.2 s, before a poll on a loaded machine sees it: this test does not test following.
-    live["manager"].live.viewer(live["created"]["session_id"])._overlays.follow.value = False
-    for path in (f"/s/{token}/view", f"/w/{key}/view"):
+    # When viser received each camera message, per client, recorded inline on its event loop
+    # (async callbacks are awaited in the message's own handler, in arrival order). The
+    # cameras' state is no witness: the viewer moves them too (a new client is framed, an
+    # opening question re-aims every camera), at any moment of a running session.
+    received: dict[int, list[float]] = {}
+
+    async def record(camera: Any) -> None:
+        received.setdefault(camera.client.client_id, []).append(time.monotonic())
+
+    async def on_connect(new: Any) -> None:
+        new.camera.on_update(record)
+
+    server.on_client_connect(on_connect)
+
+    def request_a_share(path: str) -> None:
+        before = set(received)
         with client.websocket_connect(path, subprotocols=[protocol]) as ws:
             ws.receive_bytes()
-            # viser counts a client once its first camera arrives (and then points
-            # that camera at the swarm); the second camera follows the share request.
+            # viser counts a client once its first camera arrives.
             ws.send_bytes(encode(CAMERA))
-            wait_for(lambda: len(server.get_clients()) == 1, timeout_s=30, what="a client")
-            # The viewer frames a new client from a handler thread of its own; a camera
-            # sent before that would be overwritten by it (seen under load in a fresh clone).
-            wait_for(
-                lambda: bool(_camera_z(server)) and 123.0 not in _camera_z(server),
-                timeout_s=30,
-                what="the viewer framing the swarm",
-            )
+            (client_id,) = wait_for(lambda: set(received) - before, timeout_s=30, what="a client")
             ws.send_bytes(encode({"type": "ShareUrlRequest"}))
             ws.send_text("not a viser message")
             ws.send_bytes(encode(CAMERA))
-            # viser runs each message's handlers in a task of its own, started in the order
-            # the messages came: once the camera arrived, a share would have been handled.
-            wait_for(lambda: 123.0 in _camera_z(server), timeout_s=30, what="the camera")
+            # viser runs each message's handlers in the order the messages came: once the
+            # second camera arrived, a share request would have been handled.
+            wait_for(lambda: len(received[client_id]) >= 2, timeout_s=30, what="the camera")
+
+    request_a_share(f"/s/{token}/view")
+    request_a_share(f"/w/{key}/view")
     assert live["shares"] == [], "viser was asked to open a share tunnel"
+    dropped = {r.getMessage() for r in caplog.records if r.name == "app.viewer.proxy"}
+    for who in ("participant", "watcher"):
+        assert f"dropped a {who}'s 'ShareUrlRequest' message to the viewer" in dropped
+        assert f"dropped a {who}'s 'text' message to the viewer" in dropped
 
 
 def test_the_ghost_is_drawn_for_the_open_question_only(live: dict[str, Any]) -> None:
