@@ -13,7 +13,10 @@ second after the previous poll has finished (``POLL_MS`` and ``repeat`` in the p
 JavaScript), and answers every question over REST as soon as it appears, seen either
 in the view (the prompt's modal arrives in a frame) or in a status poll: ratings and a
 behaviour drawn within the ranges of ``GET /api/vocabulary``. At the end it finishes
-its session (``POST /api/sessions/{id}/finish``).
+its session (``POST /api/sessions/{id}/finish``). On a console without 3D views
+(``PLBA_VIEWER=false``: the start's ``view`` is false) it loads neither the view's page
+nor its websocket, as the page does; ``sessions_with_view`` counts the sessions that had
+one.
 
 The run prints one JSON line::
 
@@ -475,6 +478,9 @@ class ParticipantResult:
     """(wall time, bytes) of every frame of the view"""
     prompts_seen: int = 0
     """frames of the view that opened a prompt"""
+    view: bool = True
+    """whether the console drew the session's 3D view (its start's ``view``): without
+    one (``PLBA_VIEWER=false``) the participant holds no view websocket"""
 
 
 class Participant:
@@ -545,13 +551,14 @@ class Participant:
                     return self.result
                 self.ready.set()
                 await self._window.opened.wait()
-                view = asyncio.create_task(self._view(token))
+                view = asyncio.create_task(self._view(token)) if self.result.view else None
                 try:
                     await self._poll(c)
                 finally:
-                    view.cancel()
-                    with contextlib.suppress(asyncio.CancelledError):
-                        await view
+                    if view is not None:
+                        view.cancel()
+                        with contextlib.suppress(asyncio.CancelledError):
+                            await view
                 await self._expect(
                     c,
                     "POST",
@@ -610,7 +617,11 @@ class Participant:
         if started is None:
             return None
         self.result.started = True
-        if await self._expect(client, "GET", f"/s/{token}/view/", "view page", {200}) is None:
+        # As the page does: no view where the console draws none (PLBA_VIEWER=false).
+        self.result.view = started.json().get("view", True) is not False
+        if self.result.view and (
+            await self._expect(client, "GET", f"/s/{token}/view/", "view page", {200}) is None
+        ):
             return None
         return token
 
@@ -886,6 +897,7 @@ def summarise(
         "status_ms_p50": _round(percentile(statuses, 50), 1),
         "status_ms_p99": _round(percentile(statuses, 99), 1),
         "view_kib_s_per_session": _round(statistics.mean(view_rates), 1) if view_rates else None,
+        "sessions_with_view": sum(r.started and r.view for r in results),
         "worker_rss_mib_per_session": _round(rss, 1),
         "errors": errors.count,
         "error_samples": errors.samples,

@@ -58,7 +58,7 @@ def create_app(
         settings: the console's settings; read from the environment when None.
         services: the learner, mission and viewer factories of the sessions.
         with_viewer: False drops ``services``' viewer: no viser server per session
-            (tests of REST alone).
+            (tests of REST alone), as ``PLBA_VIEWER=false`` does.
     """
     settings = settings or Settings()
 
@@ -92,7 +92,11 @@ def create_app(
             fits = RayFits()
         run_with = services if executor is None else replace(services, executor=executor)
         manager = SessionManager(
-            database, settings, services=run_with, with_viewer=with_viewer, fit_executor=fits
+            database,
+            settings,
+            services=run_with,
+            with_viewer=with_viewer and settings.viewer,
+            fit_executor=fits,
         )
         app.state.plba = AppState(
             settings=settings, database=database, manager=manager, admin_token=admin_token

@@ -210,6 +210,11 @@ class SessionPublic(BaseModel):
         description="whether the mission runs in the console now; false before "
         "`POST /api/sessions/{id}/start`, while paused, after a restart and once ended"
     )
+    view: bool = Field(
+        default=True,
+        description="whether the console draws the session's 3D view while its mission "
+        "runs (`/s/<token>/view`); false on a console started with `PLBA_VIEWER=false`",
+    )
 
 
 class QueryPublic(BaseModel):

@@ -58,6 +58,10 @@ class Settings(BaseSettings):
             per-process cost, and its interpreter (at 24 sessions on a 2-core machine
             8 took 14 % less CPU than 4, and 12 at 32 sessions held one interpreter
             past what it can run: README, "Running a large study").
+        viewer: whether each running session has its 3D view (``PLBA_VIEWER``, true): false
+            runs the sessions without a viser server, for headless API clients and
+            simulated participants; the participant's page then shows the status and the
+            questions only, and ``/s/<token>/view`` refuses its websocket.
         ray_session_resources: Ray custom resources each session worker requests
             (``PLBA_RAY_SESSION_RESOURCES``, a JSON object of positive numbers, e.g.
             ``{"sessions": 1}``; empty: none): Ray places the workers only on nodes that
@@ -83,6 +87,7 @@ class Settings(BaseSettings):
     consent_per_hour: int = Field(default=60, ge=1)
     events_per_minute: int = Field(default=120, ge=1)
     trust_forwarded_for: bool = False
+    viewer: bool = True
     executor: Literal["ray", "inprocess"] = "ray"
     ray_address: str = ""
     ray_sessions_per_worker: int = Field(default=8, ge=1, le=64)

@@ -158,6 +158,11 @@ class LiveRuns:
 
     # --- what runs -----------------------------------------------------------------------
 
+    @property
+    def has_view(self) -> bool:
+        """Whether a running session has a 3D view (``PLBA_VIEWER``)."""
+        return self._services.viewer is not None
+
     def runner(self, session_id: str) -> LiveMission | None:
         """The session's mission while it is held here (alive or not yet released)."""
         return self._runners.get(session_id)

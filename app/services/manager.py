@@ -82,6 +82,7 @@ class SessionManager:
         self.check_room = self.live.check_room
         self.check_room_for = self.live.check_room_for
         self.viewer_client = self.live.viewer_client
+        self.has_view = self.live.has_view
         self.viewer_port = self.live.viewer_port
         self.viewer_address = self.live.viewer_address
         self.answer = self.live.answer

@@ -35,9 +35,15 @@ async function start() {
 }
 
 const VIEW_URL = `/s/${token}/view/`;
+let hasView = true;  // false on a console without 3D views (PLBA_VIEWER=false)
 
 function openView() {
-  if ($("view").getAttribute("src") !== VIEW_URL) $("view").src = VIEW_URL;
+  if (!hasView) {
+    $("view").hidden = true;
+    $("no-view").hidden = false;
+  } else if ($("view").getAttribute("src") !== VIEW_URL) {
+    $("view").src = VIEW_URL;
+  }
 }
 
 // A hidden page lets go of its 3D view: with the view's websocket closed and the page
@@ -76,6 +82,7 @@ async function showDebrief() {
 // The mission has ended (its 3D view is closed): a note in place of the view.
 function showEnded(title, text) {
   $("view").hidden = true;
+  $("no-view").hidden = true;
   put("ended-title", title);
   put("ended-text", text);
   $("ended").hidden = false;
@@ -225,6 +232,7 @@ async function poll() {
     let response = await api.get(`/api/sessions/${sessionId}`);
     if (response.ok) {
       let s = await response.json();
+      hasView = s.view !== false;
       if (wantsStart(s)) {
         const started = await start();
         // 409: it ended meanwhile (the poll's state below says how); 503: full.

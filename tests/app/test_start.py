@@ -180,3 +180,43 @@ def test_start_of_an_unknown_or_ended_session_says_why(tmp_path: Path) -> None:
         gone = client.post(f"/api/sessions/{session_id}/start", headers=ADMIN_HEADERS)
         assert gone.status_code == 404
         assert client.post(f"/api/sessions/{session_id}/start", headers=auth).status_code == 401
+
+
+def test_a_console_without_views_flies_its_sessions_with_no_viser_server(
+    tmp_path: Path,
+) -> None:
+    """``PLBA_VIEWER=false``: a session runs and asks as any other, but no viser server
+    is started for it; its status says so (the page then shows no view) and the view's
+    websocket is refused."""
+    with make_client(tmp_path, with_viewer=True, viewer=False) as client:
+        study_id = create_study(client, **LONG)
+        session_id, auth = create_session(client, study_id)
+        started = client.post(f"/api/sessions/{session_id}/start", headers=auth)
+        assert started.status_code == 200, started.text
+        assert started.json()["mission_running"] is True and started.json()["view"] is False
+        runner = manager_of(client).live.runner(session_id)
+        assert runner is not None and runner.alive
+        assert manager_of(client).live.viewer(session_id) is None
+        assert manager_of(client).viewer_port(session_id) is None
+        status = client.get(f"/api/sessions/{session_id}", headers=auth).json()
+        assert status["view"] is False
+        token = auth["Authorization"].removeprefix("Bearer ")
+        assert client.get(f"/s/{token}/view/").status_code == 200  # viser's page, unused
+        protocol = f"viser-v{viser.__version__}"
+        with (
+            pytest.raises(WebSocketDisconnect) as closed,
+            client.websocket_connect(f"/s/{token}/view", subprotocols=[protocol]) as ws,
+        ):
+            ws.receive_bytes()
+        assert closed.value.code == 4404
+        wait_for(
+            lambda: (
+                client.get(f"/api/sessions/{session_id}", headers=auth).json()["sim_time_s"] > 0.0
+            ),
+            what="the mission flying",
+        )
+    with make_client(tmp_path, with_viewer=True) as client:
+        session_id, auth = create_session(client, study_id)
+        started = client.post(f"/api/sessions/{session_id}/start", headers=auth)
+        assert started.status_code == 200 and started.json()["view"] is True
+        assert manager_of(client).live.viewer(session_id) is not None

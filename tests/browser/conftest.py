@@ -20,6 +20,15 @@ from tests.conftest import LiveConsole, live_console, wait_for
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "test-artifacts" / "browser"
 
+ASKING_STUDY = {
+    "scene_types": ["city_block", "park"],
+    "query_threshold": 0.05,
+    "query_interval_s": 0.0,
+    "query_timeout_s": 600.0,
+    "speed": 5.0,
+}
+"""A study that asks its first question within seconds and waits long for the answer."""
+
 
 @pytest.fixture
 def console(tmp_path: Path) -> Iterator[LiveConsole]:

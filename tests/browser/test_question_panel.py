@@ -15,20 +15,20 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.browser.conftest import LiveConsole, csp_violations, record_csp_violations, wait_until
+from tests.browser.conftest import (
+    ASKING_STUDY,
+    LiveConsole,
+    csp_violations,
+    record_csp_violations,
+    wait_until,
+)
 
 pytestmark = pytest.mark.browser
 
 WAIT_MS = 180_000
 WIDE = {"width": 1280, "height": 800}
 NARROW = {"width": 390, "height": 844}
-STUDY = {
-    "scene_types": ["city_block", "park"],
-    "query_threshold": 0.05,
-    "query_interval_s": 0.0,
-    "query_timeout_s": 600.0,
-    "speed": 5.0,
-}
+STUDY = ASKING_STUDY
 
 
 def _session(console: LiveConsole) -> dict[str, Any]:

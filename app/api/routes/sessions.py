@@ -83,6 +83,7 @@ def _public(access: SessionAccess, state: StateDep) -> SessionPublic:
         queries_expired=status_.expired,
         mission_running=status_.mission_running,
         notice=status_.notice,
+        view=state.manager.has_view,
     )
 
 
