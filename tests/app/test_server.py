@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import io
 import json
+import socket
 import subprocess
 import sys
+import time
 import zipfile
 from pathlib import Path
 
@@ -25,6 +27,7 @@ def test_server_bot_and_export(tmp_path: Path) -> None:
         tmp_path / "plba.sqlite", tmp_path / "server.log", admin_token=ADMIN
     ) as server:
         base = server.base_url
+        _idle_connection_stays_open(base)
         admin = {"Authorization": f"Bearer {ADMIN}"}
         study = httpx.post(
             f"{base}/api/studies",
@@ -78,3 +81,18 @@ def test_server_bot_and_export(tmp_path: Path) -> None:
             if name.endswith(".csv"):
                 header = archive.read(name).decode().splitlines()[0].split(",")
                 assert set(header) == set(codebook[name.removesuffix(".csv")]), name
+
+
+def _idle_connection_stays_open(base_url: str) -> None:
+    """A keep-alive connection idle for longer than an HTTP client's own expiry (httpx's
+    5 s) still answers: the client, not the console, closes it, so no request is sent
+    on a connection the console is closing (app.__main__.KEEP_ALIVE_S)."""
+    host, port = base_url.removeprefix("http://").split(":")
+    request = f"GET /api/health HTTP/1.1\r\nHost: {host}\r\n\r\n".encode()
+    with socket.create_connection((host, int(port)), timeout=30) as sock:
+        for attempt in range(2):
+            sock.sendall(request)
+            reply = sock.recv(65536)
+            assert reply.startswith(b"HTTP/1.1 200"), (attempt, reply[:200])
+            if attempt == 0:
+                time.sleep(6.5)
