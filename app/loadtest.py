@@ -877,7 +877,9 @@ def summarise(
             view_rates.append(kib_s)
         per_session.append(
             {
+                "session_id": r.session_id,
                 "sim_rate": _round(rate),
+                "state": r.samples[-1].state if r.samples else None,
                 "polls": len(inside),
                 "answers": len(answered),
                 "prompts_seen": r.prompts_seen,

@@ -225,6 +225,8 @@ class RayMission:
         self.behaviour: Behaviour | None = None
         self.notice: str | None = None
         self.restarts = 0
+        self._ended = False
+        """Whether the worker's mission has ended the session (an applied ``end``)."""
         self._learned: set[str] = set()
         """Queries whose answer the learner was handed (an applied ``learn`` item)."""
         self.address: tuple[str, int] | None = None
@@ -326,6 +328,11 @@ class RayMission:
                         return
                     acked = item[0]
                 if not drained.running and not drained.items:
+                    if not self._stop.is_set() and not self._ended:
+                        logger.warning(
+                            "session %s: its worker's mission stopped without ending",
+                            self.session_id,
+                        )
                     return
         except Exception:
             logger.exception("session %s: draining its worker failed", self.session_id)
@@ -355,6 +362,7 @@ class RayMission:
             replies.append(self._answer(*args))
             return True
         if kind == "end":
+            self._ended = True
             self._end(args[0])
             return True
         try:

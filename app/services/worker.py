@@ -258,7 +258,7 @@ class SessionWorker:
         if self._runner is not None:
             raise RuntimeError(f"session {self.plan.session_id!r} has started on this worker")
         view: SessionView | None = self._view
-        self._runner = SessionRunner(
+        runner = SessionRunner(
             sink=OutboxSink(self._outbox, self._requests),
             session_id=self.plan.session_id,
             mission_config=self.plan.mission,
@@ -270,7 +270,13 @@ class SessionWorker:
             view=view,
             on_end=self._on_end,
         )
-        self._runner.start()
+        # Started before it is seen: a drain (on another of the actor's threads) that
+        # found it built but its thread not yet alive would report the mission over, and
+        # the console would let go of a session that never flew.
+        runner.start()
+        self._runner = runner
+        if self._stopping.is_set():  # asked to stop while it started
+            runner.request_stop()
 
     def _on_end(self, session_id: str, state: MissionEnded) -> None:
         self._outbox.put("end", state)
