@@ -25,8 +25,8 @@ The run prints one JSON line::
      "worker_rss_mib_per_session": …, "errors": 0, "error_samples": [], "machine": {…}, …}
 
 ``sim_rate_*`` are simulated seconds per wall second of each session over the measured
-window (after ``--warmup-s`` from the moment every session has started), the slope of
-the ``sim_time_s`` its status polls read against their wall times (:func:`sim_rate`) (the swarm hovers while a question is open, so
+window (after ``--warmup-s`` from the moment every session has started), from the
+``sim_time_s`` the status API reports (the swarm hovers while a question is open, so
 the time a question waits for its answer counts against it). Latencies are over the
 measured window. ``worker_rss_mib_per_session`` is the growth of the resident memory of
 the console's process and its children from before the first session to the end of the
@@ -138,26 +138,14 @@ class StatusSample:
 
 
 def sim_rate(samples: Sequence[StatusSample], start_s: float, end_s: float) -> float | None:
-    """Simulated over wall seconds of the polls inside ``[start_s, end_s]`` while the
-    session was running: the least-squares slope of simulated against wall time (the
-    time a question waits for its answer, when the swarm hovers, lowers it); None with
-    fewer than two such polls or no wall time between them.
-
-    A slope, not the difference between the first and the last poll: the simulated time a
-    poll reads runs up to a burst ahead of the clock and up to a drain behind the mission
-    (:data:`app.services.runner.BURST_WALL_S`,
-    :data:`app.services.ray_sessions.DRAIN_WAIT_S`), which moved a two-poll rate over a
-    30 s window by up to 2.5 %, half the margin of ``sim_rate_min >= 0.95``."""
+    """Simulated over wall seconds between the first and the last poll inside
+    ``[start_s, end_s]`` while the session was running; None with fewer than two such
+    polls or no wall time between them."""
     inside = [s for s in samples if start_s <= s.wall_s <= end_s and s.state == "running"]
-    if len(inside) < 2:
+    if len(inside) < 2 or inside[-1].wall_s <= inside[0].wall_s:
         return None
-    walls = [s.wall_s for s in inside]
-    sims = [s.sim_time_s for s in inside]
-    mean_wall, mean_sim = statistics.fmean(walls), statistics.fmean(sims)
-    spread = sum((w - mean_wall) ** 2 for w in walls)
-    if spread <= 0.0:
-        return None
-    return sum((w - mean_wall) * (t - mean_sim) for w, t in zip(walls, sims, strict=True)) / spread
+    first, last = inside[0], inside[-1]
+    return (last.sim_time_s - first.sim_time_s) / (last.wall_s - first.wall_s)
 
 
 def search_capacity(passes: Callable[[int], bool], *, start: int, limit: int) -> int:
