@@ -17,8 +17,8 @@ from db import Database
 from db.records import get_study
 
 KEEP_ALIVE_S = 120
-"""Seconds the console keeps an idle HTTP connection open: longer than its clients keep
-theirs (a browser's up to 115 s, httpx's 5 s), so that the client closes it first."""
+"""Seconds the console keeps an idle HTTP connection open: longer than a client keeps
+its own (httpx's 5 s), so that the client closes it first."""
 
 
 def _participant_link(settings: Settings, database: Database, study_id: str) -> str:
@@ -69,10 +69,10 @@ def main() -> None:
         # The 3D view's frames are binary poses that deflate shrinks little; compressing
         # them cost a fifth of the event loop's time at 16 sessions.
         ws_per_message_deflate=False,
-        # A connection idle for as long as its client keeps it: uvicorn's default (5 s)
-        # equals httpx's idle expiry, and a request sent on a reused connection as the
-        # server closes it fails with no response (seen as "Server disconnected" in 2 of
-        # 1231 polls at 42 sessions); browsers keep idle connections up to 115 s.
+        # An idle connection is kept longer than its client keeps it: uvicorn's default
+        # (5 s) equals httpx's idle expiry, and a request sent on a reused connection as
+        # the server closes it fails with no response (seen as "Server disconnected" in
+        # 2 of 1231 polls at 42 sessions).
         timeout_keep_alive=KEEP_ALIVE_S,
         log_level=args.log_level.lower(),
     )
