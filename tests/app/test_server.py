@@ -90,9 +90,9 @@ def _idle_connection_stays_open(base_url: str) -> None:
     host, port = base_url.removeprefix("http://").split(":")
     request = f"GET /api/health HTTP/1.1\r\nHost: {host}\r\n\r\n".encode()
     with socket.create_connection((host, int(port)), timeout=30) as sock:
-        for attempt in range(2):
-            sock.sendall(request)
-            reply = sock.recv(65536)
-            assert reply.startswith(b"HTTP/1.1 200"), (attempt, reply[:200])
-            if attempt == 0:
-                time.sleep(6.5)
+        sock.sendall(request)
+        assert sock.recv(65536).startswith(b"HTTP/1.1 200")
+        time.sleep(6.5)
+        sock.sendall(request)
+        reply = sock.recv(65536)
+        assert reply.startswith(b"HTTP/1.1 200"), reply[:200]

@@ -4,7 +4,6 @@ validated like an answer and drawn only for the open question."""
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -107,14 +106,15 @@ def test_share_button_hidden_and_share_request_never_reaches_viser(
     protocol = f"viser-v{viser.__version__}"
     token = live["created"]["token"]
     key = watch_key(ADMIN, live["created"]["session_id"])
-    # When viser received each camera message, per client, recorded inline on its event loop
+    # The camera messages viser received, counted per client inline on its event loop
     # (async callbacks are awaited in the message's own handler, in arrival order). The
     # cameras' state is no witness: the viewer moves them too (a new client is framed, an
     # opening question re-aims every camera), at any moment of a running session.
-    received: dict[int, list[float]] = {}
+    received: dict[int, int] = {}
 
     async def record(camera: Any) -> None:
-        received.setdefault(camera.client.client_id, []).append(time.monotonic())
+        client_id = camera.client.client_id
+        received[client_id] = received.get(client_id, 0) + 1
 
     async def on_connect(new: Any) -> None:
         new.camera.on_update(record)
@@ -133,7 +133,7 @@ def test_share_button_hidden_and_share_request_never_reaches_viser(
             ws.send_bytes(encode(CAMERA))
             # viser runs each message's handlers in the order the messages came: once the
             # second camera arrived, a share request would have been handled.
-            wait_for(lambda: len(received[client_id]) >= 2, timeout_s=30, what="the camera")
+            wait_for(lambda: received[client_id] >= 2, timeout_s=30, what="the camera")
 
     request_a_share(f"/s/{token}/view")
     request_a_share(f"/w/{key}/view")
