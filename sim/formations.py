@@ -201,7 +201,7 @@ class CompiledProgram:
             self._P.data[:] = (self._p_map @ vec)[self._p_keep]
         solver = clarabel.DefaultSolver(self._P, qd[:-1], self._A, b, self._cones, self._settings)
         solution = solver.solve()
-        self.status = self._status.get(str(solution.status), cp.SOLVER_ERROR)
+        self.status = str(self._status.get(str(solution.status), cp.SOLVER_ERROR))
         if self.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             self._x = np.asarray(solution.x, dtype=np.float64)
             self.value = float(solution.obj_val) + float(qd[-1])
@@ -221,7 +221,7 @@ class CompiledProgram:
         try:
             self.problem.solve(solver=cp.CLARABEL, warm_start=False)
         except cp.SolverError:
-            self.status = cp.SOLVER_ERROR
+            self.status = str(cp.SOLVER_ERROR)
             return self.status
         self.status = str(self.problem.status)
         if self.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):

@@ -287,7 +287,7 @@ def _along(
 
 def _det_gradient(q0: NDArray[np.float64]) -> NDArray[np.float64]:
     """``∇ log det C`` over ``(C11, C12, C22, d1, d2)`` from ``q₀ = L_det z``."""
-    return (_DET_J.T @ q0) / (q0 @ (_S * q0))
+    return (_DET_J.T @ q0) / float(q0 @ (_S * q0))
 
 
 _DET_J = _DET_BLOCK.reshape(13, 30)[10:, 25:].copy()
