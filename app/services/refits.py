@@ -38,11 +38,13 @@ from __future__ import annotations
 import os
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal, Protocol
 
 import numpy as np
+import torch
 from numpy.typing import NDArray
 
 from app.services import checkpoints
@@ -128,12 +130,41 @@ FitExecutor = Callable[[FitJob], PendingFit]
 """Starts a refit: :func:`fit_in_process` or a :class:`RayFits`."""
 
 
+FIT_THREADS = 1
+"""Torch intra-op threads every fit runs on, in whichever process runs it. A fit depends
+on them: MKL blocks a product or a factorisation differently on one thread than on two,
+and the optimiser carries that last-bit difference on (the test population's 40-step fit
+moved predictions by 2.5e-2 between one and two threads, and not at all between two runs
+on the same count). Pinning them makes a refit on a Ray worker (where Ray sets one thread
+a reserved CPU) and one in process (on whatever the process was set to) the same model."""
+
+_threads_lock = threading.Lock()
+
+
+@contextmanager
+def torch_threads(threads: int) -> Iterator[None]:
+    """Run the body on ``threads`` torch threads, then restore the process's count.
+
+    Torch's count is the process's: fits in threads of one process take turns here, so
+    one never restores a count under another still running.
+    """
+    with _threads_lock:
+        before = torch.get_num_threads()
+        torch.set_num_threads(threads)
+        try:
+            yield
+        finally:
+            torch.set_num_threads(before)
+
+
 def fit(job: FitJob) -> tuple[SavedModel, float]:
-    """Build the job's model from its preset and fit it; the model and the seconds."""
-    start = time.perf_counter()
-    model = job.preset(job.kind, job.seed)
-    model.fit(job.X, job.Y)
-    return model, time.perf_counter() - start
+    """Build the job's model from its preset and fit it on :data:`FIT_THREADS` torch
+    threads; the model and the seconds."""
+    with torch_threads(FIT_THREADS):
+        start = time.perf_counter()
+        model = job.preset(job.kind, job.seed)
+        model.fit(job.X, job.Y)
+        return model, time.perf_counter() - start
 
 
 @dataclass
@@ -222,8 +253,8 @@ class RayFits:
     """A fit executor that runs each refit as a Ray task (``ray.init`` must have run).
 
     Args:
-        num_cpus: CPUs the task reserves (the fit runs on one torch thread per CPU:
-            Ray sets ``OMP_NUM_THREADS`` to it).
+        num_cpus: CPUs the task reserves (the fit itself runs on :data:`FIT_THREADS`
+            torch threads, as it would in process).
         resources: custom resources the task needs, to place it on a node that has them
             (``{"second": 0.5}`` in the two-node test; none: any node).
         max_retries: times Ray retries the task when its worker dies (not when the fit

@@ -13,17 +13,18 @@ from typing import Any
 
 import numpy as np
 import pytest
+import torch
 
 from app.schemas import StudyConfig
 from app.services.learner import StudyLearner, input_weights
 from app.services.learners import Learners
-from app.services.refits import FitJob, PendingFit, RayFits, fit_in_process
+from app.services.refits import FIT_THREADS, FitJob, PendingFit, RayFits, fit, fit_in_process
 from db import Database, records
-from models import LinearPreference
+from models import LinearPreference, PreferenceGP
 from sim.behaviour import RANGE_HIGH, RANGE_LOW
 from sim.descriptors import TYPICAL_OF
 from tests.app.services.test_learner import _answers
-from tests.app.services.test_refits import Recording
+from tests.app.services.test_refits import Recording, tiny_gp
 
 pytestmark = pytest.mark.fast
 
@@ -54,6 +55,29 @@ def taught(database: Database, **options: Any) -> StudyLearner:
 class _Refused(LinearPreference):
     def fit(self, X: object, Y: object, mask: object = None) -> None:
         raise RuntimeError("this fit is refused")
+
+
+def test_a_fit_is_the_same_model_whatever_threads_its_process_runs_on() -> None:
+    """The regression of a Ray refit that predicted 1.4e-4 away from the same fit in
+    process: the worker ran on one torch thread, the process on two. A fit runs on
+    :data:`FIT_THREADS` wherever it runs, and hands the process its own count back."""
+    answers = _answers(12, seed=3)
+    X = np.array([x for x, _ in answers])
+    Y = np.array([b.to_array() for _, b in answers])
+    job = FitJob("plba", 0, X, Y, tiny_gp, PreferenceGP.load)
+    before = torch.get_num_threads()
+    means = []
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            model, _ = fit(job)
+            assert torch.get_num_threads() == threads
+            assert isinstance(model, PreferenceGP)
+            means.append(model.predict(X).mean)
+    finally:
+        torch.set_num_threads(before)
+    assert FIT_THREADS == 1
+    np.testing.assert_array_equal(means[0], means[1])
 
 
 def test_a_failed_refit_is_recorded_and_the_old_model_serves(database: Database) -> None:

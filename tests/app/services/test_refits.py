@@ -44,10 +44,12 @@ REFIT_EVERY = 6
 TOLERANCE = 1e-6
 """Largest difference (metres, m/s, formation code) allowed between the predictions of
 a model refitted on a Ray worker and of one refitted in process. Both fit in float64
-from the same seed with the same operations on one thread (the matrices are far below
-torch's parallel grain), and the checkpoint stores float64 parameters and rows exactly,
-so the two are equal (0.0 measured); the tolerance only allows for a BLAS that orders a
-reduction differently on another machine, a millionth of a metre."""
+from the same seed with the same operations on the same torch threads
+(:data:`app.services.refits.FIT_THREADS`, whatever this process runs on: on a worker's
+one thread against this process's two, MKL's other blocking moved them 1.4e-4 apart),
+and the checkpoint stores float64 parameters and rows exactly, so the two are equal;
+the tolerance only allows for a BLAS that orders a reduction differently on another
+machine, a millionth of a metre."""
 
 
 def tiny_gp(kind: PopulationKind, seed: int) -> PreferenceGP:
