@@ -11,6 +11,7 @@ import pytest
 
 from models.environments import SCENES, features_from_descriptors, sample_descriptors
 from models.participants import DISSENTER_DIGITS
+from models.research import evaluate as evaluate_module
 from models.research.evaluate import (
     METHODS,
     Settings,
@@ -149,9 +150,23 @@ def test_simulator_descriptor_hook_runs_the_same_methods_on_a_dataset(tmp_path: 
 
 @pytest.mark.slow
 def test_quick_cli_in_two_worker_processes(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    assert main(["--out", str(tmp_path), "--quick", "--jobs", "2"]) == 0
-    metrics = _check(tmp_path, participants=3)
+    """The command line end to end: its arguments reach the run, two worker processes
+    share it, every output is written and the printed summary is the stored one. The
+    run is sized to what this checks (the toy sizes, two participants: one per worker);
+    the quick sizes themselves are the benchmark's business, not this test's."""
+    sizes: list[tuple[bool, str, int]] = []
+
+    def toy(quick: bool, variant: str, seed: int) -> Settings:
+        sizes.append((quick, variant, seed))
+        return Settings(**{**TINY.__dict__, "participants": 2, "variant": variant, "seed": seed})
+
+    monkeypatch.setattr(evaluate_module, "settings_for", toy)
+    argv = ["--out", str(tmp_path), "--quick", "--jobs", "2", "--variant", "simple"]
+    assert main([*argv, "--seed", "4"]) == 0
+    assert sizes == [(True, "simple", 4)]
+    metrics = _check(tmp_path, participants=2)
+    assert metrics["settings"]["seed"] == 4 and metrics["settings"]["variant"] == "simple"
     printed = capsys.readouterr().out
     assert json.loads(printed[: printed.rindex("}") + 1])["targets"] == metrics["targets"]
