@@ -64,8 +64,9 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        # Sessions run in threads of one process; one intra-op thread each keeps
-        # many concurrent models from oversubscribing the cores.
+        # The learners serve every session's predictions in threads of this process
+        # (whichever executor runs the missions); one intra-op thread each keeps many
+        # concurrent models from oversubscribing the cores.
         torch.set_num_threads(settings.torch_threads)
         # uvicorn has configured its loggers by now: keep tokens out of its access log.
         install_redaction()
@@ -104,11 +105,17 @@ def create_app(
         try:
             yield
         finally:
-            stopped = manager.shutdown()
-            if executor is not None:
-                executor.close()
-            if stopped:
-                database.close()
+            # SIGTERM (docker stop) or Ctrl-C: uvicorn has stopped serving. Every running
+            # session is paused and its data written, then the Ray this process started
+            # is stopped (its raylet, GCS and session workers), even if pausing failed.
+            stopped = False
+            try:
+                stopped = manager.shutdown()
+            finally:
+                if executor is not None:
+                    executor.close()
+                if stopped:
+                    database.close()
 
     app = FastAPI(
         title="PLBA Console",

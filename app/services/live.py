@@ -24,7 +24,8 @@ pauses within seconds: the page says it went away (``page_closed`` or ``page_hid
 came back for :data:`PAGE_GONE_PAUSE_S`, the session is paused the same way. A question
 open at the pause is withdrawn (not expired: nobody failed to answer it in time) and
 asked again when the mission resumes (docs/method.md §4). A mission that ends, however
-it ends, releases its thread and viser server at once.
+it ends, releases its thread and viser server at once. Shutting down (SIGTERM or Ctrl-C)
+pauses every running session the same way (``session_paused`` ``{"why": "shutdown"}``).
 """
 
 from __future__ import annotations
@@ -500,6 +501,11 @@ class LiveRuns:
     def shutdown(self, timeout_s: float = 60.0) -> bool:
         """Stop the reaper, every mission (their data is flushed) and every viewer.
 
+        Each session whose mission ran is left paused (:meth:`_paused_by_shutdown`): still
+        ``running``, its open question withdrawn, its mission state saved, and a
+        ``session_paused`` event ``{"why": "shutdown"}``; its page starts it again when
+        the console is back (``session_resumed`` ``{"after": "restart"}``).
+
         Returns:
             True when every mission thread has ended (so the database may be closed).
         """
@@ -511,12 +517,16 @@ class LiveRuns:
             self._viewers.clear()
         if reaper is not None:
             reaper.stop()
+        running = [r for r in runners if r.alive]
         for runner in runners:
             runner.request_stop()
         for runner in runners:
             runner.stop(timeout_s)
         for view in viewers:
             view.close()
+        for runner in running:
+            if not runner.alive:
+                self._paused_by_shutdown(runner)
         with self._lock:
             stopping = dict(self._stopping)  # being paused or finished by another thread
         alive = [sid for sid, done in stopping.items() if not done.wait(timeout_s)]
@@ -524,3 +534,21 @@ class LiveRuns:
         if alive:
             logger.warning("missions still running at shutdown: %s", ", ".join(alive))
         return not alive
+
+    def _paused_by_shutdown(self, runner: LiveMission) -> None:
+        """Record that the shutdown paused the session of ``runner`` (stopped, its rows
+        written), unless it ended as it stopped (a failed last write aborts it)."""
+        session_id = runner.session_id
+        try:
+            if records.get_session(self._database, session_id)["state"] != "running":
+                return
+            records.add_session_event(
+                self._database,
+                session_id,
+                PAUSED,
+                {"sim_time_s": runner.sim_time_s, "why": "shutdown"},
+            )
+        except Exception:  # the other sessions are still paused, and Ray still stopped
+            logger.exception("session %s: recording its pause at shutdown failed", session_id)
+            return
+        logger.info("session %s paused: the console is shutting down", session_id)

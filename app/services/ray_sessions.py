@@ -27,6 +27,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import signal
 import threading
 from typing import TYPE_CHECKING, Any
 
@@ -99,7 +100,7 @@ class RaySessions:
             # cpuset), not every core of the machine, which is what Ray counts itself.
             joins = address or os.environ.get("RAY_ADDRESS")
             cpus = None if joins else len(os.sched_getaffinity(0))
-            ray.init(address=address or None, num_cpus=cpus, include_dashboard=False)
+            _init_keeping_sigterm(address=address or None, num_cpus=cpus, include_dashboard=False)
             self._owned = True
         # On a cluster each worker binds its node's address (None: the worker asks Ray).
         self._viser_host = None if address else LOCAL_VISER_HOST
@@ -178,6 +179,25 @@ class RaySessions:
     def close(self) -> None:
         if self._owned and ray.is_initialized():
             ray.shutdown()
+
+
+def _init_keeping_sigterm(**options: Any) -> None:
+    """``ray.init(**options)``, keeping the process's SIGTERM handler.
+
+    ``ray.init`` on the main thread replaces it with one that calls ``sys.exit``. Under
+    uvicorn (``python -m app``, whose lifespan starts Ray) a SIGTERM (``docker stop``)
+    then never reached uvicorn: the ``SystemExit`` raised in the event loop cancelled the
+    server and its lifespan instead of a graceful shutdown, logged tracebacks, and the
+    process died of SIGABRT on its way out (exit code -6; 134 in Docker). With uvicorn's
+    handler back, SIGTERM shuts down as Ctrl-C does: requests are finished, the lifespan
+    pauses and persists the sessions and stops Ray, and uvicorn exits by the signal.
+    """
+    previous = signal.getsignal(signal.SIGTERM)
+    ray.init(**options)
+    # A handler installed outside Python (None) cannot be put back; off the main thread
+    # (a test's lifespan) Ray leaves the handler alone.
+    if previous is not None and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, previous)
 
 
 class _Host:
