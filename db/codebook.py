@@ -2,13 +2,34 @@
 
 from __future__ import annotations
 
-from typing import Final, TypedDict
+from collections.abc import Mapping, Sequence
+from typing import Final, NotRequired, TypedDict
+
+
+class Element(TypedDict):
+    """One entry of a JSON-list column (``features``, ``descriptors``)."""
+
+    name: str
+    unit: str
+    meaning: str
+
+
+class IndexedElement(Element):
+    index: int
+    """Position in the list, from 0."""
 
 
 class Column(TypedDict):
     meaning: str
     unit: str
     range: str
+    elements: NotRequired[list[IndexedElement]]
+    """A JSON-list column's entries, in the list's order."""
+
+
+VECTOR_COLUMNS: Final = ("features", "descriptors")
+"""The JSON-list columns (of ``decisions`` and ``queries``) whose entries the codebook
+names when the exporter is given them (:func:`codebook_for`)."""
 
 
 def _c(meaning: str, unit: str = "-", range_: str = "-") -> Column:
@@ -62,6 +83,13 @@ _COMMON: Final[dict[str, Column]] = {
         "bool",
         "0|1",
     ),
+    "demo": _c(
+        "demo session: made by `python -m app` (make run) in the demo study for the "
+        "participant link it prints; nobody consented to it. Left out of the export (with "
+        "its participant, rows and events) unless include_demo=true",
+        "bool",
+        "0|1",
+    ),
 }
 
 TABLES: Final[dict[str, dict[str, Column]]] = {
@@ -77,6 +105,25 @@ TABLES: Final[dict[str, dict[str, Column]]] = {
     },
     "sessions": {
         "seed": _c("site and mission seed", "-", "integer"),
+        "coverage_pct": _c(
+            "share of the site seen by a drone's camera footprint, when the mission last "
+            "ended or stopped (its latest mission_metrics event); empty when it never did",
+            "%",
+            "0-100 or empty",
+        ),
+        "victims_detected": _c("victims found by then (as coverage_pct)", "-", ">=0 or empty"),
+        "victims_total": _c("victims on the site (as coverage_pct)", "-", ">=0 or empty"),
+        "collisions": _c(
+            "contact onsets between a drone and anything by then (as coverage_pct)",
+            "-",
+            ">=0 or empty",
+        ),
+        "metrics_sim_time_s": _c(
+            "simulated mission time at which coverage_pct, victims_detected and collisions "
+            "were taken",
+            "s",
+            ">=0 or empty",
+        ),
         "state": _c("session state", "-", "created|running|mission_complete|finished|aborted"),
         "completion_code": _c("completion code shown at debrief"),
         "started_at": _c("when the mission started", _ISO),
@@ -84,10 +131,15 @@ TABLES: Final[dict[str, dict[str, Column]]] = {
     },
     "decisions": {
         "idx": _c("decision point number within the session", "-", ">=0"),
-        "features": _c("swarm-state features, for analysis only (JSON list, sim.features order)"),
+        "features": _c(
+            "swarm-state features at the decision point, for analysis only (JSON list; "
+            "`elements` names its entries in order, with their units)"
+        ),
         "descriptors": _c(
-            "place descriptors x, the model's inputs (JSON list, sim.descriptors order, "
-            "standardised with site-wide statistics)"
+            "place descriptors x at the decision point, the model's inputs (JSON list, each "
+            "entry standardised with the site-wide mean and spread; `elements` names its "
+            "entries in order, with the unit of the value before standardising)",
+            "z-score",
         ),
         "segment_idx": _c(
             "running number of the scene segment (a stretch of flight over one scene type)",
@@ -122,8 +174,15 @@ TABLES: Final[dict[str, dict[str, Column]]] = {
             "-",
             "pending|answered|expired|withdrawn",
         ),
-        "features": _c("swarm-state features at the query (JSON list)"),
-        "descriptors": _c("place descriptors at the query, the model's inputs (JSON list)"),
+        "features": _c(
+            "swarm-state features at the query (JSON list; `elements` names its entries "
+            "in order, with their units)"
+        ),
+        "descriptors": _c(
+            "place descriptors at the query, the model's inputs (JSON list, standardised "
+            "as decisions.descriptors; `elements` names its entries in order)",
+            "z-score",
+        ),
         **_behaviour("cur", "behaviour flown when asked"),
         **_behaviour("pred", "predicted preference when asked"),
         **_behaviour("var", "epistemic variance when asked", squared=True),
@@ -185,8 +244,17 @@ def column_info(table: str, column: str) -> Column | None:
     return TABLES.get(table, {}).get(column) or _COMMON.get(column)
 
 
-def codebook_for(columns_by_table: dict[str, list[str]]) -> dict[str, dict[str, Column]]:
+def codebook_for(
+    columns_by_table: dict[str, list[str]],
+    elements: Mapping[str, Sequence[Element]] | None = None,
+) -> dict[str, dict[str, Column]]:
     """The codebook restricted to the exported columns.
+
+    Args:
+        columns_by_table: the exported columns of each table.
+        elements: ``{column: [element, ...]}``, what each entry of a JSON-list column
+            (:data:`VECTOR_COLUMNS`) is, in the list's order; listed, numbered, under
+            the column's ``elements`` in every table that has the column.
 
     Raises:
         ValueError: an exported column has no codebook entry.
@@ -198,5 +266,19 @@ def codebook_for(columns_by_table: dict[str, list[str]]) -> dict[str, dict[str, 
             info = column_info(table, column)
             if info is None:
                 raise ValueError(f"column {table}.{column} has no codebook entry")
+            listed = (elements or {}).get(column)
+            if listed is not None:
+                info = {
+                    **info,
+                    "elements": [
+                        {
+                            "index": i,
+                            "name": e["name"],
+                            "unit": e["unit"],
+                            "meaning": e["meaning"],
+                        }
+                        for i, e in enumerate(listed)
+                    ],
+                }
             out[table][column] = info
     return out

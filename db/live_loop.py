@@ -8,6 +8,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
+import sqlite_utils
+
 from db.database import Database, utc_now
 from db.records import NotFound, add_event, behaviour_columns
 
@@ -199,6 +201,12 @@ def answer_query(
         )
 
 
+def _study_of(tx: sqlite_utils.Database, session_id: str) -> str | None:
+    """The study of ``session_id`` (None for an unknown session), inside ``tx``."""
+    rows = list(tx.query("SELECT study_id FROM sessions WHERE id = ?", (session_id,)))
+    return str(rows[0]["study_id"]) if rows else None
+
+
 def expire_query(database: Database, session_id: str, query_id: str) -> bool:
     """Mark a pending query expired; False when it was answered first."""
     with database.transaction() as tx:
@@ -209,7 +217,13 @@ def expire_query(database: Database, session_id: str, query_id: str) -> bool:
         )
         if cursor.rowcount == 0:
             return False
-        add_event(tx, "query_expired", {"query_id": query_id}, session_id=session_id)
+        add_event(
+            tx,
+            "query_expired",
+            {"query_id": query_id},
+            study_id=_study_of(tx, session_id),
+            session_id=session_id,
+        )
         return True
 
 
@@ -225,7 +239,13 @@ def withdraw_query(database: Database, session_id: str, query_id: str) -> bool:
         )
         if cursor.rowcount == 0:
             return False
-        add_event(tx, "query_withdrawn", {"query_id": query_id}, session_id=session_id)
+        add_event(
+            tx,
+            "query_withdrawn",
+            {"query_id": query_id},
+            study_id=_study_of(tx, session_id),
+            session_id=session_id,
+        )
         return True
 
 

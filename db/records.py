@@ -110,12 +110,15 @@ def create_session(
     seed: int,
     token_hash: str,
     pilot: bool = False,
+    demo: bool = False,
 ) -> None:
     """Create a participant (unless it exists) and a session for it, atomically.
 
     ``pilot`` marks a session of the experimenter's scripted participants: it is
     stored and exported like any other, but trains no model and counts in no
-    condition assignment.
+    condition assignment. ``demo`` marks the demo study's session that
+    ``python -m app`` creates for the participant link it prints (nobody consented to
+    it): the export leaves it out unless asked for it (:func:`db.export.export_study`).
     """
     now = utc_now()
     with database.transaction() as tx:
@@ -140,6 +143,7 @@ def create_session(
                 "seed": seed,
                 "token_hash": token_hash,
                 "pilot": int(bool(pilot)),
+                "demo": int(bool(demo)),
                 "state": "created",
                 "sim_time_s": 0.0,
                 "completion_code": None,
@@ -156,6 +160,7 @@ def create_session(
                 "condition": condition,
                 "seed": seed,
                 "pilot": bool(pilot),
+                "demo": bool(demo),
             },
             study_id=study_id,
             session_id=session_id,
@@ -173,6 +178,7 @@ def create_session_in_turn(
     seed: int,
     token_hash: str,
     pilot: bool = False,
+    demo: bool = False,
 ) -> str:
     """Create a session like :func:`create_session` with the next condition in turn.
 
@@ -209,6 +215,7 @@ def create_session_in_turn(
             seed=seed,
             token_hash=token_hash,
             pilot=pilot,
+            demo=demo,
         )
     return condition
 

@@ -99,3 +99,32 @@ def test_the_export_keeps_the_formation_code_and_names_the_picture(client: TestC
     ]
     codebook = json.loads(archive.read("codebook.json"))
     assert "pref_formation_name" in codebook["tables"]["feedback"]
+
+
+def test_the_codebook_names_every_entry_of_the_lists_the_console_stores(
+    client: TestClient,
+) -> None:
+    """The ``features`` and ``descriptors`` a running session stores have exactly as many
+    entries as the codebook names, in both tables that keep them."""
+    study_id = create_study(client)
+    session_id, auth = started_session(client, study_id)
+    wait_pending(client, session_id, auth)
+    response = client.get(f"/api/studies/{study_id}/export?format=jsonl", headers=ADMIN_HEADERS)
+    assert response.status_code == 200
+    archive = zipfile.ZipFile(io.BytesIO(response.content))
+    tables = json.loads(archive.read("codebook.json"))["tables"]
+    for table in ("decisions", "queries"):
+        rows = [json.loads(line) for line in archive.read(f"{table}.jsonl").splitlines()]
+        assert rows, table
+        for column in ("features", "descriptors"):
+            names = [e["name"] for e in tables[table][column]["elements"]]
+            assert len(set(names)) == len(names)
+            assert {len(json.loads(r[column])) for r in rows} == {len(names)}, (table, column)
+    features = [e["name"] for e in tables["decisions"]["features"]["elements"]]
+    assert features[-1] == "free_region_area_m2"
+    demo = client.get(
+        f"/api/studies/{study_id}/export?format=csv&include_demo=true", headers=ADMIN_HEADERS
+    )
+    assert demo.status_code == 200
+    codebook = json.loads(zipfile.ZipFile(io.BytesIO(demo.content)).read("codebook.json"))
+    assert codebook["include_demo"] is True

@@ -9,9 +9,8 @@ from fastapi import APIRouter, Query, Response, status
 from app.core.ids import new_id
 from app.deps import AdminDep, StateDep
 from app.schemas import StudyCreate, StudyPublic
+from app.services.export import export_study
 from db import records
-from db.export import export_study
-from sim.behaviour import FORMATION_PROTOTYPES
 
 router = APIRouter(prefix="/api/studies", tags=["studies"])
 
@@ -49,14 +48,15 @@ def export(
     state: StateDep,
     _: AdminDep,
     format: Literal["csv", "jsonl"] = Query(default="csv"),
+    include_demo: bool = Query(
+        default=False,
+        description="also export the demo sessions (sessions.demo: the one `python -m app` "
+        "makes for the participant link it prints) and their participants' rows",
+    ),
 ) -> Response:
-    """Every table of the study as CSV or JSONL, zipped with ``codebook.json``."""
-    payload = export_study(
-        state.database,
-        study_id,
-        format,
-        formation_names={p.code: p.name for p in FORMATION_PROTOTYPES},
-    )
+    """Every table of the study as CSV or JSONL, zipped with ``codebook.json`` (which
+    names every entry of the ``features`` and ``descriptors`` lists)."""
+    payload = export_study(state.database, study_id, format, include_demo=include_demo)
     return Response(
         content=payload,
         media_type="application/zip",
