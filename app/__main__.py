@@ -22,11 +22,29 @@ its own (httpx's 5 s), so that the client closes it first."""
 
 
 def _participant_link(settings: Settings, database: Database, study_id: str) -> str:
-    """A fresh session of the demo study, so the first link printed just works."""
+    """A fresh session of the demo study, so the first link printed just works. It is
+    marked a demo session (``sessions.demo``): the export leaves it out unless asked."""
     from app.services.sessions import Sessions
 
-    _, token = Sessions(database).create(study_id, "demo")
+    _, token = Sessions(database).create(study_id, "demo", demo=True)
     return f"{settings.base_url}/s/{token}"
+
+
+def demo_lines(settings: Settings, database: Database) -> list[str]:
+    """What the start prints about the demo study: with ``seed_demo`` (``PLBA_SEED_DEMO``,
+    true by default) the demo study, made when missing, its consent link and a
+    participant link into a new demo session; without it nothing is created and no
+    link is printed."""
+    if not settings.seed_demo:
+        return ["No demo study (PLBA_SEED_DEMO=false): create a study on the dashboard."]
+    study_id = ensure_demo_study(database)
+    link = _participant_link(settings, database, study_id)
+    study = get_study(database, study_id)
+    return [
+        f"Demo study: {study['name']} ({study_id})",
+        f"Study link (consent first): {settings.base_url}/join/{study_id}",
+        f"Participant link (straight into a demo session): {link}",
+    ]
 
 
 def main() -> None:
@@ -43,14 +61,11 @@ def main() -> None:
         sys.exit(2)
     database = Database(settings.db_path)
     database.migrate()
-    study_id = ensure_demo_study(database)
-    link = _participant_link(settings, database, study_id)
-    study = get_study(database, study_id)
+    lines = demo_lines(settings, database)
     database.close()
     print(f"PLBA Console on {settings.base_url}  (API docs: {settings.base_url}/docs)")
-    print(f"Demo study: {study['name']} ({study_id})")
-    print(f"Study link (consent first): {settings.base_url}/join/{study_id}")
-    print(f"Participant link (straight into a session): {link}")
+    for line in lines:
+        print(line)
     print(f"Experimenter dashboard: {settings.base_url}/admin")
     if generated:
         # Shown this once; later starts read it from the file and do not print it.

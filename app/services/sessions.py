@@ -33,14 +33,20 @@ class Sessions:
         self._database = database
 
     def create(
-        self, study_id: str, participant_label: str | None, *, pilot: bool = False
+        self,
+        study_id: str,
+        participant_label: str | None,
+        *,
+        pilot: bool = False,
+        demo: bool = False,
     ) -> tuple[str, str]:
         """Create a session of ``study_id``; returns ``(session_id, token)``.
 
         A ``pilot`` session (a scripted participant of the experimenter's) is served
         by its condition's model like any other but never trains it, and it is left
         out of the real participants' turn: pilots take the conditions in a turn of
-        their own.
+        their own. A ``demo`` session (the demo study's, for the participant link
+        ``python -m app`` prints) is left out of the export unless asked for.
 
         Raises:
             db.NotFound: no such study.
@@ -61,6 +67,7 @@ class Sessions:
             seed=config.site_seed,
             token_hash=hash_token(token),
             pilot=pilot,
+            demo=demo,
         )
         return session_id, token
 
