@@ -66,7 +66,22 @@ def test_the_migration_keeps_the_first_of_duplicate_samples(tmp_path: Path) -> N
                     {"version": number, "name": name, "applied_at": utc_now()}
                 )
     records.create_study(db, "st1", "study", {})
-    add_session(db, "s1", participant_id="p1", seed=3)
+    # the session as a version-4 database stores it (today's records write later columns)
+    now = utc_now()
+    with db.transaction() as tx:
+        tx.table("participants").insert({"id": "p1", "study_id": "st1", "created_at": now})
+        tx.table("sessions").insert(
+            {
+                "id": "s1",
+                "study_id": "st1",
+                "participant_id": "p1",
+                "condition": "plba",
+                "seed": 3,
+                "token_hash": "hash-s1",
+                "state": "created",
+                "created_at": now,
+            }
+        )
     # a mission restarted from t = 0 stored the same samples again, before version 5
     with db.transaction() as tx:
         tx.table("trajectories").insert_all(
