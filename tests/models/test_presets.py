@@ -82,6 +82,7 @@ def test_the_protocol_gives_scene_inputs_only_to_models_that_ask() -> None:
     assert Spec("plba").scene_inputs and not Spec("plba_gp").scene_inputs
 
 
+@pytest.mark.slow  # a hierarchical fit: 19 s on a loaded 2-core machine
 def test_answers_in_the_new_scene_move_the_participants_prediction_there() -> None:
     pool = synthetic_pool(30, seed=1)
     Z = pool.scene_inputs()

@@ -25,6 +25,7 @@ def _scene_data(n: int = 80, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return X, Y
 
 
+@pytest.mark.slow  # three GP fits with scene terms: 23 s on a loaded 2-core machine
 @pytest.mark.parametrize(
     "kwargs",
     [
