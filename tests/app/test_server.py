@@ -91,8 +91,31 @@ def _idle_connection_stays_open(base_url: str) -> None:
     request = f"GET /api/health HTTP/1.1\r\nHost: {host}\r\n\r\n".encode()
     with socket.create_connection((host, int(port)), timeout=30) as sock:
         sock.sendall(request)
-        assert sock.recv(65536).startswith(b"HTTP/1.1 200")
+        assert _response(sock).startswith(b"HTTP/1.1 200")
         time.sleep(6.5)
         sock.sendall(request)
-        reply = sock.recv(65536)
+        reply = _response(sock)
         assert reply.startswith(b"HTTP/1.1 200"), reply[:200]
+
+
+def _response(sock: socket.socket) -> bytes:
+    """One whole HTTP response off ``sock``: its head, then its body to Content-Length.
+    The console may send the two in separate segments (one ``recv`` got the head alone
+    on a loaded machine, and the next read the body as if it were the second reply)."""
+    data = b""
+    while b"\r\n\r\n" not in data:
+        chunk = sock.recv(65536)
+        assert chunk, f"the connection closed after {data[:200]!r}"
+        data += chunk
+    head, _, body = data.partition(b"\r\n\r\n")
+    length = next(
+        int(line.split(b":", 1)[1])
+        for line in head.split(b"\r\n")[1:]
+        if line.lower().startswith(b"content-length:")
+    )
+    while len(body) < length:
+        chunk = sock.recv(65536)
+        assert chunk, f"the connection closed inside the body of {head[:200]!r}"
+        body += chunk
+    assert len(body) == length, "more than one response came back"
+    return head + b"\r\n\r\n" + body
