@@ -205,8 +205,9 @@ CONSERVATIVE: Final[Behaviour] = Behaviour(
     safety_m=BEHAVIOUR_RANGES["safety"][1],
     formation=BEHAVIOUR_RANGES["formation"][0],
 )
-"""The fallback when a query expires: the safest end of every range (docs/method.md §4):
-widest spacing, highest flight, slowest speed, largest obstacle margin, column."""
+"""The safest end of every range: widest spacing, highest flight, slowest speed, largest
+obstacle margin, column. No longer the fallback of an expired question (that is the
+prediction, docs/method.md §4); kept as the reference of the safe end of each range."""
 
 DEFAULT: Final[Behaviour] = Behaviour(
     inner_m=8.0, height_m=20.0, speed_mps=4.0, safety_m=5.0, formation=0.5

@@ -9,14 +9,45 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.behaviour import Behaviour
-from sim.formations import PROTOTYPE_CODES, FormationAdjuster, prototype_offsets
+from sim.behaviour import FORMATION_PROTOTYPES, Behaviour
+from sim.formations import (
+    PROTOTYPE_CODES,
+    FormationAdjuster,
+    nearest_prototype,
+    prototype_offsets,
+)
 from sim.occupancy import ObstacleSet
 from sim.protocols import PreferenceEstimate
 from sim.regions import ConvexRegion, bounds_region, largest_free_region
 
 SWITCH_MARGIN_M2 = 25.0
-"""A prototype other than the one flown must lower the loss by this much to replace it."""
+"""When the wanted prototype does not fit, a fallback other than the one flown must lower
+the loss by this much to replace it (two near-equal fallbacks do not alternate)."""
+FORMATION_CODE_BAND = 0.03
+"""Hysteresis of the wanted prototype on the formation-code axis: the prototype flown
+stays wanted while the target code is at most this much nearer another prototype's code.
+Prototype codes are at least 0.2 apart, so a target on a prototype's code always wants
+that prototype (docs/decisions/formation-follows-target.md)."""
+
+_LABELS = {p.name: p.label for p in FORMATION_PROTOTYPES}
+
+
+def formation_label(name: str) -> str:
+    """What a person reads for prototype ``name`` ("line abreast")."""
+    return _LABELS.get(name, name)
+
+
+def wanted_prototype(code: float, current: str | None) -> str:
+    """The prototype a target's formation ``code`` asks for: the nearest by code, but
+    the one flown now (``current``) while ``code`` is within :data:`FORMATION_CODE_BAND`
+    of being as near to it (a code halfway between two prototypes does not flip with
+    every small move of the prediction)."""
+    nearest = nearest_prototype(code)
+    if current in PROTOTYPE_CODES and current != nearest:
+        to_current = abs(PROTOTYPE_CODES[current] - code)
+        if to_current <= abs(PROTOTYPE_CODES[nearest] - code) + FORMATION_CODE_BAND:
+            return current
+    return nearest
 
 
 def window_half_m(n: int, behaviour: Behaviour) -> float:
@@ -78,6 +109,9 @@ class Adjustment:
         center_offset_m: ``(2,)`` formation centre minus the path point.
         heading_rad: heading the offsets were laid out for.
         loss: adjustment loss, ``None`` for the fallback.
+        wanted: the prototype the target asked for (:func:`wanted_prototype`).
+        override: why ``formation`` is not ``wanted`` (a sentence for the participant
+            and the export), ``None`` when it is.
     """
 
     behaviour: Behaviour
@@ -86,6 +120,8 @@ class Adjustment:
     center_offset_m: NDArray[np.float64]
     heading_rad: float
     loss: float | None
+    wanted: str = "column"
+    override: str | None = None
 
     def slots_xy(
         self,
@@ -115,30 +151,45 @@ def adjust(
     heading_rad: float,
     current: str | None = None,
 ) -> Adjustment:
-    """Algorithm 1's adjustment: best feasible prototype in ``region`` → H''.
+    """Algorithm 1's adjustment, H' → H'': the target's own prototype
+    (:func:`wanted_prototype`) placed in ``region`` shrunk by the safety distance, and
+    only when it does not fit there the feasible prototype with the lowest loss (the
+    paper's rule), with the reason in :attr:`Adjustment.override`.
 
-    When no prototype fits (or there is no region) the swarm flies a column along
-    the path at the preferred spacing and the loss is ``None``.
+    When no prototype fits (or there is no region) the swarm flies a column along the
+    path at the preferred spacing and the loss is ``None``.
     """
     n = adjuster.n
+    wanted = wanted_prototype(preferred.formation, current)
     placed = None
     if region is not None:
-        placed = adjuster.best(
+        placed = adjuster.place(
+            wanted,
             region,
             path_point_m=path_point_m,
             heading_rad=heading_rad,
             inner_m=preferred.inner_m,
             safety_m=preferred.safety_m,
             preferred_code=preferred.formation,
-            current=current,
-            switch_margin_m2=SWITCH_MARGIN_M2,
         )
+        if placed is None:  # the programs solved for ``wanted`` are cached: no second solve
+            placed = adjuster.best(
+                region,
+                path_point_m=path_point_m,
+                heading_rad=heading_rad,
+                inner_m=preferred.inner_m,
+                safety_m=preferred.safety_m,
+                preferred_code=preferred.formation,
+                current=current if current != wanted else None,
+                switch_margin_m2=SWITCH_MARGIN_M2,
+            )
     rot = np.array(
         [
             [math.cos(heading_rad), -math.sin(heading_rad)],
             [math.sin(heading_rad), math.cos(heading_rad)],
         ]
     )
+    margin = f"{preferred.safety_m:.0f} m from obstacles"
     if placed is None:
         offsets = prototype_offsets("column", n) * preferred.inner_m @ rot.T
         # trail the column behind the path point, so it stays on the path flown
@@ -150,7 +201,13 @@ def adjust(
             preferred.safety_m,
             PROTOTYPE_CODES["column"],
         )
-        return Adjustment(behaviour, "column", offsets, center, heading_rad, None)
+        override = (
+            None
+            if wanted == "column"
+            else f"no formation fits the free space here {margin}, so the drones fly "
+            "single file along the route"
+        )
+        return Adjustment(behaviour, "column", offsets, center, heading_rad, None, wanted, override)
     # the solver returns the spacing to ~1e-6; report the preferred value when it is met
     scale = preferred.inner_m if abs(placed.scale_m - preferred.inner_m) < 1e-3 else placed.scale_m
     behaviour = Behaviour(
@@ -167,6 +224,10 @@ def adjust(
         center_offset_m=placed.center_m - np.asarray(path_point_m)[:2],
         heading_rad=heading_rad,
         loss=placed.loss,
+        wanted=wanted,
+        override=None
+        if placed.prototype == wanted
+        else f"the {formation_label(wanted)} does not fit the free space here {margin}",
     )
 
 

@@ -5,12 +5,14 @@ swarm. :meth:`Mission.step` advances one control period; when a decision is due
 it runs Algorithm 1's body: place descriptors at the swarm's centroid →
 ``preference.predict`` → maybe ``guidance.ask`` (the call may block; simulated
 time stands still meanwhile, so the swarm hovers) → free region → formation
-adjustment → H''. An answer (or, when a question expired, the conservative
-fallback) is held as the target for the rest of its scene segment: the stretch
-of flight over one scene type, which ends when another scene type has been under
-the centroid for :data:`SEGMENT_CONFIRM_DECISIONS` decisions in a row. No
-question is raised while a hold is in force. Snapshots and metrics
-may be read from other threads.
+adjustment → H''. An answer is held as the target for the rest of its scene
+segment and for at least ``config.answer_hold_min_s``: a segment is the stretch of
+flight over one scene type, which changes only once the swarm has really entered
+another (:mod:`sim.segments`). No question is raised while a hold is in force, nor
+within ``config.query_gap_after_answer_s`` of the last answer or expiry. A question
+that expires leaves the swarm on the prediction (what the model predicts this
+participant prefers), held for nothing. Snapshots and metrics may be read from
+other threads.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from types import TracebackType
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.behaviour import CONSERVATIVE, DEFAULT, RANGE_HIGH, Behaviour
+from sim.behaviour import DEFAULT, RANGE_HIGH, Behaviour
 from sim.coverage import CoverageTracker
 from sim.decision import (
     Adjustment,
@@ -44,6 +46,7 @@ from sim.protocols import Guidance, GuidanceQuery, PreferenceSource
 from sim.proximity import ProximityIndex
 from sim.records import DecisionRecord, MissionConfig, MissionMetrics, SwarmSnapshot
 from sim.regions import ConvexRegion
+from sim.segments import SegmentState, next_segment
 from sim.site import Site
 from sim.site_cache import shared_site
 from sim.swarm_state import SafetyMonitor, spawn_positions
@@ -56,9 +59,6 @@ MAX_HEIGHT_M = 80.0
 CARROT_FRACTION = 0.85
 """The formation centre travels at this share of the speed cap, so drones behind their
 slots can catch up without exceeding the cap."""
-SEGMENT_CONFIRM_DECISIONS = 3
-"""A new scene under the centroid starts a new segment once it has been seen at this
-many decisions in a row (a route along a tile edge must not flicker between two)."""
 CANDIDATE_STEPS = 10
 
 
@@ -117,11 +117,11 @@ class Mission:
         self._decisions = 0
         self._decision_ms: list[float] = []
         self._last_change_s = 0.0
-        self._segment_scene: str | None = None
-        self._scene_seen: tuple[str, int] = ("", 0)
-        self._segment_index = -1
-        self._segment_start_s = 0.0
+        self._segment = SegmentState()
         self._held: Behaviour | None = None
+        self._held_since_s: float | None = None
+        self._held_segment = -1
+        self._last_answer_s: float | None = None
         self._finished = False
         self._positions, self._velocities = self._world.state()
         self._slots = self._positions.copy()
@@ -162,7 +162,7 @@ class Mission:
                 path_m=path,
                 region_xy_m=region,
                 slots_m=self._slots.copy(),
-                scene=self._site.scene_at(self._positions.mean(axis=0)[:2]),
+                scene=self._segment.scene or self._site.scene_at(self._positions.mean(axis=0)[:2]),
                 formation=self._adjustment.formation if self._adjustment else "column",
                 sim_time_s=self._time_s,
             )
@@ -206,11 +206,11 @@ class Mission:
                 next_decision_s=self._next_decision_s,
                 decisions=self._decisions,
                 last_change_s=self._last_change_s,
-                segment_scene=self._segment_scene,
-                scene_seen=self._scene_seen,
-                segment_index=self._segment_index,
-                segment_start_s=self._segment_start_s,
+                segment=self._segment,
                 held=self._held,
+                held_since_s=self._held_since_s,
+                held_segment=self._held_segment,
+                last_answer_s=self._last_answer_s,
                 behaviour=self._behaviour,
                 adjustment=self._adjustment,
                 region=self._region,
@@ -256,11 +256,11 @@ class Mission:
             self._next_decision_s = state.next_decision_s
             self._decisions = state.decisions
             self._last_change_s = state.last_change_s
-            self._segment_scene = state.segment_scene
-            self._scene_seen = state.scene_seen
-            self._segment_index = state.segment_index
-            self._segment_start_s = state.segment_start_s
+            self._segment = state.segment
             self._held = state.held
+            self._held_since_s = state.held_since_s
+            self._held_segment = state.held_segment
+            self._last_answer_s = state.last_answer_s
             self._behaviour = state.behaviour
             self._adjustment = state.adjustment
             self._region = state.region
@@ -305,17 +305,10 @@ class Mission:
         with self._lock:
             pos, vel = self._positions, self._velocities
             centroid = pos.mean(axis=0)[:2]
-            under = self._site.scene_at(centroid)
-            seen, count = self._scene_seen
-            self._scene_seen = (under, count + 1 if under == seen else 1)
-            scene = self._segment_scene or under
-            if under != scene and self._scene_seen[1] >= SEGMENT_CONFIRM_DECISIONS:
-                scene = under
-            if scene != self._segment_scene:
-                # a new scene segment: whatever was held for the last one is released
-                self._segment_scene, self._held = scene, None
-                self._segment_index += 1
-                self._segment_start_s = self._time_s
+            segment = next_segment(self._segment, self._site, centroid, self._time_s)
+            self._segment = segment
+            self._release_hold()
+            scene = str(segment.scene)
             descriptors = self._places.at(centroid, scene=scene)
             area = self._region.area_m2() if self._region is not None else 0.0
             x = compute_features(
@@ -335,33 +328,52 @@ class Mission:
                 descriptors=descriptors,
                 features=x,
                 scene=scene,
-                segment_index=self._segment_index,
-                segment_start_s=self._segment_start_s,
+                segment_index=segment.index,
+                segment_start_s=segment.start_s,
                 current=self._behaviour,
                 estimate=estimate,
             )
             held = self._held
-        asked = held is None and bool(self._guidance.should_ask(query))
+            gap = self.config.query_gap_after_answer_s
+            quiet = (
+                self._last_answer_s is not None and self._time_s - self._last_answer_s < gap - 1e-6
+            )
+        asked = held is None and not quiet and bool(self._guidance.should_ask(query))
         preferred: Behaviour | None = None
         expired = False
-        target = held if held is not None else estimate.mean.clipped()
+        prediction = estimate.mean.clipped()
+        target = held if held is not None else prediction
         if asked:
             waited = time.perf_counter()
             preferred = self._guidance.ask(query)  # may block; no lock held
             started += time.perf_counter() - waited
             if preferred is None:
-                expired, target = True, CONSERVATIVE
+                # expired: the participant's own predicted behaviour, held for nothing
+                expired, target = True, prediction
             else:
-                target = preferred.clipped()
-            held = target
+                target = held = preferred.clipped()
         with self._lock:
-            self._held = held
+            if asked:
+                self._last_answer_s = self._time_s
+            if asked and not expired:
+                self._held, self._held_since_s = held, self._time_s
+                self._held_segment = segment.index
             record = self._apply(
                 target, query, asked=asked, preferred=preferred, expired=expired, held=held
             )
         self._decision_ms.append(1e3 * (time.perf_counter() - started))
         if self._on_decision is not None:
             self._on_decision(record)
+
+    def _release_hold(self) -> None:
+        """Let go of the held answer once its segment has ended and it has been flown for
+        ``answer_hold_min_s`` (an answer given near a segment's end is carried into the
+        next segment until then)."""
+        if self._held is None or self._held_since_s is None:
+            return
+        minimum_over = self._time_s - self._held_since_s >= self.config.answer_hold_min_s - 1e-6
+        if minimum_over and self._segment.index != self._held_segment:
+            self._held, self._held_since_s = None, None
 
     def _apply(
         self,
@@ -426,6 +438,9 @@ class Mission:
             formation=adjustment.formation,
             loss=adjustment.loss,
             region_area_m2=region.area_m2() if region else 0.0,
+            wanted_formation=adjustment.wanted,
+            override=_overrides(wanted, target, adjustment),
+            held_since_s=self._held_since_s if held is not None else None,
         )
         self._decisions += 1
         self._next_decision_s = self._time_s + self.config.decision_period_s
@@ -543,3 +558,18 @@ class Mission:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def _overrides(wanted: Behaviour, target: Behaviour, adjustment: Adjustment) -> str | None:
+    """Why what is flown differs from ``wanted`` (the prediction or the held answer):
+    a climb because no route was found at the wanted height (``target`` is the wanted
+    behaviour at the height that has one), the adjuster's formation override."""
+    reasons = []
+    if target.height_m != wanted.height_m:
+        reasons.append(
+            f"no route at {wanted.height_m:.0f} m up here, so the swarm flies at "
+            f"{target.height_m:.0f} m"
+        )
+    if adjustment.override is not None:
+        reasons.append(adjustment.override)
+    return "; ".join(reasons) or None

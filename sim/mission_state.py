@@ -31,11 +31,13 @@ from sim.decision import Adjustment
 from sim.navigator import NavigatorState
 from sim.records import MissionConfig
 from sim.regions import ConvexRegion
+from sim.segments import SegmentState
 from sim.swarm_state import MonitorState, Pair
 from sim.world import WorldState
 
-STATE_VERSION: Final = 1
-"""Bumped whenever the encoded state changes; an older state is refused."""
+STATE_VERSION: Final = 2
+"""Bumped whenever the encoded state changes; an older state is refused (2: segments with
+hysteresis, answers held for a minimum time, the time of the last answer)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,11 +52,11 @@ class MissionState:
         next_decision_s: when the next decision is due.
         decisions: decisions made.
         last_change_s: when the flown behaviour or formation last changed.
-        segment_scene: scene type of the current scene segment (``None`` before one).
-        scene_seen: the scene under the centroid and at how many decisions in a row.
-        segment_index: running number of the current segment (-1 before one).
-        segment_start_s: when the current segment began.
-        held: the answer (or fallback) held for the rest of the segment, if any.
+        segment: the scene segment and a new scene type waiting to start one
+            (:mod:`sim.segments`).
+        held: the answer held for the rest of its segment (and its minimum time), if any.
+        held_since_s: when it was given; ``held_segment`` the segment it was given in.
+        last_answer_s: when the last question was answered or expired (``None``: none).
         behaviour: H'' flown.
         adjustment: the last behaviour adjustment (``None`` before the first decision).
         region: the last free convex region, if any.
@@ -75,11 +77,11 @@ class MissionState:
     next_decision_s: float
     decisions: int
     last_change_s: float
-    segment_scene: str | None
-    scene_seen: tuple[str, int]
-    segment_index: int
-    segment_start_s: float
+    segment: SegmentState
     held: Behaviour | None
+    held_since_s: float | None
+    held_segment: int
+    last_answer_s: float | None
     behaviour: Behaviour
     adjustment: Adjustment | None
     region: ConvexRegion | None
@@ -137,6 +139,7 @@ _TYPES: Final[dict[str, type]] = {
         Behaviour,
         Adjustment,
         ConvexRegion,
+        SegmentState,
     )
 }
 

@@ -89,8 +89,9 @@ class Guidance(Protocol):
 
         The mission calls this only after :meth:`should_ask` said yes; while it
         waits the swarm hovers. The answer is flown for the rest of the scene
-        segment; ``None`` makes the mission fall back to
-        :data:`sim.behaviour.CONSERVATIVE` for the rest of the segment.
+        segment and at least ``MissionConfig.answer_hold_min_s``; ``None`` (expired)
+        leaves the swarm on the prediction, what the model predicts this person
+        prefers.
         """
         ...
 

@@ -29,6 +29,10 @@ class MissionConfig:
         lane_spacing_m: distance between the lanes of the coverage route.
         settle_s: time after a behaviour change before the formation can count as settled
             (it also needs every drone within ``0.1 inner + 0.5 m`` of its slot).
+        answer_hold_min_s: an answer is flown for at least this long, and for the rest
+            of its scene segment (whichever ends later), simulated seconds.
+        query_gap_after_answer_s: no question is raised within this long of the last
+            answer (or of the last question that expired), simulated seconds.
     """
 
     seed: int = 0
@@ -41,6 +45,8 @@ class MissionConfig:
     size_m: float = 400.0
     lane_spacing_m: float = 40.0
     settle_s: float = 3.0
+    answer_hold_min_s: float = 20.0
+    query_gap_after_answer_s: float = 30.0
 
     def __post_init__(self) -> None:
         if self.num_drones < 1:
@@ -55,6 +61,10 @@ class MissionConfig:
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0.0:
                 raise ValueError(f"{name} must be positive and finite, got {value!r}")
+        for name in ("answer_hold_min_s", "query_gap_after_answer_s"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value < 0.0:
+                raise ValueError(f"{name} must be finite and at least 0, got {value!r}")
         if self.physics_hz < 60.0 or self.physics_hz < self.control_hz:
             raise ValueError("physics_hz must be at least 60 and at least control_hz")
         if self.scene_types is not None:
@@ -74,19 +84,24 @@ class DecisionRecord:
             (:data:`sim.descriptors.DESCRIPTOR_NAMES`).
         features: ``(F,)`` swarm-state features (:data:`sim.features.FEATURE_NAMES`),
             recorded for analysis only.
-        scene: scene type under the swarm.
+        scene: scene type of the scene segment the decision is in.
         segment_index: running number of the scene segment.
         estimate: the learner's prediction H with variances.
         asked: whether a person was asked.
         preferred: H' from the person, ``None`` if not asked or expired.
-        expired: asked but not answered in time (then H' = CONSERVATIVE).
-        target: the behaviour handed to the adjuster: the prediction, or the answer (or
-            the fallback) held for the rest of its segment.
-        held: whether ``target`` is a held answer or fallback rather than the prediction.
+        expired: asked but not answered in time (then the target is the prediction).
+        target: the behaviour handed to the adjuster: the prediction, or the answer held
+            for the rest of its segment (and at least ``answer_hold_min_s``).
+        held: whether ``target`` is a held answer rather than the prediction.
         adjusted: H'' flown after the behaviour adjustment.
         formation: prototype flown.
         loss: adjustment loss, ``None`` when no prototype fitted the region.
         region_area_m2: area of the free convex region.
+        wanted_formation: the prototype the target asked for.
+        override: why what is flown differs from the target (the formation did not fit
+            the free space, no route at the target height), ``None`` when it does not;
+            one sentence, or several joined by "; ".
+        held_since_s: when the held answer was given (``None`` when nothing is held).
     """
 
     index: int
@@ -105,6 +120,9 @@ class DecisionRecord:
     formation: str
     loss: float | None
     region_area_m2: float
+    wanted_formation: str = "column"
+    override: str | None = None
+    held_since_s: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -117,7 +135,7 @@ class SwarmSnapshot:
         path_m: ``(P, 3)`` planned path ahead of the formation at the flying height.
         region_xy_m: ``(k, 2)`` polygon of the current free convex region (may be empty).
         slots_m: ``(N, 3)`` formation slot of each drone.
-        scene: scene type under the swarm.
+        scene: scene type of the swarm's scene segment (what every page names).
         formation: prototype flown.
         sim_time_s: simulated time.
     """

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import itertools
 import threading
 
 import numpy as np
 import pytest
 
-from sim.behaviour import CONSERVATIVE, DEFAULT, Behaviour
+from sim.behaviour import DEFAULT, Behaviour
 from sim.features import FEATURE_NAMES
 from sim.mission import Mission
 from sim.protocols import FixedPreference, GuidanceQuery, NoGuidance, PreferenceEstimate
@@ -55,16 +56,86 @@ def test_mission_runs_decisions_and_reports_state() -> None:
     assert 0.0 < metrics.coverage_pct <= 100.0
 
 
-def test_expired_query_falls_back_to_conservative() -> None:
+PREDICTED = Behaviour(inner_m=10.0, height_m=30.0, speed_mps=5.0, safety_m=4.0, formation=0.7)
+
+
+def test_an_expired_query_falls_back_to_the_prediction() -> None:
+    """Not the slowest, safest behaviour for the rest of the segment (once the last
+    80 s of a mission at 0.5 m/s): what the model predicts this person prefers, held
+    for nothing; and no question again within the gap after it."""
     guidance = AlwaysAsk(None)
     records: list[DecisionRecord] = []
-    config = MissionConfig(seed=1, scene_types=("lake",), max_duration_s=1.0)
-    with Mission(config, FixedPreference(DEFAULT), guidance, on_decision=records.append) as m:
-        m.step()
-    assert records[0].asked and records[0].expired and records[0].preferred is None
-    assert records[0].adjusted.speed_mps == CONSERVATIVE.speed_mps
-    assert records[0].adjusted.height_m == CONSERVATIVE.height_m
+    config = MissionConfig(seed=1, scene_types=("lake",), max_duration_s=12.0)
+    with Mission(config, FixedPreference(PREDICTED), guidance, on_decision=records.append) as m:
+        m.run()
+    first = records[0]
+    assert first.asked and first.expired and first.preferred is None
+    assert first.target == PREDICTED and not first.held
+    assert first.adjusted.speed_mps == PREDICTED.speed_mps
+    assert first.adjusted.height_m == PREDICTED.height_m
+    assert first.formation == "ring" and first.override is None
     assert guidance.queries[0].decision_index == 0
+    assert len(guidance.queries) == 1  # query_gap_after_answer_s (30 s) > the mission
+    assert all(r.target == PREDICTED and not r.held for r in records)
+
+
+def test_no_question_within_the_gap_after_an_answer() -> None:
+    """Questions came 10 s apart in a session; now at least query_gap_after_answer_s."""
+    guidance = AlwaysAsk(DEFAULT)
+    records: list[DecisionRecord] = []
+    config = MissionConfig(
+        seed=0,
+        scene_types=("lake", "park"),
+        max_duration_s=90.0,
+        answer_hold_min_s=0.0,
+        query_gap_after_answer_s=40.0,
+    )
+    with Mission(config, FixedPreference(DEFAULT), guidance, on_decision=records.append) as m:
+        m.run()
+    asked = [r.sim_time_s for r in records if r.asked]
+    assert len(asked) >= 2
+    assert asked[0] == 0.0 and asked[1] == pytest.approx(40.0)
+    assert all(b - a >= 40.0 - 1e-6 for a, b in itertools.pairwise(asked))
+
+
+def test_an_answer_is_flown_for_its_minimum_time_across_a_segment_change() -> None:
+    """Answered 7 s before the swarm enters the next scene: the answer (held for the rest
+    of its segment) is carried into the next one until answer_hold_min_s has passed, and
+    every held decision flies the answered formation or records why not."""
+    answer = Behaviour(inner_m=8.0, height_m=20.0, speed_mps=4.0, safety_m=5.0, formation=0.7)
+
+    class AskAt(AlwaysAsk):
+        def should_ask(self, query: GuidanceQuery) -> bool:
+            return query.sim_time_s >= 25.0 and not self.queries
+
+    records: list[DecisionRecord] = []
+    config = MissionConfig(
+        seed=0, scene_types=("lake", "park"), max_duration_s=60.0, answer_hold_min_s=20.0
+    )
+    with Mission(config, FixedPreference(DEFAULT), AskAt(answer), on_decision=records.append) as m:
+        m.run()
+    at = next(r for r in records if r.asked)
+    assert at.sim_time_s == pytest.approx(25.0)
+    changed = next(r for r in records if r.segment_index != at.segment_index)
+    assert changed.sim_time_s < at.sim_time_s + 20.0, "the segment should end within the hold"
+    held = [r for r in records if at.sim_time_s <= r.sim_time_s < at.sim_time_s + 20.0 - 1e-6]
+    assert held and all(r.held and r.target == answer for r in held)
+    assert all(r.held_since_s == pytest.approx(25.0) for r in held)
+    for r in held:
+        assert r.wanted_formation == "ring"
+        assert r.formation == "ring" or (r.override and "ring does not fit" in r.override)
+    after = [r for r in records if r.sim_time_s >= at.sim_time_s + 20.0 - 1e-6]
+    assert after and not after[0].held and after[0].target == DEFAULT
+
+
+def test_the_snapshot_names_the_segment_scene() -> None:
+    records: list[DecisionRecord] = []
+    config = MissionConfig(seed=0, scene_types=("lake", "park"), max_duration_s=40.0)
+    with Mission(config, FixedPreference(DEFAULT), NoGuidance(), on_decision=records.append) as m:
+        while not m.finished:
+            m.step()
+            if records:
+                assert m.snapshot().scene == records[-1].scene
 
 
 def test_answer_becomes_the_flown_behaviour() -> None:
@@ -224,7 +295,8 @@ def test_a_new_segment_releases_the_answer() -> None:
         mission.run()
     first = records[0].segment_index
     same = [r for r in records if r.segment_index == first]
-    later = [r for r in records if r.segment_index != first]
+    hold_s = config.answer_hold_min_s
+    later = [r for r in records if r.segment_index != first and r.sim_time_s >= hold_s]
     assert later, "the route should leave the first scene segment"
     assert all(r.target == wanted for r in same)
     assert all(r.target == DEFAULT and not r.held for r in later)

@@ -11,7 +11,7 @@ import pytest
 
 from sim.behaviour import DEFAULT, Behaviour
 from sim.mission import Mission
-from sim.mission_state import MissionState
+from sim.mission_state import STATE_VERSION, MissionState
 from sim.protocols import FixedPreference, GuidanceQuery, NoGuidance
 from sim.records import DecisionRecord, MissionConfig
 
@@ -111,6 +111,6 @@ def test_from_bytes_refuses_what_is_not_a_state_of_this_version() -> None:
         MissionState.from_bytes(json.dumps(payload).encode())
     with pytest.raises(ValueError, match="not a mission state"):
         MissionState.from_bytes(b"\x00not json")
-    behaviour_only = {"version": 1, "state": payload["state"]["fields"]["behaviour"]}
+    behaviour_only = {"version": STATE_VERSION, "state": payload["state"]["fields"]["behaviour"]}
     with pytest.raises(ValueError, match="holds a Behaviour"):
         MissionState.from_bytes(json.dumps(behaviour_only).encode())
