@@ -107,6 +107,11 @@ def _session(config: BotConfig, index: int, client: httpx.Client) -> BotResult:
             result.errors.append(f"session status: {status.status_code}")
             break
         state = status.json()
+        if state.get("awaiting_view"):
+            # the bot follows the session over REST: that is its view of the scene
+            client.post(
+                f"/api/sessions/{session_id}/events", json={"kind": "view_shown"}, headers=auth
+            )
         result.expired = int(state["queries_expired"])
         if state["state"] not in ("created", "running") or result.answered >= config.max_queries:
             break

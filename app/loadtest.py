@@ -649,6 +649,17 @@ class Participant:
                             latency,
                         )
                     )
+                    if state.get("awaiting_view"):
+                        # as the page does once its 3D view shows the scene
+                        await self._expect(
+                            client,
+                            "POST",
+                            f"{path}/events",
+                            "view shown",
+                            {204},
+                            json={"kind": "view_shown"},
+                            headers=self._auth,
+                        )
                     if state["pending_query_id"]:
                         self._spawn(answers, client, str(state["pending_query_id"]))
                 # The next poll POLL_S after this one finished; a prompt in the view

@@ -124,7 +124,27 @@ class StudyConfig(RequestBody):
         "(its pilot rows excluded)",
     )
     query_timeout_s: float = Field(default=90.0, gt=0.0, le=3600.0)
-    first_query_after_s: float = Field(default=5.0, ge=0.0, le=3600.0)
+    first_query_after_s: float = Field(
+        default=5.0,
+        ge=0.0,
+        le=3600.0,
+        description="the first question comes this long after the participant's 3D view "
+        "has shown the scene (after the mission's start on a console without views)",
+    )
+    answer_hold_min_s: float = Field(
+        default=20.0,
+        ge=0.0,
+        le=3600.0,
+        description="an answer is flown for at least this long and for the rest of its "
+        "scene segment, whichever ends later (simulated s)",
+    )
+    query_gap_after_answer_s: float = Field(
+        default=30.0,
+        ge=0.0,
+        le=3600.0,
+        description="no question within this long of the last answer or unanswered "
+        "question (simulated s)",
+    )
     mission_duration_s: float = Field(default=600.0, gt=0.0, le=7200.0)
     speed: float = Field(default=1.0, gt=0.0, le=500.0)
     consent_text: str = Field(
@@ -203,12 +223,19 @@ class SessionPublic(BaseModel):
     queries_expired: int
     notice: str | None = Field(
         default=None,
-        description="what the swarm flies because of the last question (the answer, or "
-        "the safe fallback after it expired) while it is held for its scene; else null",
+        description="what the swarm flies because of the last question (the answer, "
+        "or another formation and why when safety overrides it; the prediction after "
+        "an unanswered question) while that lasts; else null",
     )
     mission_running: bool = Field(
         description="whether the mission runs in the console now; false before "
         "`POST /api/sessions/{id}/start`, while paused, after a restart and once ended"
+    )
+    awaiting_view: bool = Field(
+        default=False,
+        description="the mission raises no question until the participant's page says "
+        "its 3D view shows the scene (page event `view_shown`; a scripted participant "
+        "sends it once it follows the session)",
     )
     view: bool = Field(
         default=True,
@@ -229,6 +256,10 @@ class QueryPublic(BaseModel):
     sim_time_s: float
     asked_at: str
     deadline_at: str
+    remaining_s: float = Field(
+        description="wall seconds left to answer when this response was made (the "
+        "panel's countdown; it needs no agreement between the two clocks)"
+    )
     current: BehaviourOut
     predicted_mean: BehaviourOut | None
     predicted_variance: BehaviourOut | None

@@ -95,8 +95,9 @@ TABLES: Final[dict[str, dict[str, Column]]] = {
             ">=0 or empty",
         ),
         "target_held": _c(
-            "whether the behaviour asked of the swarm was an answer (or the fallback) held "
-            "for the rest of its scene segment rather than the prediction",
+            "whether the behaviour asked of the swarm was an answer held for the rest of its "
+            "scene segment (and at least the study's answer_hold_min_s) rather than the "
+            "prediction",
             "bool",
             "0|1",
         ),
@@ -111,6 +112,16 @@ TABLES: Final[dict[str, dict[str, Column]]] = {
         "asked": _c("whether a query was raised", "bool", "0|1"),
         **_behaviour("adj", "behaviour flown after safe adjustment H''"),
         "formation": _c("formation prototype flown", "-", "column|diamond|wedge|ring|line"),
+        "formation_wanted": _c(
+            "formation prototype the target (prediction or held answer) asked for",
+            "-",
+            "column|diamond|wedge|ring|line or empty",
+        ),
+        "override": _c(
+            "why what was flown differs from the target: the formation did not fit the free "
+            "space at the safety distance, no route at the target height (sentences joined "
+            "by '; '); empty when the target was flown"
+        ),
         "loss": _c("behaviour-adjustment loss of the chosen prototype", "-", ">=0 or empty"),
         "region_area_m2": _c("area of the obstacle-free convex region", "m^2", ">=0"),
     },

@@ -29,7 +29,8 @@ def add_decision(
     ``decision`` has ``idx``, ``sim_time_s``, ``scene``, ``descriptors`` and
     ``features`` (lists), ``pred``, ``var``, ``adj`` (five values each),
     ``var_norm_max``, ``asked``, ``held`` (the target was a held answer),
-    ``formation``, ``loss`` and ``region_area_m2``.
+    ``formation``, ``loss`` and ``region_area_m2``; optionally ``formation_wanted`` and
+    ``override`` (why what was flown is not what the target asked for).
     """
     row = {
         "session_id": session_id,
@@ -46,6 +47,8 @@ def add_decision(
         "asked": int(bool(decision["asked"])),
         **behaviour_columns("adj", decision["adj"]),
         "formation": str(decision["formation"]),
+        "formation_wanted": decision.get("formation_wanted"),
+        "override": decision.get("override"),
         "loss": None if decision["loss"] is None else float(decision["loss"]),
         "region_area_m2": float(decision["region_area_m2"]),
         "model_version": model_version,

@@ -47,7 +47,13 @@ class JoinOut(BaseModel):
 
 
 PageEventKind = Literal[
-    "page_focus", "page_blur", "page_hidden", "page_visible", "page_closed", "practice_done"
+    "page_focus",
+    "page_blur",
+    "page_hidden",
+    "page_visible",
+    "page_closed",
+    "practice_done",
+    "view_shown",
 ]
 
 

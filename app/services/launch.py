@@ -110,7 +110,7 @@ def session_runner(
         sink=DatabaseSink(database, session_id, str(row["study_id"]), learner),
         session_id=session_id,
         mission_config=mission,
-        runner_config=runner_config(row, config, speed),
+        runner_config=runner_config(row, config, speed, with_view=view is not None),
         preference=learner.for_session(session_id),
         policy=QueryPolicy(**policy_settings(database, row, config)),
         saved=saved_missions.load(database, session_id),
@@ -120,13 +120,18 @@ def session_runner(
     )
 
 
-def runner_config(row: dict[str, Any], config: StudyConfig, speed: float | None) -> RunnerConfig:
-    """How the session ``row`` runs at ``speed`` (None: the study's)."""
+def runner_config(
+    row: dict[str, Any], config: StudyConfig, speed: float | None, *, with_view: bool
+) -> RunnerConfig:
+    """How the session ``row`` runs at ``speed`` (None: the study's); ``with_view``: it
+    has a 3D view, whose page must say it shows the scene before the first question."""
     return RunnerConfig(
         speed=config.speed if speed is None else speed,
         query_timeout_s=config.query_timeout_s,
         first_query_after_s=config.first_query_after_s,
         learn=not row["pilot"],
+        wait_for_view=with_view,
+        answer_hold_min_s=config.answer_hold_min_s,
     )
 
 
@@ -197,6 +202,8 @@ def mission_config(row: dict[str, Any], config: StudyConfig) -> MissionConfig:
         num_drones=config.num_drones,
         scene_types=tuple(config.scene_types) if config.scene_types else None,
         max_duration_s=config.mission_duration_s,
+        answer_hold_min_s=config.answer_hold_min_s,
+        query_gap_after_answer_s=config.query_gap_after_answer_s,
     )
 
 
@@ -236,7 +243,7 @@ def build_session(
             study_id=str(row["study_id"]),
             title=str(study["name"]),
             mission=mission,
-            runner=runner_config(row, config, speed),
+            runner=runner_config(row, config, speed, with_view=services.viewer is not None),
             policy=policy_settings(database, row, config),
         )
         return services.executor.build(

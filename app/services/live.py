@@ -377,6 +377,14 @@ class LiveRuns:
 
     # --- answers -------------------------------------------------------------------------
 
+    def view_shown(self, session_id: str) -> None:
+        """The participant's page says its 3D view shows the scene: the session's running
+        mission may raise questions from now on (a mission started again waits for the
+        page to say it again)."""
+        runner = self._runners.get(session_id)
+        if runner is not None and runner.alive:
+            runner.view_shown()
+
     def answer(
         self,
         session_id: str,

@@ -43,8 +43,10 @@ class SessionStatus:
     expired: int
     mission_running: bool
     notice: str | None
-    """What the swarm flies because of the last question (its answer, or the fallback
-    after it expired) while it is held; None otherwise."""
+    """What the swarm flies because of the last question (its answer, or the prediction
+    after it expired) while that lasts; None otherwise."""
+    awaiting_view: bool = False
+    """The mission raises no question until the page says its 3D view shows the scene."""
 
 
 class SessionManager:
@@ -86,6 +88,7 @@ class SessionManager:
         self.viewer_port = self.live.viewer_port
         self.viewer_address = self.live.viewer_address
         self.answer = self.live.answer
+        self.view_shown = self.live.view_shown
         self.preview = self.live.preview
         self.page_left = self.live.page_left
         self.page_back = self.live.page_back
@@ -161,6 +164,7 @@ class SessionManager:
             expired=counts.expired,
             mission_running=self.live.running_here(session_id),
             notice=getattr(live, "notice", None),
+            awaiting_view=bool(getattr(live, "awaiting_view", False)),
         )
 
     # --- ending --------------------------------------------------------------------------

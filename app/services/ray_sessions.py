@@ -244,6 +244,7 @@ class RayMission:
         self.scene: str | None = None
         self.behaviour: Behaviour | None = None
         self.notice: str | None = None
+        self.awaiting_view = plan.runner.wait_for_view
         self.restarts = 0
         self._ended = False
         """Whether the worker's mission has ended the session (an applied ``end``)."""
@@ -293,6 +294,9 @@ class RayMission:
 
     def submit_answer(self, query_id: str, preferred: Behaviour) -> None:
         self.call("submit_answer", query_id, preferred)
+
+    def view_shown(self) -> None:
+        self.call("view_shown")
 
     # --- the worker ----------------------------------------------------------------------
 
@@ -372,6 +376,7 @@ class RayMission:
             self.scene = figures["scene"]
             self.behaviour = figures["behaviour"]
             self.notice = figures["notice"]
+            self.awaiting_view = bool(figures["awaiting_view"])
 
     def _apply(self, item: Item, replies: list[Reply]) -> bool:
         """Store one outbox item (or answer it: the reply goes to ``replies``, which the

@@ -103,6 +103,8 @@ class SessionRecorder:
             "asked": record.asked,
             "adj": record.adjusted.as_tuple(),
             "formation": record.formation,
+            "formation_wanted": record.wanted_formation,
+            "override": record.override,
             "loss": record.loss,
             "region_area_m2": record.region_area_m2,
         }

@@ -47,6 +47,7 @@ from db.failures import failure_payload
 from db.mission_state import SavedMission
 from models.query import QueryPolicy
 from sim.behaviour import Behaviour
+from sim.decision import formation_label
 from sim.mission import Mission
 from sim.mission_state import MissionState
 from sim.protocols import GuidanceQuery, PreferenceSource
@@ -73,7 +74,14 @@ class RunnerConfig:
         speed: simulated seconds per wall second.
         query_timeout_s: wall seconds a person has to answer.
         first_query_after_s: simulated seconds the swarm flies before the first query,
-            so that a person has seen it move before rating it.
+            so that a person has seen it move before rating it; counted from the moment
+            the participant's 3D view has shown the scene when ``wait_for_view``.
+        wait_for_view: raise no question before :meth:`SessionRunner.view_shown` (the
+            participant's page says its 3D view shows the scene): on a console with 3D
+            views. Without one the question panel is all there is, and the practice
+            question came before the session.
+        answer_hold_min_s: the study's minimum time an answer is flown (for the notice;
+            the mission holds it, :class:`sim.records.MissionConfig`).
         learn: hand each answer to the study's learner. Off for a pilot session,
             whose answers are stored and flown but must not train the model that
             real participants are served.
@@ -83,6 +91,8 @@ class RunnerConfig:
     query_timeout_s: float
     first_query_after_s: float = 0.0
     learn: bool = True
+    wait_for_view: bool = False
+    answer_hold_min_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -211,23 +221,37 @@ def _place(scene: str) -> str:
     return scene.replace("_", " ")
 
 
-def flying_notice(scene: str) -> str:
-    """What an answered question makes the swarm do (docs/method.md §4, held answers):
-    the answer, made safe by the behaviour adjuster, for the rest of its scene segment,
-    then the model's prediction again."""
-    return (
-        f"Flying your choice while over the {_place(scene)} (kept safe near obstacles); "
-        "after that, the swarm flies what the model predicts you prefer."
-    )
+def _flown(record: DecisionRecord) -> str:
+    """What the swarm flies, in words: formation, spacing, height."""
+    b = record.adjusted
+    return f"{formation_label(record.formation)}, {b.inner_m:.0f} m apart, {b.height_m:.0f} m up"
 
 
-def expired_notice(scene: str) -> str:
-    """What an unanswered question makes the swarm do: the conservative fallback
-    (:data:`sim.behaviour.CONSERVATIVE`) for the rest of its segment."""
+def flying_notice(record: DecisionRecord, *, answer_scene: str, hold_min_s: float) -> str:
+    """What an answered question makes the swarm fly (docs/method.md §4, held answers):
+    the answer for the rest of its scene segment and at least ``hold_min_s``, then the
+    model's prediction again; when safety overrides the answer's formation (or height),
+    which formation is flown instead and why."""
+    hold = f"while over the {_place(answer_scene)} (at least {hold_min_s:.0f} s)"
+    then = "after that, the swarm flies what the model predicts you prefer."
+    if record.override is None:
+        return f"Flying your choice {hold}: {_flown(record)}; {then}"
+    if record.formation != record.wanted_formation:
+        return (
+            f"Flying {formation_label(record.formation)} instead of your "
+            f"{formation_label(record.wanted_formation)}: {record.override}. The rest of "
+            f"your choice is kept {hold}; {then}"
+        )
+    return f"Flying your choice {hold}, except: {record.override}; {then}"
+
+
+def expired_notice(record: DecisionRecord) -> str:
+    """What an unanswered question leaves the swarm flying: the model's prediction for
+    this participant (not a slowest, safest behaviour), while over that scene."""
+    override = "" if record.override is None else f" ({record.override})"
     return (
-        f"No answer in time: the swarm flies its safest behaviour (widest spacing, highest, "
-        f"slowest, in a column) while over the {_place(scene)}; after that, it flies what "
-        "the model predicts."
+        "No answer in time: the swarm flies what the model predicts you prefer while over "
+        f"the {_place(record.scene)}, now {formation_label(record.formation)}{override}."
     )
 
 
@@ -287,9 +311,16 @@ class SessionRunner:
         self.behaviour: Behaviour | None = None
         self.scene: str | None = None
         self.notice: str | None = None
-        """What the participant is told the swarm flies (an answer or the fallback held
-        for its scene segment), while the swarm is over that scene; else None."""
-        self._notice_scene: str | None = None
+        """What the participant is told the swarm flies because of the last question
+        (the answer while it is held, or the prediction after it expired while over that
+        scene), from the decision that flies it; else None."""
+        self._notice_title: str | None = None
+        self._answer_scene = ""
+        self._expired_segment: int | None = None
+        self._shown_at_s: float | None = None
+        self.awaiting_view = runner_config.wait_for_view
+        """No question is raised until the participant's page says its view shows the
+        scene (:meth:`view_shown`)."""
         self._draw_failures = 0
         self._frames: list[ViewFrame] = []
 
@@ -499,15 +530,33 @@ class SessionRunner:
                 )
 
     def _set_scene(self, scene: str) -> None:
-        self.scene = scene
-        if self.notice is not None and scene != self._notice_scene:
-            self.notice = None  # a new scene segment: the held behaviour is released
+        self.scene = scene  # the segment's scene (the snapshot's), as the panel's query
 
-    def _say(self, title: str, text: str, scene: str) -> None:
-        """Tell the participant what the swarm flies now (the page's status bar reads
-        :attr:`notice`; the 3D view shows it too)."""
-        self.notice, self._notice_scene = text, scene
-        self._draw("notify", title, text)
+    def _tell(self, record: DecisionRecord) -> None:
+        """Tell the participant what the swarm flies because of the last question, from
+        the decision that flies it (the page's status bar reads :attr:`notice`; the 3D
+        view shows it too when it changes)."""
+        if record.asked:
+            self._expired_segment = record.segment_index if record.expired else None
+            self._answer_scene = record.scene
+        elif record.segment_index != self._expired_segment:
+            self._expired_segment = None
+        title: str | None = None
+        if record.held:
+            title = "Flying your choice" if record.override is None else "Flying another formation"
+            text = flying_notice(
+                record, answer_scene=self._answer_scene, hold_min_s=self._config.answer_hold_min_s
+            )
+        elif self._expired_segment is not None:
+            title, text = "No answer in time", expired_notice(record)
+        self.scene = record.scene
+        if title is None:
+            self.notice = self._notice_title = None
+            return
+        changed = (title, text) != (self._notice_title, self.notice)
+        self.notice, self._notice_title = text, title
+        if changed:
+            self._draw("notify", title, text)
 
     # --- recording -----------------------------------------------------------------------
 
@@ -515,6 +564,7 @@ class SessionRunner:
         if self._abandoned_decision:
             return  # stopped while asking; the saved state stays before this decision
         mission = self._mission
+        self._tell(record)
         self._recorder.decision(
             record,
             idx=self._decision_offset + record.index,
@@ -524,10 +574,23 @@ class SessionRunner:
 
     # --- Guidance ------------------------------------------------------------------------
 
+    def view_shown(self) -> None:
+        """The participant's page says its 3D view shows the scene: questions may come,
+        the first ``first_query_after_s`` simulated seconds from now."""
+        if self._shown_at_s is None:
+            self._shown_at_s = self.sim_time_s
+            self.awaiting_view = False
+
     def should_ask(self, query: GuidanceQuery) -> bool:
         if self._decision_offset + query.decision_index in self._replay:
             return True
-        return policy_allows(self._policy, query, self._config.first_query_after_s)
+        first_after_s = self._config.first_query_after_s
+        if self._config.wait_for_view:
+            shown_at_s = self._shown_at_s
+            if shown_at_s is None:
+                return False
+            first_after_s += shown_at_s
+        return policy_allows(self._policy, query, first_after_s)
 
     def ask(self, query: GuidanceQuery) -> Behaviour | None:
         """Raise the query and wait for its answer (the swarm hovers meanwhile)."""
@@ -580,16 +643,10 @@ class SessionRunner:
             if preferred is None:
                 if stopping:
                     self._abandoned_decision = True
-                    return None
-                self._say("No answer in time", expired_notice(query.scene), query.scene)
                 return None
         if self._config.learn:
             self._sink.learn(query_id, query.descriptors.tolist(), preferred, query.scene)
-        self._notify_flying(query)
         return preferred
-
-    def _notify_flying(self, query: GuidanceQuery) -> None:
-        self._say("Flying your choice", flying_notice(query.scene), query.scene)
 
     def _replayed_answer(self, stored: dict[str, Any], query: GuidanceQuery) -> Behaviour | None:
         """The answer to a query this decision raised before the mission stopped (its
@@ -602,8 +659,6 @@ class SessionRunner:
             answer = Behaviour.from_array([stored[f"pref_{n}"] for n in records.BEHAVIOUR_COLUMNS])
         else:
             answer = None
-        if answer is not None:
-            self._notify_flying(query)
         return answer
 
     @property

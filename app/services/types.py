@@ -87,6 +87,9 @@ class LiveMission(Protocol):
     scene: str | None
     behaviour: Behaviour | None
     notice: str | None
+    awaiting_view: bool
+    """No question comes before the participant's page says its 3D view shows the
+    scene (:meth:`view_shown`)."""
 
     @property
     def alive(self) -> bool: ...
@@ -100,4 +103,8 @@ class LiveMission(Protocol):
     def stop(self, timeout_s: float = 60.0) -> None: ...
     def submit_answer(self, query_id: str, preferred: Behaviour) -> None:
         """Hand the mission an answer to ``query_id`` that is stored already."""
+        ...
+
+    def view_shown(self) -> None:
+        """The participant's 3D view shows the scene: questions may come."""
         ...

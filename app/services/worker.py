@@ -203,7 +203,8 @@ class Drained:
         running: the mission's thread is alive (False: it has ended; once its items
             are applied, the worker may go).
         address: ``(host, port)`` of the session's viser server (None without one).
-        figures: ``sim_time_s``, ``progress``, ``scene``, ``behaviour``, ``notice``.
+        figures: ``sim_time_s``, ``progress``, ``scene``, ``behaviour``, ``notice``,
+            ``awaiting_view``.
     """
 
     items: list[Item]
@@ -300,6 +301,7 @@ class SessionWorker:
                 "scene": runner.scene,
                 "behaviour": runner.behaviour,
                 "notice": runner.notice,
+                "awaiting_view": runner.awaiting_view,
             }
         view = self._view
         return Drained(
@@ -312,6 +314,10 @@ class SessionWorker:
     def submit_answer(self, query_id: str, preferred: Behaviour) -> None:
         if self._runner is not None:
             self._runner.submit_answer(query_id, preferred)
+
+    def view_shown(self) -> None:
+        if self._runner is not None:
+            self._runner.view_shown()
 
     def show_ghost(self, query_id: str, preferred: Behaviour) -> bool:
         return self._view is not None and bool(self._view.show_ghost(query_id, preferred))
@@ -380,6 +386,9 @@ class SessionHost:
 
     def submit_answer(self, session_id: str, query_id: str, preferred: Behaviour) -> None:
         self._session(session_id).submit_answer(query_id, preferred)
+
+    def view_shown(self, session_id: str) -> None:
+        self._session(session_id).view_shown()
 
     def show_ghost(self, session_id: str, query_id: str, preferred: Behaviour) -> bool:
         return self._session(session_id).show_ghost(query_id, preferred)

@@ -8,8 +8,8 @@ import { showSpread, showTimeline } from "/static/timeline.js";
 
 // The study form's number fields (their bounds and defaults come from the vocabulary).
 const NUMBERS = ["site_seed", "num_drones", "query_threshold", "query_budget",
-  "query_interval_s", "query_timeout_s", "first_query_after_s", "mission_duration_s",
-  "speed"];
+  "query_interval_s", "query_timeout_s", "first_query_after_s", "answer_hold_min_s",
+  "query_gap_after_answer_s", "mission_duration_s", "speed"];
 const TEXTS = ["name", "consent_text", "prolific_return_url"];
 const PILOT = ["sessions", "speed", "max_queries"];
 const REFRESH_MS = 2000;

@@ -37,6 +37,12 @@ async function start() {
 const VIEW_URL = `/s/${token}/view/`;
 let hasView = true;  // false on a console without 3D views (PLBA_VIEWER=false)
 
+// The view has drawn frames since it was last opened (its script reports its frame rate
+// every 2 s): the scene is on screen, and the console may raise questions once the page
+// says so (`view_shown`; asked again if a restarted mission waits for it).
+let viewDrawn = false;
+let shownSaidAt = -Infinity;
+
 function openView() {
   if (!hasView) {
     $("view").hidden = true;
@@ -51,6 +57,14 @@ function openView() {
 // watches). Back, the poll finds it paused and starts it again, and the view reopens.
 function closeView() {
   $("view").src = "about:blank";
+  viewDrawn = false;
+}
+
+function sayViewShown(s) {
+  const now = performance.now();
+  if (!s.awaiting_view || !viewDrawn || now - shownSaidAt < 3000) return;
+  shownSaidAt = now;
+  record("view_shown");
 }
 
 function record(kind, keepalive = false) {
@@ -109,8 +123,9 @@ function put(id, text) {
 }
 
 let words = null;
-let open = null;  // { id, inputs } of the question in the panel
+let open = null;  // { id, inputs, deadline } of the question in the panel
 let previewTimer = null;
+let countdownTimer = null;
 let lastFps = null;
 
 const place = (scene) => (scene || "–").replaceAll("_", " ");
@@ -148,8 +163,11 @@ async function syncQuestion(s) {
   fields.replaceChildren();
   const inputs = promptFields(fields, words, { start: query.current, pictures: true,
     prefix: "q-" });
-  open = { id: query.query_id, inputs };
+  // The deadline on this page's clock: the console says how long is left.
+  open = { id: query.query_id, inputs, deadline: performance.now() + query.remaining_s * 1000 };
   put("panel-where", `The swarm is over the ${place(query.scene)}.`);
+  showCountdown();
+  countdownTimer = setInterval(showCountdown, 1000);
   $("panel-error").textContent = "";
   for (const b of words.behaviours) {
     inputs[b.name].addEventListener("input", schedulePreview);
@@ -159,10 +177,21 @@ async function syncQuestion(s) {
   document.body.classList.add("asking");
 }
 
+// The time left to answer; at the end the swarm goes on with what the model predicts.
+function showCountdown() {
+  if (!open) return;
+  const left = Math.max(0, Math.ceil((open.deadline - performance.now()) / 1000));
+  put("panel-countdown", left > 0 ? `${left} s left to answer`
+    : "Time is up: the swarm flies what the model predicts you prefer");
+  $("panel-countdown").classList.toggle("urgent", left <= 15);
+}
+
 function closePanel() {
   open = null;
   clearTimeout(previewTimer);
   previewTimer = null;
+  clearInterval(countdownTimer);
+  countdownTimer = null;
   $("panel").hidden = true;
   document.body.classList.remove("asking");
 }
@@ -213,6 +242,7 @@ async function submitAnswer(event) {
 // The view's frame rate (view-participant.js): one line when it is low, else nothing.
 window.addEventListener("message", (event) => {
   if (event.origin !== location.origin || !event.data || event.data.plba !== "view") return;
+  viewDrawn = $("view").getAttribute("src") === VIEW_URL;
   lastFps = event.data.fps;
   const slow = lastFps < 20;
   $("rendering").hidden = !slow;
@@ -242,6 +272,7 @@ async function poll() {
       if (response.ok) {
         if (s.mission_running && ACTIVE.has(s.state)) openView();
         render(s);
+        sayViewShown(s);
         await syncQuestion(s);
         if (s.state === "finished" && !ended) await showDebrief();
         if (s.state === "mission_complete") {

@@ -72,7 +72,16 @@ def started_session(client: TestClient, study_id: str, **extra: Any) -> tuple[st
 
 
 def wait_pending(client: TestClient, session_id: str, headers: dict[str, str]) -> dict[str, Any]:
+    """Wait for the session's open query, saying (as the page does once its 3D view shows
+    the scene) that the view is shown while the mission waits for it."""
+
     def poll() -> dict[str, Any] | None:
+        status = client.get(f"/api/sessions/{session_id}", headers=headers)
+        if status.status_code == 200 and status.json().get("awaiting_view"):
+            shown = client.post(
+                f"/api/sessions/{session_id}/events", json={"kind": "view_shown"}, headers=headers
+            )
+            assert shown.status_code == 204, shown.text
         response = client.get(f"/api/sessions/{session_id}/queries/pending", headers=headers)
         return response.json() if response.status_code == 200 else None
 

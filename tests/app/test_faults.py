@@ -82,6 +82,9 @@ class Bot:
             and status.json()["state"] in ("created", "running")
         ):
             client.post(f"/api/sessions/{self.session_id}/start")
+        if status.status_code == 200 and status.json().get("awaiting_view"):
+            # as the page does once its 3D view shows the scene
+            client.post(f"/api/sessions/{self.session_id}/events", json={"kind": "view_shown"})
         pending = client.get(f"/api/sessions/{self.session_id}/queries/pending")
         if pending.status_code != 200:
             return

@@ -20,6 +20,7 @@ from tests.app.conftest import (
     wait_for,
     wait_pending,
 )
+from tests.conftest import ADMIN_HEADERS
 
 pytestmark = pytest.mark.fast
 
@@ -146,12 +147,112 @@ def test_unanswered_query_expires_and_cannot_be_answered(client: TestClient) -> 
     assert response.status_code == 409
     assert "expired" in response.json()["detail"]
     assert _feedback_count(client) == 0
-    # After expiry the swarm flies the conservative fallback (the safest end of each range).
-    fallback = wait_for(
-        lambda: client.get(f"/api/sessions/{session_id}", headers=auth).json()["behaviour"],
-        what="a behaviour",
+    # After expiry the swarm flies what the model predicts (not the slowest, safest end of
+    # every range for the rest of the segment), and the notice says so.
+    status = wait_for(
+        lambda: (
+            s
+            if (s := client.get(f"/api/sessions/{session_id}", headers=auth).json())["notice"]
+            else None
+        ),
+        what="the notice after the expiry",
     )
-    assert fallback["speed"] <= 12.0
+    assert status["notice"].startswith(
+        "No answer in time: the swarm flies what the model predicts you prefer"
+    )
+    database = client.app.state.plba.database  # type: ignore[attr-defined]
+    expired = database.query(
+        "SELECT d.* FROM decisions d JOIN queries q ON q.session_id = d.session_id "
+        "AND q.decision_idx = d.idx WHERE q.id = ?",
+        (query["query_id"],),
+    )[0]
+    assert expired["target_held"] == 0
+    assert expired["adj_speed"] == pytest.approx(expired["pred_speed"])
+    assert expired["adj_height"] >= expired["pred_height"]  # higher only to find a route
+    assert expired["formation_wanted"] is not None
+
+
+def test_the_notice_names_what_the_decision_flies(client: TestClient) -> None:
+    """'Flying your choice' while another formation flew: the notice is made from the
+    decision that flies the answer, with its formation (or the override and its
+    reason), and the status bar's scene is the panel's."""
+    ring = {**VALID_ANSWER, "preferred": {**VALID_ANSWER["preferred"], "formation": 0.7}}
+    study_id = create_study(client, query_budget=1, answer_hold_min_s=15.0)
+    session_id, auth = started_session(client, study_id)
+    query = wait_pending(client, session_id, auth)
+    status = client.get(f"/api/sessions/{session_id}", headers=auth).json()
+    assert status["scene"] == query["scene"]
+    answered = client.post(
+        f"/api/sessions/{session_id}/queries/{query['query_id']}/answer", json=ring, headers=auth
+    )
+    assert answered.status_code == 201
+    status = wait_for(
+        lambda: (
+            s
+            if (s := client.get(f"/api/sessions/{session_id}", headers=auth).json())["notice"]
+            else None
+        ),
+        what="the notice of the answer",
+    )
+    database = client.app.state.plba.database  # type: ignore[attr-defined]
+    flown = database.query(
+        "SELECT formation, formation_wanted, override, target_held FROM decisions "
+        "WHERE session_id = ? AND idx = ?",
+        (session_id, query["decision_idx"]),
+    )[0]
+    assert flown["target_held"] == 1 and flown["formation_wanted"] == "ring"
+    notice = status["notice"]
+    if flown["override"] is None:
+        assert flown["formation"] == "ring"
+        assert notice.startswith(f"Flying your choice while over the {query['scene']}")
+        assert "(at least 15 s): ring," in notice
+    else:
+        assert notice.startswith(f"Flying {flown['formation']} instead of your ring: ")
+        assert flown["override"] in notice
+
+
+@pytest.mark.parametrize("field", ["answer_hold_min_s", "query_gap_after_answer_s"])
+@pytest.mark.parametrize("value", [-1.0, 3601.0, "soon"])
+def test_bad_hold_and_gap_settings_are_422_naming_the_field(
+    client: TestClient, field: str, value: Any
+) -> None:
+    response = client.post(
+        "/api/studies",
+        json={"name": "bad", "config": {field: value}},
+        headers=ADMIN_HEADERS,
+    )
+    assert response.status_code == 422, response.text
+    assert response.json()["detail"] == f"invalid input: config.{field}"
+    assert [e["field"] for e in response.json()["errors"]] == [f"config.{field}"]
+
+
+def test_no_question_before_the_view_has_shown_the_scene(tmp_path: Path) -> None:
+    """The first question came at 6 s, before the view had appeared: on a console with 3D
+    views no question is raised until the page says its view shows the scene, and the
+    first comes first_query_after_s after that; its panel gets the time left."""
+    with make_client(tmp_path, with_viewer=True) as client:
+        study_id = create_study(client, first_query_after_s=2.0, query_timeout_s=40.0)
+        session_id, auth = started_session(client, study_id)
+
+        def status() -> dict[str, Any]:
+            body: dict[str, Any] = client.get(f"/api/sessions/{session_id}", headers=auth).json()
+            return body
+
+        wait_for(lambda: status()["sim_time_s"] > 8.0, what="the mission to fly 8 s")
+        waiting = status()
+        assert waiting["awaiting_view"] and waiting["pending_query_id"] is None
+        pending = client.get(f"/api/sessions/{session_id}/queries/pending", headers=auth)
+        assert pending.status_code == 204
+        shown = client.post(
+            f"/api/sessions/{session_id}/events", json={"kind": "view_shown"}, headers=auth
+        )
+        assert shown.status_code == 204
+        shown_at_s = status()["sim_time_s"]
+        query = wait_pending(client, session_id, auth)
+        assert not status()["awaiting_view"]
+        assert query["sim_time_s"] >= shown_at_s + 2.0 - 1.0  # one decision period
+        assert 0.0 < query["remaining_s"] <= 40.0
+        assert events_of(client, session_id, "view_shown")
 
 
 def test_other_sessions_query_is_409(client: TestClient) -> None:

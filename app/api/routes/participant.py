@@ -227,8 +227,10 @@ def _take(request: Request, state: StateDep, which: Literal["consent", "events"]
 def page_event(
     body: PageEventIn, request: Request, access: SessionDep, state: StateDep
 ) -> Response:
-    """Record what the participant's page saw: focus, blur, hidden, practice done
-    (``PLBA_EVENTS_PER_MINUTE`` per client, then 429 with ``Retry-After``)."""
+    """Record what the participant's page saw: focus, blur, hidden, practice done, its
+    3D view showing the scene (``view_shown``: no question is raised before it on a
+    console with 3D views) (``PLBA_EVENTS_PER_MINUTE`` per client, then 429 with
+    ``Retry-After``)."""
     _take(request, state, "events")
     payload: dict[str, object] = {}
     if body.elapsed_s is not None:
@@ -240,6 +242,9 @@ def page_event(
         state.manager.page_left(access.session["id"])
     elif body.kind == "page_visible":
         state.manager.page_back(access.session["id"])
+    elif body.kind == "view_shown":
+        # The page's 3D view has drawn the scene: the mission may ask from now on.
+        state.manager.view_shown(access.session["id"])
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 

@@ -7,6 +7,8 @@ their running mission is not paused as idle (memory only, no row is written).
 
 from __future__ import annotations
 
+from datetime import UTC, datetime
+
 from fastapi import APIRouter, HTTPException, Response, status
 from fastapi.responses import JSONResponse
 
@@ -83,6 +85,7 @@ def _public(access: SessionAccess, state: StateDep) -> SessionPublic:
         queries_expired=status_.expired,
         mission_running=status_.mission_running,
         notice=status_.notice,
+        awaiting_view=status_.awaiting_view,
         view=state.manager.has_view,
     )
 
@@ -139,6 +142,7 @@ def pending_query(access: SessionDep, state: StateDep) -> QueryPublic | Response
         sim_time_s=row["sim_time_s"],
         asked_at=row["asked_at"],
         deadline_at=row["deadline_at"],
+        remaining_s=_remaining_s(str(row["deadline_at"])),
         current=_behaviour(behaviour_values(row, "cur")),
         predicted_mean=_behaviour(behaviour_values(row, "pred")) if access.is_admin else None,
         predicted_variance=_behaviour(behaviour_values(row, "var")) if access.is_admin else None,
@@ -148,6 +152,12 @@ def pending_query(access: SessionDep, state: StateDep) -> QueryPublic | Response
             **{f"feature.{k}": v for k, v in FEATURE_UNITS.items()},
         },
     )
+
+
+def _remaining_s(deadline_at: str) -> float:
+    """Wall seconds from now to ``deadline_at`` (ISO 8601 with its offset), at least 0."""
+    left = datetime.fromisoformat(deadline_at) - datetime.now(UTC)
+    return max(0.0, left.total_seconds())
 
 
 @router.post("/{session_id}/queries/{query_id}/answer", status_code=status.HTTP_201_CREATED)
