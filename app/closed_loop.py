@@ -5,7 +5,8 @@ flies a whole mission (:class:`sim.mission.Mission`) with the condition's
 :class:`~app.services.learner.StudyLearner` (shared and carried over, as in a
 study) and the console's :class:`~models.QueryPolicy`; when the policy asks,
 the participant answers from their own preference at the place (with noise),
-the learner learns it and the swarm flies it for the rest of the scene segment.
+the learner learns it and the swarm flies it for the rest of the scene segment
+and at least the study's ``answer_hold_min_s``.
 
     from app.closed_loop import run_closed_loop
     results = run_closed_loop(participants, condition="plba", seed=0, mission_duration_s=600.0)
@@ -38,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.calibration import calibrated_threshold, write_calibration
+from app.schemas import StudyConfig
 from app.services.learner import StudyLearner
 from app.services.runner import policy_allows
 from models import QueryPolicy, calibrate_threshold
@@ -46,6 +48,7 @@ from models.participants import Participant, Population
 from models.query import MAX_UNCERTAINTY
 from sim.behaviour import RANGE_HIGH, RANGE_LOW, Behaviour
 from sim.descriptors import DESCRIPTOR_NAMES
+from sim.formations import nearest_prototype
 from sim.mission import Mission
 from sim.protocols import GuidanceQuery
 from sim.records import DecisionRecord, MissionConfig
@@ -54,9 +57,12 @@ log = logging.getLogger(__name__)
 
 CONDITIONS: tuple[str, ...] = ("plba", "linear", "last_answer", "fixed")
 _SPAN = RANGE_HIGH - RANGE_LOW
-KEPT_AFTER_S = 10.0
 CALIBRATION_PEOPLE_OFFSET = 100
 KEPT_TOLERANCE = 1e-6
+ANSWER_HOLD_MIN_S: float = StudyConfig.model_fields["answer_hold_min_s"].default
+"""The studies' default minimum time an answer is flown (simulated s)."""
+QUERY_GAP_AFTER_ANSWER_S: float = StudyConfig.model_fields["query_gap_after_answer_s"].default
+"""The studies' default time without a question after an answer (simulated s)."""
 
 
 class ClosedLoopParticipant(Protocol):
@@ -125,6 +131,9 @@ class DecisionOutcome:
         target: the behaviour handed to the adjuster (prediction or held answer).
         asked: whether the participant was asked; ``answer`` their answer.
         truth: the participant's noiseless preference here.
+        formation: the prototype flown; ``override`` why it (or the height) is not what
+            the target asked for (``None``: it is).
+        held: the target is a held answer.
     """
 
     sim_time_s: float
@@ -136,6 +145,9 @@ class DecisionOutcome:
     asked: bool
     answer: Behaviour | None
     truth: Behaviour
+    formation: str = "column"
+    override: str | None = None
+    held: bool = False
 
 
 @dataclass(frozen=True)
@@ -199,6 +211,8 @@ def run_closed_loop(
     first_query_after_s: float = 5.0,
     num_drones: int = 5,
     schedules: Sequence[tuple[float, ...]] | None = None,
+    answer_hold_min_s: float = ANSWER_HOLD_MIN_S,
+    query_gap_after_answer_s: float = QUERY_GAP_AFTER_ANSWER_S,
 ) -> list[ParticipantResult]:
     """Run ``participants`` one after another as one study condition.
 
@@ -213,7 +227,13 @@ def run_closed_loop(
     if not (math.isfinite(mission_duration_s) and mission_duration_s > 0):
         raise ValueError(f"mission_duration_s must be positive, got {mission_duration_s!r}")
     learner = StudyLearner(None, "closed-loop", condition, yoked=yoked, background=False, seed=seed)
-    config = MissionConfig(seed=seed, num_drones=num_drones, max_duration_s=mission_duration_s)
+    config = MissionConfig(
+        seed=seed,
+        num_drones=num_drones,
+        max_duration_s=mission_duration_s,
+        answer_hold_min_s=answer_hold_min_s,
+        query_gap_after_answer_s=query_gap_after_answer_s,
+    )
     results: list[ParticipantResult] = []
     for index, participant in enumerate(participants):
         session_id = f"participant-{index}"
@@ -253,6 +273,9 @@ def run_closed_loop(
                     asked=r.asked,
                     answer=r.preferred,
                     truth=participant.truth(r.scene, named),
+                    formation=r.formation,
+                    override=r.override,
+                    held=r.held,
                 )
             )
         results.append(ParticipantResult(index=index, decisions=decisions))
@@ -270,30 +293,42 @@ def _scaled(b: Behaviour) -> NDArray[np.float64]:
 
 
 def summarise(
-    results: Sequence[ParticipantResult], *, mission_duration_s: float, skip_first: int = 2
+    results: Sequence[ParticipantResult],
+    *,
+    mission_duration_s: float,
+    skip_first: int = 2,
+    answer_hold_min_s: float = ANSWER_HOLD_MIN_S,
 ) -> dict[str, float]:
-    """The closed-loop metrics of one condition.
+    """The closed-loop metrics of one condition; every one of them counts the formation.
 
-    * ``flown_error``: over the second half of each mission, the mean over behaviours
-      of ((flown − truth) / range)², averaged over participants after the first
-      ``skip_first``;
+    * ``flown_error``: over the second half of each mission, the mean over the five
+      behaviours (the formation's code among them) of ((flown − truth) / range)²,
+      averaged over participants after the first ``skip_first``; ``formation_error``
+      the same for the formation code alone;
     * ``questions_per_session``: mean questions asked;
     * ``within_segment_sd``: median over scene segments with no new answer (and at
       least 3 decisions) of the mean over behaviours of the flown behaviour's sd
       over its range;
-    * ``answer_kept``: share of answers whose target is still the answer 10 s later
-      in the same segment (answers whose segment ended sooner do not count).
+    * ``answer_kept``: share of answers, whatever their segment's length, that every
+      decision of their first ``answer_hold_min_s`` (or up to the mission's end) takes
+      as its target and flies in the answer's formation, or records the override;
+    * ``formation_as_answered``: share of the decisions holding an answer that fly the
+      answer's own formation (the rest are safety overrides, each with its reason).
     """
     later = [r for r in results if r.index >= skip_first] or list(results)
-    errors = []
+    errors, formation_errors = [], []
     for r in later:
         half = [d for d in r.decisions if d.sim_time_s >= mission_duration_s / 2.0]
         if half:
             errors.append(
                 float(np.mean([np.mean((_scaled(d.flown) - _scaled(d.truth)) ** 2) for d in half]))
             )
+            formation_errors.append(
+                float(np.mean([(d.flown.formation - d.truth.formation) ** 2 for d in half]))
+            )
     sds: list[float] = []
     kept: list[bool] = []
+    as_answered: list[bool] = []
     for r in results:
         segments: dict[int, list[DecisionOutcome]] = {}
         for d in r.decisions:
@@ -302,21 +337,41 @@ def summarise(
             if len(decisions) >= 3 and not any(d.asked for d in decisions):
                 flown = np.stack([_scaled(d.flown) for d in decisions])
                 sds.append(float(flown.std(axis=0).mean()))
-            for i, d in enumerate(decisions):
-                if not (d.asked and d.answer is not None):
-                    continue
-                answer = d.answer.clipped().to_array()
-                later_ds = [e for e in decisions[i:] if e.sim_time_s >= d.sim_time_s + KEPT_AFTER_S]
-                if later_ds:
-                    diff = np.abs(later_ds[0].target.to_array() - answer) / _SPAN
-                    kept.append(bool(diff.max() <= KEPT_TOLERANCE))
+        for i, d in enumerate(r.decisions):
+            if not (d.asked and d.answer is not None):
+                continue
+            kept.append(_kept(d.answer, r.decisions[i:], answer_hold_min_s))
+            wanted = nearest_prototype(d.answer.clipped().formation)
+            for e in r.decisions[i:]:
+                if not e.held or (e is not d and e.asked):
+                    break
+                as_answered.append(e.formation == wanted)
     return {
         "flown_error": float(np.mean(errors)) if errors else float("nan"),
+        "formation_error": float(np.mean(formation_errors)) if formation_errors else float("nan"),
         "questions_per_session": float(np.mean([r.questions for r in results])),
         "within_segment_sd": float(np.median(sds)) if sds else float("nan"),
         "answer_kept": float(np.mean(kept)) if kept else float("nan"),
+        "answers": float(len(kept)),
+        "formation_as_answered": float(np.mean(as_answered)) if as_answered else float("nan"),
         "participants": float(len(results)),
     }
+
+
+def _kept(answer: Behaviour, since: Sequence[DecisionOutcome], hold_min_s: float) -> bool:
+    """Whether every decision of ``since`` (the answer's own first) within ``hold_min_s``
+    of the answer targets it and flies its formation, or says why not."""
+    target = answer.clipped().to_array()
+    wanted = nearest_prototype(answer.clipped().formation)
+    t0 = since[0].sim_time_s
+    for d in since:
+        if d.sim_time_s >= t0 + hold_min_s - 1e-6:
+            break
+        if np.max(np.abs(d.target.to_array() - target) / _SPAN) > KEPT_TOLERANCE:
+            return False
+        if d.formation != wanted and d.override is None:
+            return False
+    return True
 
 
 World = Literal["logit", "misspecified"]
@@ -447,7 +502,14 @@ def calibrate(
     }
 
 
-_COLUMNS = ("flown_error", "questions_per_session", "within_segment_sd", "answer_kept")
+_COLUMNS = (
+    "flown_error",
+    "formation_error",
+    "questions_per_session",
+    "within_segment_sd",
+    "answer_kept",
+    "formation_as_answered",
+)
 
 
 def report_markdown(report: Mapping[str, Any]) -> str:

@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 
 from app.closed_loop import (
+    DecisionOutcome,
+    ParticipantResult,
     SimulatedParticipant,
     main,
     population,
@@ -72,10 +74,72 @@ def test_answers_hold_and_the_learner_carries_over() -> None:
     assert asked, "the first participant is asked"
     for d in first.decisions[asked[0] :]:
         if d.segment_index == first.decisions[asked[0]].segment_index:
-            assert d.target == wanted
+            assert d.target == wanted and d.held
     start_error = [abs(r.decisions[0].target.height_m - wanted.height_m) for r in results]
     assert start_error[2] < start_error[0]
     assert summarise(results, mission_duration_s=40.0)["answer_kept"] == 1.0
+
+
+def _outcome(
+    t_s: float,
+    segment: int,
+    *,
+    formation: str,
+    override: str | None = None,
+    answer: Behaviour | None = None,
+    target: Behaviour,
+) -> DecisionOutcome:
+    return DecisionOutcome(
+        sim_time_s=t_s,
+        scene="park",
+        segment_index=segment,
+        descriptors={},
+        flown=target,
+        target=target,
+        asked=answer is not None,
+        answer=answer,
+        truth=target,
+        formation=formation,
+        override=override,
+        held=True,
+    )
+
+
+def test_answer_kept_counts_every_answer_and_the_formation_flown() -> None:
+    """The old measure skipped answers whose segment ended within 10 s and compared only
+    the target: an answer flown 5 s, or flown in another formation without a reason,
+    counted as kept or not at all."""
+    ring = Behaviour(inner_m=8.0, height_m=20.0, speed_mps=4.0, safety_m=5.0, formation=0.7)
+    short_segment = [
+        _outcome(0.0, 0, formation="ring", answer=ring, target=ring),
+        *(
+            _outcome(float(t), 1 if t >= 4 else 0, formation="ring", target=ring)
+            for t in range(1, 8)
+        ),
+    ]
+    result = ParticipantResult(index=0, decisions=short_segment)
+    metrics = summarise([result], mission_duration_s=8.0, skip_first=0, answer_hold_min_s=6.0)
+    assert metrics["answers"] == 1.0 and metrics["answer_kept"] == 1.0
+    assert metrics["formation_as_answered"] == 1.0
+    silent = [*short_segment[:3], _outcome(3.0, 0, formation="diamond", target=ring)]
+    metrics = summarise(
+        [ParticipantResult(index=0, decisions=silent)],
+        mission_duration_s=8.0,
+        skip_first=0,
+        answer_hold_min_s=6.0,
+    )
+    assert metrics["answer_kept"] == 0.0 and metrics["formation_as_answered"] == 0.75
+    reasoned = [
+        *short_segment[:3],
+        _outcome(3.0, 0, formation="diamond", override="the ring does not fit", target=ring),
+    ]
+    metrics = summarise(
+        [ParticipantResult(index=0, decisions=reasoned)],
+        mission_duration_s=8.0,
+        skip_first=0,
+        answer_hold_min_s=6.0,
+    )
+    assert metrics["answer_kept"] == 1.0 and metrics["formation_as_answered"] == 0.75
 
 
 def test_last_answer_and_fixed() -> None:
