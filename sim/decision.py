@@ -37,15 +37,15 @@ def formation_label(name: str) -> str:
     return _LABELS.get(name, name)
 
 
-def wanted_prototype(code: float, current: str | None) -> str:
+def wanted_prototype(code: float, current: str | None, *, band: float = FORMATION_CODE_BAND) -> str:
     """The prototype a target's formation ``code`` asks for: the nearest by code, but
-    the one flown now (``current``) while ``code`` is within :data:`FORMATION_CODE_BAND`
-    of being as near to it (a code halfway between two prototypes does not flip with
-    every small move of the prediction)."""
+    the one flown now (``current``) while ``code`` is within ``band`` of being as near
+    to it (a predicted code halfway between two prototypes does not flip with every
+    small move of the prediction; an answer, ``band`` 0, wants its nearest)."""
     nearest = nearest_prototype(code)
     if current in PROTOTYPE_CODES and current != nearest:
         to_current = abs(PROTOTYPE_CODES[current] - code)
-        if to_current <= abs(PROTOTYPE_CODES[nearest] - code) + FORMATION_CODE_BAND:
+        if to_current <= abs(PROTOTYPE_CODES[nearest] - code) + band:
             return current
     return nearest
 
@@ -150,17 +150,19 @@ def adjust(
     path_point_m: NDArray[np.float64],
     heading_rad: float,
     current: str | None = None,
+    code_band: float = FORMATION_CODE_BAND,
 ) -> Adjustment:
     """Algorithm 1's adjustment, H' → H'': the target's own prototype
-    (:func:`wanted_prototype`) placed in ``region`` shrunk by the safety distance, and
-    only when it does not fit there the feasible prototype with the lowest loss (the
-    paper's rule), with the reason in :attr:`Adjustment.override`.
+    (:func:`wanted_prototype` with ``code_band``; 0 for an answer) placed in ``region``
+    shrunk by the safety distance, and only when it does not fit there the feasible
+    prototype with the lowest loss (the paper's rule), with the reason in
+    :attr:`Adjustment.override`.
 
     When no prototype fits (or there is no region) the swarm flies a column along the
     path at the preferred spacing and the loss is ``None``.
     """
     n = adjuster.n
-    wanted = wanted_prototype(preferred.formation, current)
+    wanted = wanted_prototype(preferred.formation, current, band=code_band)
     placed = None
     if region is not None:
         placed = adjuster.place(

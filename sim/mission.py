@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from sim.behaviour import DEFAULT, RANGE_HIGH, Behaviour
 from sim.coverage import CoverageTracker
 from sim.decision import (
+    FORMATION_CODE_BAND,
     Adjustment,
     adjust,
     check_estimate,
@@ -411,6 +412,7 @@ class Mission:
             path_point_m=carrot,
             heading_rad=self._heading,
             current=self._adjustment.formation if self._adjustment else None,
+            code_band=0.0 if held is not None else FORMATION_CODE_BAND,
         )
         if (
             self._adjustment is None

@@ -255,6 +255,16 @@ def expired_notice(record: DecisionRecord) -> str:
     )
 
 
+def override_notice(record: DecisionRecord) -> str:
+    """What the swarm flies instead of the model's prediction, and why (safety)."""
+    if record.formation != record.wanted_formation:
+        return (
+            f"Flying {formation_label(record.formation)} instead of the predicted "
+            f"{formation_label(record.wanted_formation)}: {record.override}."
+        )
+    return f"Flying what the model predicts you prefer, except: {record.override}."
+
+
 class SessionRunner:
     """Drives one session's :class:`sim.mission.Mission` in a thread.
 
@@ -542,6 +552,7 @@ class SessionRunner:
         elif record.segment_index != self._expired_segment:
             self._expired_segment = None
         title: str | None = None
+        draw = True
         if record.held:
             title = "Flying your choice" if record.override is None else "Flying another formation"
             text = flying_notice(
@@ -549,13 +560,17 @@ class SessionRunner:
             )
         elif self._expired_segment is not None:
             title, text = "No answer in time", expired_notice(record)
+        elif record.override is not None:
+            # the prediction made safe: said on the page, not popped up in the view at
+            # every decision where it starts or stops
+            title, text, draw = "Kept safe", override_notice(record), False
         self.scene = record.scene
         if title is None:
             self.notice = self._notice_title = None
             return
         changed = (title, text) != (self._notice_title, self.notice)
         self.notice, self._notice_title = text, title
-        if changed:
+        if changed and draw:
             self._draw("notify", title, text)
 
     # --- recording -----------------------------------------------------------------------
@@ -594,6 +609,9 @@ class SessionRunner:
 
     def ask(self, query: GuidanceQuery) -> Behaviour | None:
         """Raise the query and wait for its answer (the swarm hovers meanwhile)."""
+        # The decision asking may have started a new segment: the status names its scene
+        # while the swarm hovers, as the panel does (no snapshot is taken meanwhile).
+        self.scene = query.scene
         replay = self._replay.pop(self._decision_offset + query.decision_index, None)
         if replay is None:
             self._policy.record_ask(query.sim_time_s)

@@ -47,6 +47,8 @@ def test_a_code_between_two_prototypes_keeps_the_one_flown() -> None:
     assert wanted_prototype(between + 0.25 * FORMATION_CODE_BAND, "diamond") == "diamond"
     assert wanted_prototype(between + 0.25 * FORMATION_CODE_BAND, None) == "wedge"
     assert wanted_prototype(between + 2.0 * FORMATION_CODE_BAND, "diamond") == "wedge"
+    # an answer wants its own nearest prototype, whatever is flown
+    assert wanted_prototype(between + 0.25 * FORMATION_CODE_BAND, "diamond", band=0.0) == "wedge"
 
 
 def test_a_formation_that_does_not_fit_is_overridden_with_its_reason(
