@@ -27,7 +27,7 @@ FORMATION_CODE_BAND = 0.03
 """Hysteresis of the wanted prototype on the formation-code axis: the prototype flown
 stays wanted while the target code is at most this much nearer another prototype's code.
 Prototype codes are at least 0.2 apart, so a target on a prototype's code always wants
-that prototype (docs/decisions/formation-follows-target.md)."""
+that prototype (docs/decisions/segments-and-holds.md)."""
 
 _LABELS = {p.name: p.label for p in FORMATION_PROTOTYPES}
 
