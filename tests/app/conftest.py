@@ -22,6 +22,9 @@ FAST_STUDY: dict[str, Any] = {
     "query_timeout_s": 30.0,
     "mission_duration_s": 120.0,
     "speed": 20.0,
+    # questions as often as the policy allows (the holds and gaps have tests of their own)
+    "answer_hold_min_s": 0.0,
+    "query_gap_after_answer_s": 0.0,
 }
 
 

@@ -116,7 +116,10 @@ def test_participant_journey(console: LiveConsole, browser: Any, artifacts: Path
         panel.get_by_role("radio", name="wedge").check()
         panel.get_by_role("button", name="Submit").click()
 
-        page.locator("#notice").get_by_text("Flying your choice").wait_for(timeout=WAIT_MS)
+        # the choice, or the formation flown instead of it and why (safety, issue #21)
+        page.locator("#notice").get_by_text(
+            re.compile(r"^Flying (your choice|\w+ instead of your wedge)")
+        ).wait_for(timeout=WAIT_MS)
         page.screenshot(path=str(artifacts / "participant-04-adapted.png"))
         logger.info("%s at %.1f s", "participant-04-adapted", time.monotonic() - started)
 

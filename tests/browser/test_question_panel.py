@@ -8,6 +8,7 @@ without an expired question. Screenshots, wide (1280x800) and narrow (390x844)."
 from __future__ import annotations
 
 import math
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -182,9 +183,10 @@ def test_question_beside_the_scene_ghost_pictures_and_closed_tab(
         page.get_by_role("button", name="Submit").click()
         page.locator("#panel").wait_for(state="hidden", timeout=WAIT_MS)
         wait_until(page, lambda: view.ghost is None, WAIT_MS, "the ghost to go")
-        page.locator("#notice").get_by_text("Flying your choice while over the").wait_for(
-            timeout=WAIT_MS
-        )
+        # the choice, or the formation flown instead of it and why (safety, issue #21)
+        page.locator("#notice").get_by_text(
+            re.compile(r"^Flying (your choice while over the|\w+ instead of your ring)")
+        ).wait_for(timeout=WAIT_MS)
         page.screenshot(path=str(artifacts / "panel-05-adapted-wide.png"))
         page.set_viewport_size(NARROW)
         page.wait_for_timeout(500)

@@ -71,6 +71,9 @@ def _answered_session(console: LiveConsole, study_id: str, answers: int) -> dict
     base = f"{console.base_url}/api/sessions/{created['session_id']}"
     auth = {"Authorization": f"Bearer {created['token']}"}
     assert httpx.post(f"{base}/start", headers=auth, timeout=60).status_code == 200
+    # a client without the page says its view shows the scene, as the page does
+    shown = httpx.post(f"{base}/events", json={"kind": "view_shown"}, headers=auth)
+    assert shown.status_code == 204, shown.text
     for _ in range(answers):
         pending = wait_for(
             lambda: (
@@ -97,8 +100,10 @@ def test_the_timeline_of_a_session_with_answers(
         query_interval_s=0.0,
         query_budget=10,
         speed=20.0,
-        mission_duration_s=120.0,
+        mission_duration_s=300.0,  # three segments to ask in (edges no longer flap)
         conditions=["plba"],
+        answer_hold_min_s=0.0,
+        query_gap_after_answer_s=0.0,
     )
     created = _answered_session(console, study_id, answers=3)
     timeline = httpx.get(
