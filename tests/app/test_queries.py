@@ -211,6 +211,27 @@ def test_the_notice_names_what_the_decision_flies(client: TestClient) -> None:
         assert flown["override"] in notice
 
 
+def test_a_question_at_a_segment_entry_names_the_new_scene_in_the_status(
+    client: TestClient,
+) -> None:
+    """The status bar said 'city block' while the panel said 'river': with no hold and no
+    gap the next question comes at the very decision that enters the next segment,
+    before any snapshot of it; the status names the question's scene all the same."""
+    study_id = create_study(client, query_budget=3, mission_duration_s=240.0)
+    session_id, auth = started_session(client, study_id)
+    for _ in range(3):
+        query = wait_pending(client, session_id, auth)
+        status = client.get(f"/api/sessions/{session_id}", headers=auth).json()
+        assert status["pending_query_id"] == query["query_id"]
+        assert status["scene"] == query["scene"]
+        answered = client.post(
+            f"/api/sessions/{session_id}/queries/{query['query_id']}/answer",
+            json=VALID_ANSWER,
+            headers=auth,
+        )
+        assert answered.status_code == 201
+
+
 @pytest.mark.parametrize("field", ["answer_hold_min_s", "query_gap_after_answer_s"])
 @pytest.mark.parametrize("value", [-1.0, 3601.0, "soon"])
 def test_bad_hold_and_gap_settings_are_422_naming_the_field(
