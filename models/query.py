@@ -7,7 +7,9 @@ behaviour's logit link space over that of a preference uniform over its range
 certainty). Aleatoric noise never raises a query. Questions respect a minimum
 interval and a per-session budget, and are raised only on entering a scene
 segment (within ``entry_window_s`` of it), because an answer is flown for the
-rest of its segment.
+rest of its segment (and at least the study's ``answer_hold_min_s``, which the
+mission holds, as it holds back questions within ``query_gap_after_answer_s`` of an
+answer).
 
 The threshold is calibrated, not guessed: :func:`calibrate_threshold` bisects
 it until simulated participants get a target number of questions per session
