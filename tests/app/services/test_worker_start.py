@@ -34,7 +34,7 @@ def _worker(tmp_path: Path) -> tuple[SessionWorker, Database, str]:
         study_id="st1",
         title="study",
         mission=mission_config(row, config),
-        runner=runner_config(row, config, None),
+        runner=runner_config(row, config, None, with_view=False),
         policy=policy_settings(database, row, config),
     )
     return SessionWorker(plan, with_view=False), database, session_id
