@@ -155,9 +155,12 @@ class StudyConfig(RequestBody):
     prolific_return_url: str | None = Field(
         default=None,
         max_length=2000,
-        pattern=r"^[Hh][Tt][Tt][Pp][Ss]?://[^/?#\t\r\n]",
-        description="where the debrief sends the participant (http or https; {code} is "
-        "replaced by the completion code)",
+        # The whole URL, so that the schema allows exactly what the validator does: a host
+        # part of no brackets (no IPv6 literal) and no whitespace or control character.
+        pattern=r"^[Hh][Tt][Tt][Pp][Ss]?://[^/?#\[\]\s\x00-\x1f\x7f]+(?:[/?#][^\s\x00-\x1f\x7f]*)?$",
+        description="where the debrief sends the participant (http or https, no spaces or "
+        "control characters, no IPv6 literal host; {code} is replaced by the completion "
+        "code)",
     )
 
     @field_validator("prolific_return_url")
@@ -165,7 +168,10 @@ class StudyConfig(RequestBody):
     def _http_only(cls, url: str | None) -> str | None:
         # The debrief page links to it: javascript:, data: … would run in the console's origin.
         if url is not None:
-            parts = urlsplit(url)
+            try:
+                parts = urlsplit(url)
+            except ValueError as exc:  # a bracket that opens no IPv6 host, …
+                raise ValueError(f"must be an http:// or https:// URL ({exc})") from None
             if parts.scheme.lower() not in ("http", "https") or not parts.netloc:
                 raise ValueError("must be an http:// or https:// URL")
         return url

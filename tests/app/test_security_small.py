@@ -14,7 +14,19 @@ pytestmark = pytest.mark.fast
 
 
 @pytest.mark.parametrize(
-    "url", ["javascript:alert(1)", "data:text/html,x", "ftp://example.org/x", "//evil.org", "x"]
+    "url",
+    [
+        "javascript:alert(1)",
+        "data:text/html,x",
+        "ftp://example.org/x",
+        "//evil.org",
+        "x",
+        # what the schema once allowed and the validator refused (schemathesis found the
+        # first: urlsplit's "Invalid IPv6 URL")
+        "https://a@\x1dL\n[N",
+        "https://[::1/",
+        "https://x.org/a b",
+    ],
 )
 def test_return_url_must_be_http_or_https(client: TestClient, url: str) -> None:
     for method, path in (("post", "/api/studies"),):

@@ -101,6 +101,12 @@ def test_experimenter_journey(
         participant = {"Authorization": f"Bearer {created['token']}"}
         session_url = f"{console.base_url}/api/sessions/{created['session_id']}"
         assert httpx.post(f"{session_url}/start", headers=participant).status_code == 200
+        # the participant here is a headless client: it says its view shows the scene, as
+        # the page does (no question opens before; a watcher's view does not count)
+        shown = httpx.post(
+            f"{session_url}/events", json={"kind": "view_shown"}, headers=participant
+        )
+        assert shown.status_code < 300, shown.text
         row = page.locator("#sessions tr", has_text="watched")
         row.get_by_role("button", name="Watch watched").click()
         watch = page.frame_locator("#watch-view")
