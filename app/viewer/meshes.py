@@ -121,3 +121,58 @@ def yaw_wxyz(yaw_rad: NDArray[np.float64]) -> NDArray[np.float32]:
     half = np.asarray(yaw_rad, dtype=np.float64) / 2.0
     zeros = np.zeros_like(half)
     return np.column_stack([np.cos(half), zeros, zeros, np.sin(half)]).astype(np.float32)
+
+
+def drone(span_m: float = QUAD_SPAN_M) -> Mesh:
+    """The quadcopter with its nose (:func:`quadcopter`, :func:`nose`) as one mesh: one
+    batched mesh to move and turn per frame, not two."""
+    return merged(quadcopter(span_m), nose(span_m))
+
+
+def pin(height_m: float = 1.0) -> Mesh:
+    """A map pin standing on the origin: a cone from its tip at the origin up to a round
+    head (radius ``0.22 height_m``) whose top is at ``height_m``."""
+    head_r = 0.22 * height_m
+    head_z = height_m - head_r
+    segments = 12
+    angles = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    ring = np.column_stack(
+        [0.55 * head_r * np.cos(angles), 0.55 * head_r * np.sin(angles), np.full(segments, head_z)]
+    )
+    cone_v = np.vstack([[[0.0, 0.0, 0.0]], ring]).astype(np.float32)
+    cone_f = [[0, 1 + (i + 1) % segments, 1 + i] for i in range(segments)]
+    cone = (cone_v, np.array(cone_f, dtype=np.uint32))
+    head = _placed(_icosphere(), (head_r, head_r, head_r), (0.0, 0.0, head_z))
+    return merged(cone, head)
+
+
+def _icosphere() -> Mesh:
+    """A unit icosahedron subdivided once (80 faces)."""
+    t = (1.0 + np.sqrt(5.0)) / 2.0
+    v = [
+        [-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0],
+        [0, -1, t], [0, 1, t], [0, -1, -t], [0, 1, -t],
+        [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1],
+    ]  # fmt: skip
+    f = [
+        [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11],
+        [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
+        [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
+        [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
+    ]  # fmt: skip
+    vertices = [np.asarray(p, dtype=np.float64) / np.linalg.norm(p) for p in v]
+    middle: dict[tuple[int, int], int] = {}
+
+    def mid(a: int, b: int) -> int:
+        key = (min(a, b), max(a, b))
+        if key not in middle:
+            p = vertices[a] + vertices[b]
+            vertices.append(p / np.linalg.norm(p))
+            middle[key] = len(vertices) - 1
+        return middle[key]
+
+    faces = []
+    for a, b, c in f:
+        ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
+        faces += [[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]
+    return np.array(vertices, dtype=np.float32), np.array(faces, dtype=np.uint32)

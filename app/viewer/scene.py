@@ -20,11 +20,13 @@ import numpy as np
 import viser
 from numpy.typing import NDArray
 
-from app.services.types import PendingQuery, ViewFrame
-from app.viewer.meshes import unit_box
+from app.services.types import PendingQuery, TaskView, ViewFrame
+from app.viewer.clearance import ClearanceMarker
+from app.viewer.meshes import drone
 from app.viewer.overlays import SwarmOverlays
 from app.viewer.site_drawing import draw_site
-from app.viewer.swarm import SwarmMarkers, differs
+from app.viewer.swarm import SwarmMarkers, differs, drone_scale, neighbour_links
+from app.viewer.task import TaskLayer
 from sim.behaviour import Behaviour
 from sim.formations import nearest_prototype, prototype_offsets
 from sim.records import SwarmSnapshot
@@ -50,9 +52,13 @@ class GhostShown:
     positions_m: NDArray[np.float64]
 
 
-GHOST_RGB = (120, 200, 255)
-GHOST_OPACITY = 0.4
-"""The ghost formation: light blue, see-through, beside the real (red) drones."""
+GHOST_RGB = (0, 235, 255)
+GHOST_OPACITY = 0.85
+GHOST_SIZE = 1.3
+"""The ghost formation: bright cyan quadcopters, nearly opaque, a third larger than the
+real (warm-coloured) drones at the same camera distance, their neighbours linked by thick
+cyan lines, so that the shape asked for reads at the camera's distance."""
+GHOST_LINK_PX = 5.0
 
 
 def project(points_m: NDArray[np.float64], camera: Any) -> list[tuple[float, float]]:
@@ -76,8 +82,6 @@ def project(points_m: NDArray[np.float64], camera: Any) -> list[tuple[float, flo
     return [(float(a), float(b)) for a, b in zip(u, v, strict=True)]
 
 
-DRONE_SIZE_M = np.array([3.0, 3.0, 0.8])
-"""Drawn size of a drone (larger than the airframe, so that it reads at site scale)."""
 CAMERA_OFFSET_M = np.array([-70.0, -70.0, 60.0])
 """Where a new viewer's camera sits relative to the swarm's centre (world frame, metres)."""
 
@@ -118,12 +122,16 @@ class SessionViewer:
         self._lock = threading.Lock()
         self._open_query: str | None = None
         self._ghost: Any = None
+        self._ghost_links: Any = None
         self.ghost: GhostShown | None = None
         """The ghost drawn now (None when there is none)."""
         self._num_drones = num_drones
         self._server.scene.set_up_direction("+z")
         self._draw_site(site)
+        self._water_m = float(site.water_level_m)
         self._swarm = SwarmMarkers(self._server, num_drones, site.water_level_m)
+        self._task = TaskLayer(self._server, site)
+        self._clearance = ClearanceMarker(self._server, site)
         self._path: Any = None
         self._centre_m = np.array([site.size_m / 2.0, site.size_m / 2.0, 20.0])
         self._overlays = SwarmOverlays(self._server)
@@ -168,6 +176,21 @@ class SessionViewer:
             else:  # in the loop's own clock, whichever loop it is
                 loop.call_later(at_s - now, self._draw_logged, snapshot)
 
+    def show_task(self, at_wall_s: float, task: TaskView) -> None:
+        """Draw ``task`` (victims, searched area, route ahead; :mod:`app.viewer.task`) at
+        ``at_wall_s`` (``time.monotonic()``), on viser's event loop; returns at once."""
+        with contextlib.suppress(RuntimeError):  # the server has stopped
+            loop = self._server.get_event_loop()
+            delay = max(0.0, at_wall_s - time.monotonic())
+            loop.call_soon_threadsafe(loop.call_later, delay, self._show_task_logged, task)
+
+    def _show_task_logged(self, task: TaskView) -> None:
+        try:
+            with self._server.atomic():
+                self._task.show(task, time.monotonic())
+        except Exception:
+            logger.exception("drawing the task failed")
+
     def _draw_logged(self, snapshot: SwarmSnapshot) -> None:
         try:
             self.draw(snapshot)
@@ -182,8 +205,11 @@ class SessionViewer:
         frame's messages (outside one, once for each), and a viewer applies them
         together (the drones, their shadows and lines move in the same frame)."""
         with self._server.atomic():
-            self._swarm.update(snapshot.positions_m, snapshot.velocities_mps)
             self._centre_m = np.asarray(snapshot.positions_m, dtype=np.float64).mean(axis=0)
+            self._rescale()
+            self._swarm.update(snapshot.positions_m, snapshot.velocities_mps, snapshot.slots_m)
+            self._clearance.update(snapshot.positions_m)
+            self._task.flush(time.monotonic())
             path = np.asarray(snapshot.path_m, dtype=np.float32)
             if len(path) >= 2:
                 segments = np.stack([path[:-1], path[1:]], axis=1)
@@ -194,6 +220,27 @@ class SessionViewer:
                 elif differs(self._path.points, segments, PATH_TOLERANCE_M):
                     self._path.points = segments
             self._overlays.update(snapshot, time.monotonic())
+
+    def _rescale(self) -> None:
+        """Size the drones, victims and ghost for the farthest viewer's camera
+        (:func:`app.viewer.swarm.drone_scale`): sent only when the scale moves by a step."""
+        scales = [
+            drone_scale(
+                float(np.linalg.norm(np.asarray(c.camera.position) - self._centre_m)),
+                float(c.camera.fov),
+                float(c.camera.image_height),
+            )
+            for c in self._server.get_clients().values()
+            if np.all(np.isfinite(c.camera.position))
+        ]
+        if scales and self._swarm.set_scale(max(scales)):
+            self._task.set_scale(self._swarm.scale)
+            with self._lock:
+                if self._ghost is not None:
+                    self._ghost.batched_scales = self._ghost_scales(self._num_drones)
+
+    def _ghost_scales(self, n: int) -> NDArray[np.float32]:
+        return np.full((n, 3), GHOST_SIZE * self._swarm.scale, dtype=np.float32)
 
     def show_prompt(self, query: PendingQuery) -> None:
         """A question is open: the participant answers it in the page's panel beside
@@ -217,35 +264,50 @@ class SessionViewer:
                 camera.look_at = tuple(centre)
 
     def show_ghost(self, query_id: str, preferred: Behaviour) -> bool:
-        """Draw, semi-transparent, the formation ``preferred`` asks for (its prototype,
-        spacing and height) around the swarm's centre while ``query_id`` is open;
-        False (nothing drawn) when it is not the open question."""
+        """Draw the formation ``preferred`` asks for (its prototype, spacing and height
+        over the water) around the swarm's centre while ``query_id`` is open, as bright
+        cyan drones with links (:data:`GHOST_RGB`); False (nothing drawn) when it is not
+        the open question."""
         name = nearest_prototype(preferred.formation)
         offsets = prototype_offsets(name, self._num_drones) * preferred.inner_m
         centre = self._centre_m
         positions = np.column_stack(
-            [centre[0] + offsets[:, 0], centre[1] + offsets[:, 1], np.full(len(offsets), 0.0)]
+            [
+                centre[0] + offsets[:, 0],
+                centre[1] + offsets[:, 1],
+                np.full(len(offsets), self._water_m + preferred.height_m),
+            ]
         )
-        positions[:, 2] = preferred.height_m
+        links = positions[neighbour_links(positions)].astype(np.float32)
         with self._lock:
             if self._open_query != query_id:
                 return False
             if self._ghost is None:
-                box_v, box_f = unit_box()
+                vertices, faces = drone()
                 self._ghost = self._server.scene.add_batched_meshes_simple(
                     "/swarm/ghost",
-                    vertices=box_v,
-                    faces=box_f,
+                    vertices=vertices,
+                    faces=faces,
                     batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(positions), 1)),
                     batched_positions=positions.astype(np.float32),
-                    batched_scales=np.tile(DRONE_SIZE_M, (len(positions), 1)),
+                    batched_scales=self._ghost_scales(len(positions)),
                     batched_colors=GHOST_RGB,
                     opacity=GHOST_OPACITY,
+                    lod="off",
+                    side="double",
                     cast_shadow=False,
                     receive_shadow=False,
                 )
+                self._ghost_links = self._server.scene.add_line_segments(
+                    "/swarm/ghost_links",
+                    points=links,
+                    colors=GHOST_RGB,
+                    thickness=GHOST_LINK_PX,
+                    thickness_units="screen",
+                )
             else:
                 self._ghost.batched_positions = positions.astype(np.float32)
+                self._ghost_links.points = links
             self.ghost = GhostShown(name, preferred.inner_m, preferred.height_m, positions)
         return True
 
@@ -253,6 +315,9 @@ class SessionViewer:
         if self._ghost is not None:
             self._ghost.remove()
             self._ghost = None
+        if self._ghost_links is not None:
+            self._ghost_links.remove()
+            self._ghost_links = None
         self.ghost = None
 
     def show_ratings(self, ratings: dict[str, int]) -> None:

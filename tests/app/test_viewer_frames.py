@@ -123,9 +123,9 @@ def test_the_drones_move_together_beyond_their_tolerance(page: Page) -> None:
     moved = replace(base, positions_m=base.positions_m + _east(2 * POSITION_TOLERANCE_M))
     assert _updated(page.draw(moved)) == {
         ("/swarm/drones", "batched_positions"),
-        ("/swarm/noses", "batched_positions"),
         ("/swarm/shadows", "batched_positions"),
         ("/swarm/drop_lines", "points"),
+        ("/swarm/links", "points"),
     }
 
 
@@ -143,8 +143,8 @@ def test_a_turn_is_sent_beyond_its_tolerance_and_never_drifts(page: Page) -> Non
         if k == 1:
             assert updates == set(), "less than the tolerance from the heading drawn"
         sent |= updates
-    assert {("/swarm/drones", "batched_wxyzs"), ("/swarm/noses", "batched_wxyzs")} <= sent
-    drawn = page.view._swarm.noses.batched_wxyzs
+    assert ("/swarm/drones", "batched_wxyzs") in sent
+    drawn = page.view._swarm.drones.batched_wxyzs
     drawn_yaw = 2.0 * np.arctan2(drawn[:, 3], drawn[:, 0])
     assert np.all(np.abs(drawn_yaw - 0.6 * HEADING_TOLERANCE_RAD * 5) <= HEADING_TOLERANCE_RAD)
 
@@ -195,7 +195,7 @@ def test_the_cpu_bench_measures_a_real_view() -> None:
     result = measure(seconds=0.5, warmup_s=0.25)
     assert result["frames"] == 10
     assert result["view_cpu_ms_per_frame"] > 0 and result["mission_cpu_ms_per_frame"] > 0
-    assert result["messages_per_frame"] >= 4, "the drones, noses, shadows and lines move"
+    assert result["messages_per_frame"] >= 4, "the drones, shadows, lines and links move"
     assert result["view_kib_per_frame"] > 0 and result["websocket_frames_per_frame"] >= 1
 
 
