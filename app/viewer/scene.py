@@ -84,6 +84,9 @@ def project(points_m: NDArray[np.float64], camera: Any) -> list[tuple[float, flo
 
 CAMERA_OFFSET_M = np.array([-70.0, -70.0, 60.0])
 """Where a new viewer's camera sits relative to the swarm's centre (world frame, metres)."""
+PROMPT_DISTANCE_MAX_M = 120.0
+"""When a question opens, a camera farther than this from the swarm is brought this near
+(the person rates what the swarm does: it has to be readable)."""
 
 
 def free_port(host: str) -> int:
@@ -153,6 +156,20 @@ class SessionViewer:
         centre = self._centre_m
         client.camera.position = tuple(centre + CAMERA_OFFSET_M)
         client.camera.look_at = tuple(centre)
+        client.camera.on_update(self._camera_moved)
+
+    def _camera_moved(self, camera: viser.CameraHandle) -> None:
+        """A viewer zoomed, orbited or resized its view: resize the drones for it, also
+        while no frame comes (the swarm hovers while a question is open)."""
+        with contextlib.suppress(RuntimeError):  # the server has stopped
+            self._server.get_event_loop().call_soon_threadsafe(self._rescale_logged)
+
+    def _rescale_logged(self) -> None:
+        try:
+            with self._server.atomic():
+                self._rescale()
+        except Exception:
+            logger.exception("resizing the drones failed")
 
     # --- SessionView ---------------------------------------------------------------------
 
@@ -245,8 +262,9 @@ class SessionViewer:
     def show_prompt(self, query: PendingQuery) -> None:
         """A question is open: the participant answers it in the page's panel beside
         this view (``frontend/session.html``, over REST), never in a form over the
-        scene. The view keeps each camera's offset and aims it at the swarm, so the
-        swarm stays framed while the page makes room for the panel; ghosts of the
+        scene. The view keeps each camera's direction and aims it at the swarm, no
+        farther than :data:`PROMPT_DISTANCE_MAX_M`, so the swarm stays framed and
+        readable while the page makes room for the panel; ghosts of the
         formation being chosen may be drawn for this query (:meth:`show_ghost`)."""
         with self._lock:
             self._clear_ghost_locked()
@@ -259,6 +277,9 @@ class SessionViewer:
             )
             if not np.all(np.isfinite(offset)) or np.linalg.norm(offset) < 1.0:
                 offset = CAMERA_OFFSET_M
+            distance = float(np.linalg.norm(offset))
+            if distance > PROMPT_DISTANCE_MAX_M:  # near enough to judge the swarm by
+                offset = offset * (PROMPT_DISTANCE_MAX_M / distance)
             with client.atomic():
                 camera.position = tuple(centre + offset)
                 camera.look_at = tuple(centre)
