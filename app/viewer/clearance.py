@@ -2,8 +2,10 @@
 the closest drone to the closest point of the obstacle and its length in metres.
 
 Distances are computed in the view from the site's bodies (axis-aligned boxes, vertical
-cylinders, spheres), a few hundred at most: a few tens of microseconds a frame. Nothing
-is sent while every drone is farther than :data:`SHOW_BELOW_M`.
+cylinders, spheres) near the swarm: those that could come within :data:`SHOW_BELOW_M`
+before the swarm has moved :data:`REFRESH_M`, picked again when it has (all of a site's
+bodies take over a millisecond a frame; the few near it some tens of microseconds).
+Nothing is sent while every drone is farther than :data:`SHOW_BELOW_M`.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ SHOW_BELOW_M = 8.0
 CLEARANCE_RGB = (255, 40, 40)
 LINE_TOLERANCE_M = 0.2
 """The line is moved when one of its ends is this far from where it was drawn."""
+REFRESH_M = 20.0
+"""The bodies near the swarm are picked again when its centre moved this far."""
 LABEL_STEP_M = 0.5
 """The label's distance is rounded to this and sent when the rounded value changes."""
 
@@ -30,9 +34,21 @@ class Obstacles:
     """The site's bodies as arrays for nearest-point queries (world frame, metres)."""
 
     def __init__(self, site: Site) -> None:
-        boxes = [b for b in site.bodies if b.shape == "box"]
-        cylinders = [b for b in site.bodies if b.shape == "cylinder"]
-        spheres = [b for b in site.bodies if b.shape == "sphere"]
+        self._bodies = list(site.bodies)
+        reach = [
+            float(np.hypot(*b.half_extents_m[:2])) if b.shape == "box" else float(b.radius_m)
+            for b in self._bodies
+        ]
+        self._xy = np.array([b.center_m[:2] for b in self._bodies], dtype=np.float64)
+        self._reach = np.array(reach, dtype=np.float64)
+        self._near_at: tuple[NDArray[np.float64], float] | None = None
+        self._pick(np.array([True] * len(self._bodies), dtype=bool))
+
+    def _pick(self, mask: NDArray[np.bool_]) -> None:
+        bodies = [b for b, keep in zip(self._bodies, mask, strict=True) if keep]
+        boxes = [b for b in bodies if b.shape == "box"]
+        cylinders = [b for b in bodies if b.shape == "cylinder"]
+        spheres = [b for b in bodies if b.shape == "sphere"]
         self._box_c = np.array([b.center_m for b in boxes], dtype=np.float64).reshape(-1, 3)
         self._box_h = np.array([b.half_extents_m for b in boxes], dtype=np.float64).reshape(-1, 3)
         self._cyl_c = np.array([b.center_m for b in cylinders], dtype=np.float64).reshape(-1, 3)
@@ -41,12 +57,31 @@ class Obstacles:
         self._sph_c = np.array([b.center_m for b in spheres], dtype=np.float64).reshape(-1, 3)
         self._sph_r = np.array([b.radius_m for b in spheres], dtype=np.float64)
 
+    def _near(self, p: NDArray[np.float64]) -> None:
+        """Keep the bodies that may come within :data:`SHOW_BELOW_M` of the drones at
+        ``p`` ``(N, 3)`` until their centre has moved :data:`REFRESH_M`."""
+        centre = p[:, :2].mean(axis=0)
+        spread = float(np.linalg.norm(p[:, :2] - centre, axis=1).max(initial=0.0))
+        if self._near_at is not None:
+            at, radius = self._near_at
+            if (
+                np.linalg.norm(centre - at) <= REFRESH_M
+                and spread + SHOW_BELOW_M + REFRESH_M <= radius
+            ):
+                return
+        radius = spread + SHOW_BELOW_M + 2.0 * REFRESH_M
+        gap = np.linalg.norm(self._xy - centre, axis=1) - self._reach if len(self._xy) else self._xy
+        self._pick(np.asarray(gap <= radius, dtype=bool).reshape(-1))
+        self._near_at = (centre, radius)
+
     def nearest(
         self, points_m: NDArray[np.float64]
     ) -> tuple[int, NDArray[np.float64], float] | None:
-        """Of ``(N, 3)`` points, the one closest to any body: its index, the closest point
-        ``(3,)`` on that body and the distance (0 inside a body); None without bodies."""
+        """Of ``(N, 3)`` points, the one closest to any body within :data:`SHOW_BELOW_M`
+        or so: its index, the closest point ``(3,)`` on that body and the distance (0
+        inside a body); None when no body is near."""
         p = np.asarray(points_m, dtype=np.float64)
+        self._near(p)
         candidates: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
         if len(self._box_c):
             lo, hi = self._box_c - self._box_h, self._box_c + self._box_h

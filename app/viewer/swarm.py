@@ -43,6 +43,12 @@ last drawn: a hovering swarm sends nothing."""
 HEADING_TOLERANCE_RAD = 0.05
 """The drones are turned when one heading is this far (about 3 degrees) from the one last
 drawn."""
+MARKS_TOLERANCE_M = 0.25
+"""The shadows, drop lines and links are moved when a drone is this far from where they
+were drawn: a pixel or two beside a drone drawn 28 px or more across, every second or
+third frame of a flying swarm instead of every one."""
+RELINK_M = 1.0
+"""The links are worked out again when a slot of the formation's shape moved this far."""
 LINK_RGB = (255, 255, 255)
 LINK_THICKNESS_PX = 3.0
 """The links between neighbours: white lines a few pixels wide at any distance (screen
@@ -153,6 +159,8 @@ class SwarmMarkers:
         )
         self._server = server
         self._topology: NDArray[np.int64] | None = None
+        self._linked_shape: NDArray[np.float64] | None = None
+        self._marks_at: NDArray[np.float32] | None = None
         self.links: Any = None
 
     def set_scale(self, scale: float) -> bool:
@@ -181,11 +189,12 @@ class SwarmMarkers:
         velocities_mps: NDArray[np.float64],
         slots_m: NDArray[np.float64] | None = None,
     ) -> None:
-        """Move the drones, their shadows, drop lines and links (when they moved more
-        than :data:`POSITION_TOLERANCE_M`), and turn the drones (when a heading turned
-        more than :data:`HEADING_TOLERANCE_RAD`). The links join the neighbours of the
-        formation ``slots_m`` ``(N, 3)`` (:func:`neighbour_links`; the drones' own
-        positions without slots)."""
+        """Move the drones (when one moved more than :data:`POSITION_TOLERANCE_M`), their
+        shadows, drop lines and links (more than :data:`MARKS_TOLERANCE_M`, or the links
+        joined other neighbours), and turn the drones (when a heading turned more than
+        :data:`HEADING_TOLERANCE_RAD`). The links join the neighbours of the formation
+        ``slots_m`` ``(N, 3)`` (:func:`neighbour_links`; the drones' own positions
+        without slots), worked out again when a slot moved :data:`RELINK_M`."""
         positions = np.asarray(positions_m, dtype=np.float32)
         yaw = self.headings(velocities_mps)
         turned = np.remainder(yaw - self._sent_yaw + np.pi, 2.0 * np.pi) - np.pi
@@ -193,27 +202,28 @@ class SwarmMarkers:
             wxyz = yaw_wxyz(yaw)
             self.drones.batched_wxyzs = wxyz
             self._sent_yaw = yaw.copy()
-        topology = neighbour_links(positions if slots_m is None else slots_m)
-        relinked = self._topology is None or not np.array_equal(topology, self._topology)
-        if not relinked and not differs(
-            self.drones.batched_positions, positions, POSITION_TOLERANCE_M
-        ):
+        if differs(self.drones.batched_positions, positions, POSITION_TOLERANCE_M):
+            self.drones.batched_positions = positions
+        shape = np.asarray(positions if slots_m is None else slots_m, dtype=np.float64)
+        shape = shape - shape.mean(axis=0)  # the formation's shape, wherever it flies
+        relinked = False
+        if self._topology is None or differs(self._linked_shape, shape, RELINK_M):
+            topology = neighbour_links(shape)
+            relinked = self._topology is None or not np.array_equal(topology, self._topology)
+            self._topology, self._linked_shape = topology, shape
+        if not relinked and not differs(self._marks_at, positions, MARKS_TOLERANCE_M):
             return
+        self._marks_at = positions.copy()
         ground = positions.copy()
         ground[:, 2] = self._surface_z + SHADOW_LIFT_M
-        self.drones.batched_positions = positions
         self.shadows.batched_positions = ground
         self.drop_lines.points = np.stack([positions, ground], axis=1)
-        self._topology = topology
-        self._draw_links(positions[topology] if len(topology) else None)
+        if len(self._topology):
+            self._draw_links(positions[self._topology])
 
-    def _draw_links(self, segments: NDArray[np.float32] | None) -> None:
-        if segments is None:
-            return
+    def _draw_links(self, segments: NDArray[np.float32]) -> None:
         if self.links is None or len(self.links.points) != len(segments):
-            if self.links is not None:
-                self.links.remove()
-            self.links = self._server.scene.add_line_segments(
+            self.links = self._server.scene.add_line_segments(  # replaces one of this name
                 "/swarm/links",
                 points=segments,
                 colors=LINK_RGB,
