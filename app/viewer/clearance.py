@@ -45,6 +45,8 @@ class Obstacles:
         self._pick(np.array([True] * len(self._bodies), dtype=bool))
 
     def _pick(self, mask: NDArray[np.bool_]) -> None:
+        self._near_xy = self._xy[mask] if len(self._xy) else self._xy.reshape(0, 2)
+        self._near_reach = self._reach[mask] if len(self._reach) else self._reach
         bodies = [b for b, keep in zip(self._bodies, mask, strict=True) if keep]
         boxes = [b for b in bodies if b.shape == "box"]
         cylinders = [b for b in bodies if b.shape == "cylinder"]
@@ -74,6 +76,16 @@ class Obstacles:
         self._pick(np.asarray(gap <= radius, dtype=bool).reshape(-1))
         self._near_at = (centre, radius)
 
+    def _all_far(self, p: NDArray[np.float64]) -> bool:
+        """Whether every near body is :data:`SHOW_BELOW_M` or more from every point of
+        ``p``, by a lower bound on the horizontal gap (one array operation a frame)."""
+        if not len(self._near_xy):
+            return True
+        centre = p[:, :2].mean(axis=0)
+        spread = float(np.linalg.norm(p[:, :2] - centre, axis=1).max(initial=0.0))
+        gap = np.linalg.norm(self._near_xy - centre, axis=1) - self._near_reach - spread
+        return bool(gap.min() >= SHOW_BELOW_M)
+
     def nearest(
         self, points_m: NDArray[np.float64]
     ) -> tuple[int, NDArray[np.float64], float] | None:
@@ -82,6 +94,8 @@ class Obstacles:
         inside a body); None when no body is near."""
         p = np.asarray(points_m, dtype=np.float64)
         self._near(p)
+        if self._all_far(p):
+            return None
         candidates: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
         if len(self._box_c):
             lo, hi = self._box_c - self._box_h, self._box_c + self._box_h

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from app.services.types import PendingQuery, TaskView, ViewFrame
 from app.viewer.clearance import ClearanceMarker
-from app.viewer.meshes import drone
+from app.viewer.meshes import QUAD_SPAN_M, drone
 from app.viewer.overlays import SwarmOverlays
 from app.viewer.site_drawing import draw_site
 from app.viewer.swarm import SwarmMarkers, differs, drone_scale, neighbour_links
@@ -84,9 +84,15 @@ def project(points_m: NDArray[np.float64], camera: Any) -> list[tuple[float, flo
 
 CAMERA_OFFSET_M = np.array([-70.0, -70.0, 60.0])
 """Where a new viewer's camera sits relative to the swarm's centre (world frame, metres)."""
+PROMPT_DISTANCE_MIN_M = 40.0
 PROMPT_DISTANCE_MAX_M = 120.0
-"""When a question opens, a camera farther than this from the swarm is brought this near
-(the person rates what the swarm does: it has to be readable)."""
+FRAMED_SHARE = 0.5
+FRAMED_MIN_M = 30.0
+"""When a question opens, a camera farther from the swarm than the distance at which the
+swarm's extent (at least 30 m) fills half the view's height is brought that near (40 to
+120 m): the person rates what the swarm does, it has to be readable."""
+NO_OVERLAP = 0.8
+"""A drone is drawn at most this share of the spacing between neighbours across."""
 
 
 def free_port(host: str) -> int:
@@ -137,6 +143,8 @@ class SessionViewer:
         self._clearance = ClearanceMarker(self._server, site)
         self._path: Any = None
         self._centre_m = np.array([site.size_m / 2.0, site.size_m / 2.0, 20.0])
+        self._extent_m = 0.0
+        self._spacing_m = np.inf
         self._overlays = SwarmOverlays(self._server)
         self._server.on_client_connect(self._on_connect)
 
@@ -222,7 +230,14 @@ class SessionViewer:
         frame's messages (outside one, once for each), and a viewer applies them
         together (the drones, their shadows and lines move in the same frame)."""
         with self._server.atomic():
-            self._centre_m = np.asarray(snapshot.positions_m, dtype=np.float64).mean(axis=0)
+            positions = np.asarray(snapshot.positions_m, dtype=np.float64)
+            self._centre_m = positions.mean(axis=0)
+            self._extent_m = float(np.ptp(positions[:, :2], axis=0).max(initial=0.0))
+            slots = np.asarray(snapshot.slots_m, dtype=np.float64)
+            if len(slots) >= 2:
+                pairs = neighbour_links(slots)
+                gaps = np.linalg.norm(slots[pairs[:, 0], :2] - slots[pairs[:, 1], :2], axis=1)
+                self._spacing_m = float(gaps.min())
             self._rescale()
             self._swarm.update(snapshot.positions_m, snapshot.velocities_mps, snapshot.slots_m)
             self._clearance.update(snapshot.positions_m)
@@ -240,7 +255,10 @@ class SessionViewer:
 
     def _rescale(self) -> None:
         """Size the drones, victims and ghost for the farthest viewer's camera
-        (:func:`app.viewer.swarm.drone_scale`): sent only when the scale moves by a step."""
+        (:func:`app.viewer.swarm.drone_scale`), but no larger than :data:`NO_OVERLAP` of
+        the spacing between neighbours: sent only when the scale moves by a step."""
+        # drawn no larger than most of the gap to their neighbours: they never merge
+        fits = max(1.0, NO_OVERLAP * self._spacing_m / QUAD_SPAN_M)
         scales = [
             drone_scale(
                 float(np.linalg.norm(np.asarray(c.camera.position) - self._centre_m)),
@@ -250,11 +268,19 @@ class SessionViewer:
             for c in self._server.get_clients().values()
             if np.all(np.isfinite(c.camera.position))
         ]
-        if scales and self._swarm.set_scale(max(scales)):
+        if scales and self._swarm.set_scale(min(max(scales), fits)):
             self._task.set_scale(self._swarm.scale)
             with self._lock:
                 if self._ghost is not None:
                     self._ghost.batched_scales = self._ghost_scales(self._num_drones)
+
+    def _framing_distance(self, fov_rad: float) -> float:
+        """How far a camera may be from the swarm when a question opens: the swarm (or
+        :data:`FRAMED_MIN_M`) spans :data:`FRAMED_SHARE` of the view's height, within
+        :data:`PROMPT_DISTANCE_MIN_M` … :data:`PROMPT_DISTANCE_MAX_M`."""
+        extent = max(self._extent_m, FRAMED_MIN_M)
+        distance = extent / (FRAMED_SHARE * 2.0 * np.tan(fov_rad / 2.0))
+        return float(np.clip(distance, PROMPT_DISTANCE_MIN_M, PROMPT_DISTANCE_MAX_M))
 
     def _ghost_scales(self, n: int) -> NDArray[np.float32]:
         return np.full((n, 3), GHOST_SIZE * self._swarm.scale, dtype=np.float32)
@@ -278,8 +304,9 @@ class SessionViewer:
             if not np.all(np.isfinite(offset)) or np.linalg.norm(offset) < 1.0:
                 offset = CAMERA_OFFSET_M
             distance = float(np.linalg.norm(offset))
-            if distance > PROMPT_DISTANCE_MAX_M:  # near enough to judge the swarm by
-                offset = offset * (PROMPT_DISTANCE_MAX_M / distance)
+            framing = self._framing_distance(float(camera.fov))
+            if distance > framing:  # near enough to judge the swarm by
+                offset = offset * (framing / distance)
             with client.atomic():
                 camera.position = tuple(centre + offset)
                 camera.look_at = tuple(centre)

@@ -22,8 +22,14 @@ from app.services.types import TaskView
 from app.viewer import task as task_module
 from app.viewer.clearance import SHOW_BELOW_M, Obstacles
 from app.viewer.meshes import QUAD_SPAN_M
-from app.viewer.scene import GHOST_OPACITY, GHOST_RGB, GHOST_SIZE, SessionViewer
-from app.viewer.swarm import MAX_DRONE_SCALE, MIN_DRONE_PX, drone_scale, neighbour_links
+from app.viewer.scene import GHOST_OPACITY, GHOST_RGB, GHOST_SIZE, NO_OVERLAP, SessionViewer
+from app.viewer.swarm import (
+    MAX_DRONE_SCALE,
+    MIN_DRONE_PX,
+    SCALE_STEP,
+    drone_scale,
+    neighbour_links,
+)
 from app.viewer.task import (
     COVERAGE_PERIOD_WALL_S,
     SEARCHED_RGBA,
@@ -164,7 +170,9 @@ def test_a_drone_keeps_its_minimum_size_on_screen() -> None:
 
 
 def test_the_drones_grow_with_the_cameras_distance_in_steps(page: TaskPage) -> None:
-    snapshot = swarm_snapshot((2.0, 0.0, 0.0))
+    close = swarm_snapshot((2.0, 0.0, 0.0))  # 6 m apart
+    wide = close.positions_m * np.array([5.0, 1.0, 1.0]) - np.array([400.0, 0.0, 0.0])
+    snapshot = replace(close, positions_m=wide, slots_m=wide)  # 30 m apart
     camera = next(iter(page.view._server.get_clients().values())).camera
     page.run(lambda: setattr(camera, "position", (-60.0, -60.0, 160.0)))  # far back
     first = page.draw(snapshot)
@@ -176,6 +184,9 @@ def test_the_drones_grow_with_the_cameras_distance_in_steps(page: TaskPage) -> N
     assert ("/task/victims", "batched_scales") in _updated(first), "the pins grow alike"
     nudged = replace(snapshot, positions_m=snapshot.positions_m + np.array([0.5, 0.0, 0.0]))
     assert ("/swarm/drones", "batched_scales") not in _updated(page.draw(nudged))
+    page.draw(close)
+    drawn_m = page.view._swarm.scale * QUAD_SPAN_M
+    assert drawn_m <= NO_OVERLAP * 6.0 * SCALE_STEP, "never so large that neighbours merge"
 
 
 def test_neighbour_links_follow_the_formation() -> None:
@@ -255,3 +266,21 @@ def test_the_runner_hands_the_view_a_real_missions_task() -> None:
     assert task.victims_found.shape == (len(mission.site.victims_m),)
     assert task.route_ahead_m.ndim == 2 and task.route_ahead_m.shape[1] == 2
     assert len(task.route_ahead_m) >= 1
+
+
+def test_the_nearest_obstacle_agrees_with_all_bodies_searched() -> None:
+    near = Obstacles(SITE)
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        centre = rng.uniform(20.0, 380.0, 2)
+        points = np.column_stack(
+            [centre + rng.normal(0.0, 10.0, (NUM_DRONES, 2)), rng.uniform(2.0, 40.0, NUM_DRONES)]
+        )
+        found = near.nearest(points)
+        everything = Obstacles(SITE)
+        everything._near_at = (points[:, :2].mean(axis=0), np.inf)  # every body kept
+        truth = everything.nearest(points)
+        if truth is not None and truth[2] < SHOW_BELOW_M:  # near: the same body found
+            assert found is not None and found[2] == pytest.approx(truth[2])
+        else:  # every body at least SHOW_BELOW_M away: nothing to draw
+            assert found is None or found[2] >= SHOW_BELOW_M
