@@ -159,10 +159,15 @@ class SessionViewer:
         draw_site(self._server.scene, site)
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
-        """Point a new viewer's camera at the swarm, from behind and above."""
+        """Point a new viewer's camera at the swarm, from behind and above (as near as
+        :meth:`show_prompt` brings it while a question is open)."""
         client.camera.up_direction = (0.0, 0.0, 1.0)
         centre = self._centre_m
-        client.camera.position = tuple(centre + CAMERA_OFFSET_M)
+        offset = CAMERA_OFFSET_M
+        if self._open_query is not None:  # a question opened before this viewer came
+            framing = self._framing_distance(float(client.camera.fov))
+            offset = offset * min(1.0, framing / float(np.linalg.norm(offset)))
+        client.camera.position = tuple(centre + offset)
         client.camera.look_at = tuple(centre)
         client.camera.on_update(self._camera_moved)
 
