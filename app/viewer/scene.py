@@ -140,6 +140,7 @@ class SessionViewer:
         self._water_m = float(site.water_level_m)
         self._swarm = SwarmMarkers(self._server, num_drones, site.water_level_m)
         self._task = TaskLayer(self._server, site)
+        self._flush_scheduled = False
         self._clearance = ClearanceMarker(self._server, site)
         self._path: Any = None
         self._centre_m = np.array([site.size_m / 2.0, site.size_m / 2.0, 20.0])
@@ -218,8 +219,26 @@ class SessionViewer:
         try:
             with self._server.atomic():
                 self._task.show(task, time.monotonic())
+            self._flush_task_later()
         except Exception:
             logger.exception("drawing the task failed")
+
+    def _flush_task_later(self) -> None:
+        """The searched area that waits for its period goes out then, also when no frame
+        comes to send it (the swarm hovers while a question is open)."""
+        due = self._task.due_in_s(time.monotonic())
+        if due is not None and not self._flush_scheduled:
+            self._flush_scheduled = True
+            self._server.get_event_loop().call_later(due + 0.01, self._flush_task)
+
+    def _flush_task(self) -> None:
+        self._flush_scheduled = False
+        try:
+            with self._server.atomic():
+                self._task.flush(time.monotonic())
+            self._flush_task_later()
+        except Exception:
+            logger.exception("drawing the searched area failed")
 
     def _draw_logged(self, snapshot: SwarmSnapshot) -> None:
         try:

@@ -114,6 +114,12 @@ class TaskLayer:
             self._pending = seen.copy()
         self.flush(now)
 
+    def due_in_s(self, now_wall_s: float) -> float | None:
+        """Wall seconds until the searched area waiting may be sent (None: none waits)."""
+        if self._pending is None:
+            return None
+        return max(0.0, self._last_sent_s + COVERAGE_PERIOD_WALL_S - now_wall_s)
+
     def flush(self, now_wall_s: float) -> bool:
         """Send the searched area waiting, if its period has passed; whether it did."""
         if self._pending is None or now_wall_s - self._last_sent_s < COVERAGE_PERIOD_WALL_S:

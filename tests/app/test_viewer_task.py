@@ -284,3 +284,15 @@ def test_the_nearest_obstacle_agrees_with_all_bodies_searched() -> None:
             assert found is not None and found[2] == pytest.approx(truth[2])
         else:  # every body at least SHOW_BELOW_M away: nothing to draw
             assert found is None or found[2] >= SHOW_BELOW_M
+
+
+def test_a_waiting_searched_area_goes_out_without_frames(page: TaskPage) -> None:
+    view = page.view
+    view.show_task(time.monotonic(), _task(SITE, seen_cells=100))
+    wait_for(lambda: view._task.searched is not None, timeout_s=10, what="the first image")
+    page.received_until_marker()
+    view.show_task(time.monotonic(), _task(SITE, seen_cells=200))  # the swarm then hovers
+    time.sleep(0.3)
+    assert ("/task/searched", "_data") not in _updated(page.received_until_marker())
+    time.sleep(COVERAGE_PERIOD_WALL_S)
+    assert ("/task/searched", "_data") in _updated(page.received_until_marker())
