@@ -82,8 +82,9 @@ def project(points_m: NDArray[np.float64], camera: Any) -> list[tuple[float, flo
     return [(float(a), float(b)) for a, b in zip(u, v, strict=True)]
 
 
-CAMERA_OFFSET_M = np.array([-70.0, -70.0, 60.0])
-"""Where a new viewer's camera sits relative to the swarm's centre (world frame, metres)."""
+CAMERA_OFFSET_M = np.array([-50.0, -50.0, 42.0])
+"""Where a new viewer's camera sits relative to the swarm's centre (world frame, metres):
+82 m behind and above, near enough that a formation reads on a phone (115 m was not)."""
 PROMPT_DISTANCE_MIN_M = 40.0
 PROMPT_DISTANCE_MAX_M = 120.0
 FRAMED_SHARE = 0.5
@@ -381,7 +382,24 @@ class SessionViewer:
                 self._ghost.batched_positions = positions.astype(np.float32)
                 self._ghost_links.points = links
             self.ghost = GhostShown(name, preferred.inner_m, preferred.height_m, positions)
+        self._frame_ghost(float(np.ptp(positions[:, :2], axis=0).max()))
         return True
+
+    def _frame_ghost(self, extent_m: float) -> None:
+        """Move a camera too near to see the whole ghost back until the ghost (an extent
+        of ``extent_m``) fills about :data:`FRAMED_SHARE` of its view."""
+        for client in self._server.get_clients().values():
+            camera = client.camera
+            offset = np.asarray(camera.position, dtype=np.float64) - self._centre_m
+            distance = float(np.linalg.norm(offset))
+            if not np.isfinite(distance) or distance < 1.0:
+                continue
+            wanted = extent_m / (FRAMED_SHARE * 2.0 * np.tan(float(camera.fov) / 2.0))
+            wanted = min(wanted, PROMPT_DISTANCE_MAX_M)
+            if distance < 0.9 * wanted:
+                with client.atomic():
+                    camera.position = tuple(self._centre_m + offset * (wanted / distance))
+                    camera.look_at = tuple(self._centre_m)
 
     def _clear_ghost_locked(self) -> None:
         if self._ghost is not None:
