@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from app.services.types import PendingQuery, TaskView, ViewFrame
 from app.viewer.clearance import ClearanceMarker
+from app.viewer.framing import CAMERA_OFFSET_M, framing_distance, project
 from app.viewer.meshes import QUAD_SPAN_M, drone
 from app.viewer.overlays import SwarmOverlays
 from app.viewer.site_drawing import draw_site
@@ -61,37 +62,6 @@ cyan lines, so that the shape asked for reads at the camera's distance."""
 GHOST_LINK_PX = 5.0
 
 
-def project(points_m: NDArray[np.float64], camera: Any) -> list[tuple[float, float]]:
-    """``(n, 3)`` world points on the screen of a viser client's ``camera`` (its
-    position, look-at, up direction, vertical fov and aspect): ``(u, v)`` per point,
-    0 at the left/top edge and 1 at the right/bottom; NaN behind the camera."""
-    eye = np.asarray(camera.position, dtype=np.float64)
-    forward = np.asarray(camera.look_at, dtype=np.float64) - eye
-    forward /= np.linalg.norm(forward)
-    right = np.cross(forward, np.asarray(camera.up_direction, dtype=np.float64))
-    right /= np.linalg.norm(right)
-    up = np.cross(right, forward)
-    d = np.asarray(points_m, dtype=np.float64) - eye
-    depth = d @ forward
-    half = np.tan(float(camera.fov) / 2.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x = (d @ right) / (depth * half * float(camera.aspect))
-        y = (d @ up) / (depth * half)
-    u = np.where(depth > 0, (x + 1.0) / 2.0, np.nan)
-    v = np.where(depth > 0, (1.0 - y) / 2.0, np.nan)
-    return [(float(a), float(b)) for a, b in zip(u, v, strict=True)]
-
-
-CAMERA_OFFSET_M = np.array([-50.0, -50.0, 42.0])
-"""Where a new viewer's camera sits relative to the swarm's centre (world frame, metres):
-82 m behind and above, near enough that a formation reads on a phone (115 m was not)."""
-PROMPT_DISTANCE_MIN_M = 40.0
-PROMPT_DISTANCE_MAX_M = 120.0
-FRAMED_SHARE = 0.5
-FRAMED_MIN_M = 30.0
-"""When a question opens, a camera farther from the swarm than the distance at which the
-swarm's extent (at least 30 m) fills half the view's height is brought that near (40 to
-120 m): the person rates what the swarm does, it has to be readable."""
 NO_OVERLAP = 0.8
 """A drone is drawn at most this share of the spacing between neighbours across."""
 
@@ -300,12 +270,7 @@ class SessionViewer:
                     self._ghost.batched_scales = self._ghost_scales(self._num_drones)
 
     def _framing_distance(self, fov_rad: float) -> float:
-        """How far a camera may be from the swarm when a question opens: the swarm (or
-        :data:`FRAMED_MIN_M`) spans :data:`FRAMED_SHARE` of the view's height, within
-        :data:`PROMPT_DISTANCE_MIN_M` … :data:`PROMPT_DISTANCE_MAX_M`."""
-        extent = max(self._extent_m, FRAMED_MIN_M)
-        distance = extent / (FRAMED_SHARE * 2.0 * np.tan(fov_rad / 2.0))
-        return float(np.clip(distance, PROMPT_DISTANCE_MIN_M, PROMPT_DISTANCE_MAX_M))
+        return framing_distance(self._extent_m, fov_rad)
 
     def _ghost_scales(self, n: int) -> NDArray[np.float32]:
         return np.full((n, 3), GHOST_SIZE * self._swarm.scale, dtype=np.float32)
@@ -314,7 +279,7 @@ class SessionViewer:
         """A question is open: the participant answers it in the page's panel beside
         this view (``frontend/session.html``, over REST), never in a form over the
         scene. The view keeps each camera's direction and aims it at the swarm, no
-        farther than :data:`PROMPT_DISTANCE_MAX_M`, so the swarm stays framed and
+        farther than :func:`app.viewer.framing.framing_distance`, so the swarm stays framed and
         readable while the page makes room for the panel; ghosts of the
         formation being chosen may be drawn for this query (:meth:`show_ghost`)."""
         with self._lock:
@@ -387,15 +352,15 @@ class SessionViewer:
 
     def _frame_ghost(self, extent_m: float) -> None:
         """Move a camera too near to see the whole ghost back until the ghost (an extent
-        of ``extent_m``) fills about :data:`FRAMED_SHARE` of its view."""
+        of ``extent_m``) fills about half its view
+        (:func:`app.viewer.framing.framing_distance`)."""
         for client in self._server.get_clients().values():
             camera = client.camera
             offset = np.asarray(camera.position, dtype=np.float64) - self._centre_m
             distance = float(np.linalg.norm(offset))
             if not np.isfinite(distance) or distance < 1.0:
                 continue
-            wanted = extent_m / (FRAMED_SHARE * 2.0 * np.tan(float(camera.fov) / 2.0))
-            wanted = min(wanted, PROMPT_DISTANCE_MAX_M)
+            wanted = framing_distance(extent_m, float(camera.fov), nearest_m=0.0)
             if distance < 0.9 * wanted:
                 with client.atomic():
                     camera.position = tuple(self._centre_m + offset * (wanted / distance))
