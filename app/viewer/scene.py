@@ -54,11 +54,11 @@ class GhostShown:
 
 
 GHOST_RGB = (0, 235, 255)
-GHOST_OPACITY = 0.85
 GHOST_SIZE = 1.3
-"""The ghost formation: bright cyan quadcopters, nearly opaque, a third larger than the
-real (warm-coloured) drones at the same camera distance, their neighbours linked by thick
-cyan lines, so that the shape asked for reads at the camera's distance."""
+"""The ghost formation: bright cyan quadcopters, opaque (a see-through ghost was hidden
+behind the region's faint walls, drawn before it), a third larger than the real
+(warm-coloured) drones at the same camera distance, their neighbours linked by thick cyan
+lines, so that the shape asked for reads at the camera's distance."""
 GHOST_LINK_PX = 5.0
 
 
@@ -330,7 +330,6 @@ class SessionViewer:
                     batched_positions=positions.astype(np.float32),
                     batched_scales=self._ghost_scales(len(positions)),
                     batched_colors=GHOST_RGB,
-                    opacity=GHOST_OPACITY,
                     lod="off",
                     side="double",
                     cast_shadow=False,

@@ -22,7 +22,7 @@ from app.services.types import TaskView
 from app.viewer import task as task_module
 from app.viewer.clearance import SHOW_BELOW_M, Obstacles
 from app.viewer.meshes import QUAD_SPAN_M
-from app.viewer.scene import GHOST_OPACITY, GHOST_RGB, GHOST_SIZE, NO_OVERLAP, SessionViewer
+from app.viewer.scene import GHOST_RGB, GHOST_SIZE, NO_OVERLAP, SessionViewer
 from app.viewer.swarm import (
     MAX_DRONE_SCALE,
     MIN_DRONE_PX,
@@ -242,7 +242,7 @@ def test_the_ghost_is_bright_large_and_linked_at_the_height_asked(page: TaskPage
     names = {m.get("name") for m in drawn}
     assert {"/swarm/ghost", "/swarm/ghost_links"} <= names
     ghost = page.view._ghost
-    assert GHOST_OPACITY >= 0.8 and ghost.opacity == GHOST_OPACITY
+    assert ghost.opacity is None, "opaque: not hidden behind the region's see-through walls"
     assert tuple(int(c) for c in np.asarray(ghost.batched_colors).reshape(-1, 3)[0]) == GHOST_RGB
     assert np.all(ghost.batched_scales >= GHOST_SIZE * page.view._swarm.scale - 1e-6)
     assert np.all(ghost.batched_positions[:, 2] == pytest.approx(SITE.water_level_m + 30.0))
