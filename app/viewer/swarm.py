@@ -31,9 +31,9 @@ DRONE_RGB: tuple[tuple[int, int, int], ...] = (
 water's blue or the trees' green."""
 SHADOW_RGB = (20, 28, 36)
 SHADOW_RADIUS_M = 1.6
-SHADOW_LIFT_M = 0.4
+SHADOW_LIFT_M = 0.06
 """The shadows lie this far over the water, above the searched-area layer
-(:data:`app.viewer.task.COVERAGE_LIFT_M`)."""
+(:mod:`app.viewer.task`)."""
 DROP_LINE_RGB = (55, 60, 70)
 HEADING_MIN_SPEED_MPS = 0.3
 """Below this horizontal speed a drone keeps the heading it had (hovering)."""

@@ -27,11 +27,9 @@ PIN_HEIGHT_M = 9.0
 """A victim's pin before the drones' distance scale (about the drones' own)."""
 SEARCHED_RGBA = (255, 246, 196, 120)
 """The searched area: a pale cream over the water's blue, half see-through."""
-COVERAGE_LIFT_M = 0.2
-"""The searched layer lies this far above the water plane: above the 10 m grid (4 cm up,
-drawn first when it is farther from the camera, whose depth would hide a layer below it)
-and below the shadows (:data:`app.viewer.swarm.SHADOW_LIFT_M`), far enough apart not to
-flicker at 100 m."""
+COVERAGE_LIFT_M = 0.03
+"""The searched layer lies this far above the water plane, below the grid and the
+shadows: it is see-through, and what is drawn after it and below it would be hidden."""
 CROP_CELLS = 10
 """The searched layer spans the searched cells' bounding box, rounded out to this many
 cells (40 m): it changes size now and then, not at every send."""
