@@ -30,9 +30,6 @@ SEARCHED_RGBA = (255, 246, 196, 120)
 COVERAGE_LIFT_M = 0.03
 """The searched layer lies this far above the water plane, below the grid and the
 shadows: it is see-through, and what is drawn after it and below it would be hidden."""
-CROP_CELLS = 10
-"""The searched layer spans the searched cells' bounding box, rounded out to this many
-cells (40 m): it changes size now and then, not at every send."""
 COVERAGE_PERIOD_WALL_S = 2.0
 """Wall seconds between two sends of the searched area (at most)."""
 ROUTE_RGB = (255, 214, 110)
@@ -85,8 +82,6 @@ class TaskLayer:
         self._seen: NDArray[np.bool_] | None = None
         self._pending: NDArray[np.bool_] | None = None
         self._last_sent_s = -np.inf
-        self._cell_m = 4.0
-        self._box: tuple[int, int, int, int] | None = None
         self.route: Any = None
         self._route: NDArray[np.float64] | None = None
 
@@ -115,7 +110,6 @@ class TaskLayer:
             self.victims.batched_colors = self._colours()
         self._show_route(np.asarray(task.route_ahead_m, dtype=np.float64))
         seen = np.asarray(task.seen, dtype=bool)
-        self._cell_m = float(task.cell_m)
         if self._seen is None or not np.array_equal(seen, self._seen):
             self._pending = seen.copy()
         self.flush(now)
@@ -131,37 +125,23 @@ class TaskLayer:
         if self._pending is None or now_wall_s - self._last_sent_s < COVERAGE_PERIOD_WALL_S:
             return False
         seen, self._pending = self._pending, None
-        self._seen = seen
-        self._last_sent_s = now_wall_s
-        rows, cols = np.nonzero(seen)
-        if not len(rows):
-            return False
-        # only the part of the site searched, in steps of CROP_CELLS: a see-through plane
-        # over the whole site costs software WebGL every pixel of it, every frame
-        r0, c0 = (int(v) // CROP_CELLS * CROP_CELLS for v in (rows.min(), cols.min()))
-        r1 = min(-(-(int(rows.max()) + 1) // CROP_CELLS) * CROP_CELLS, seen.shape[0])
-        c1 = min(-(-(int(cols.max()) + 1) // CROP_CELLS) * CROP_CELLS, seen.shape[1])
-        image = searched_image(seen[r0:r1, c0:c1])
-        cell = self._cell_m
-        box = (r0, r1, c0, c1)
-        if self.searched is None or box != self._box:
-            self._box = box
-            self.searched = self._scene.add_image(  # replaces the node of this name
+        image = searched_image(seen)
+        if self.searched is None:
+            half = self._size_m / 2.0
+            self.searched = self._scene.add_image(
                 "/task/searched",
                 image,
-                render_width=(c1 - c0) * cell,
-                render_height=(r1 - r0) * cell,
+                render_width=self._size_m,
+                render_height=self._size_m,
                 format="png",
                 cast_shadow=False,
                 receive_shadow=False,
-                position=(
-                    (c0 + c1) / 2.0 * cell,
-                    (r0 + r1) / 2.0 * cell,
-                    self._water_m + COVERAGE_LIFT_M,
-                ),
+                position=(half, half, self._water_m + COVERAGE_LIFT_M),
             )
         else:
             self.searched.image = image
+        self._seen = seen
+        self._last_sent_s = now_wall_s
         return True
 
     def _show_route(self, route: NDArray[np.float64]) -> None:

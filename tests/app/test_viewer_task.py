@@ -133,10 +133,8 @@ def test_the_searched_area_is_one_image_sent_at_most_every_period(page: TaskPage
     assert ("/task/searched", "_data") in _updated(later), "the waiting coverage goes out"
     same = _show(page, _task(SITE, seen_cells=400), now_s=start + 10 * COVERAGE_PERIOD_WALL_S)
     assert ("/task/searched", "_data") not in _updated(same), "unchanged: nothing sent"
-    searched = page.view._task.searched  # the searched cells' box: rows 0-3 of 100 cells
-    assert searched.render_width == pytest.approx(100 * 4.0)
-    assert searched.render_height == pytest.approx(task_module.CROP_CELLS * 4.0)
-    assert searched.position[:2] == pytest.approx((200.0, task_module.CROP_CELLS * 2.0))
+    searched = page.view._task.searched
+    assert searched.render_width == searched.render_height == SITE.size_m
     assert searched.position[2] == pytest.approx(SITE.water_level_m + task_module.COVERAGE_LIFT_M)
 
 
