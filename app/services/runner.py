@@ -36,19 +36,10 @@ from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any, Literal
 
-import numpy as np
-
 from app.core.ids import new_id
 from app.services.recorder import SessionRecorder
 from app.services.sink import SessionSink
-from app.services.types import (
-    MissionEnd,
-    MissionStopping,
-    PendingQuery,
-    SessionView,
-    TaskView,
-    ViewFrame,
-)
+from app.services.types import MissionEnd, MissionStopping, PendingQuery, SessionView, ViewFrame
 from db import Database, NotFound, records
 from db import live_loop as store
 from db import mission_state as saved_missions
@@ -73,19 +64,6 @@ BURST_WALL_S = 0.25
 """How far (wall seconds) a mission runs ahead of the clock before it sleeps."""
 LOGGED_DRAW_FAILURES = 5
 """Failed draws in the 3D view logged one by one per mission (then only counted)."""
-
-
-def task_view(state: MissionState) -> TaskView:
-    """What the 3D view draws of the task from a mission's state at a decision: the
-    coverage cells seen, the victims found, the route's goals still ahead."""
-    seen = state.coverage.seen
-    nav = state.navigator
-    return TaskView(
-        seen=seen.copy(),
-        cell_m=state.config.size_m / max(seen.shape[0], 1),
-        victims_found=state.coverage.detected.copy(),
-        route_ahead_m=np.asarray(nav.route_m[nav.goal_index :], dtype=np.float64).copy(),
-    )
 
 
 @dataclass(frozen=True)
@@ -355,8 +333,6 @@ class SessionRunner:
         scene (:meth:`view_shown`)."""
         self._draw_failures = 0
         self._frames: list[ViewFrame] = []
-        self._task: TaskView | None = None
-        """The task at the last decision, until it is handed to the view."""
 
     # --- lifecycle -----------------------------------------------------------------------
 
@@ -519,9 +495,6 @@ class SessionRunner:
                 self._set_scene(snapshot.scene)
                 self._frames.append((due, snapshot))
                 last_frame = due
-                if self._task is not None:  # drawn with the first frame after its decision
-                    task, self._task = self._task, None
-                    self._draw("show_task", due, task)
             if mission.sim_time_s >= next_k * period - 1e-9:
                 snapshot = mission.snapshot()
                 self._set_scene(snapshot.scene)
@@ -607,13 +580,10 @@ class SessionRunner:
             return  # stopped while asking; the saved state stays before this decision
         mission = self._mission
         self._tell(record)
-        state = None if mission is None else mission.export_state()
-        if state is not None and self.view is not None:
-            self._task = task_view(state)
         self._recorder.decision(
             record,
             idx=self._decision_offset + record.index,
-            state=state,
+            state=None if mission is None else mission.export_state(),
             progress=self.progress if mission is None else mission.progress,
         )
 

@@ -14,9 +14,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
-import numpy as np
-from numpy.typing import NDArray
-
 from sim.behaviour import Behaviour
 from sim.protocols import GuidanceQuery
 from sim.records import SwarmSnapshot
@@ -47,36 +44,12 @@ ViewFrame = tuple[float, SwarmSnapshot]
 """A pose update for the 3D view and the wall time it belongs to (``time.monotonic()``)."""
 
 
-@dataclass(frozen=True, eq=False)
-class TaskView:
-    """What the task looks like at a decision, for the 3D view to draw (world frame).
-
-    Attributes:
-        seen: ``(C, C)`` coverage cells seen so far, row ``j`` and column ``i`` the cell
-            whose lower corner is ``(i, j) * cell_m`` (:class:`sim.coverage.CoverageTracker`).
-        cell_m: a coverage cell's side, metres.
-        victims_found: ``(V,)`` whether each of the site's victims
-            (:attr:`sim.site.Site.victims_m`) was found.
-        route_ahead_m: ``(R, 2)`` the coverage route's goals still to reach, the next first.
-    """
-
-    seen: NDArray[np.bool_]
-    cell_m: float
-    victims_found: NDArray[np.bool_]
-    route_ahead_m: NDArray[np.float64]
-
-
 class SessionView(Protocol):
     """What the runner needs of the session's 3D view."""
 
     def update(self, frames: Sequence[ViewFrame]) -> None:
         """Draw each frame at its wall time (at once when that has passed); returns at
         once."""
-        ...
-
-    def show_task(self, at_wall_s: float, task: TaskView) -> None:
-        """Draw the task as it stands at ``at_wall_s`` (``time.monotonic()``; at once when
-        that has passed): the searched area, the victims, the route ahead."""
         ...
 
     def show_prompt(self, query: PendingQuery) -> None: ...

@@ -44,7 +44,7 @@ REGION_TOLERANCE_M = 0.05
 """The region is redrawn when a corner moved this far (a new decision's region)."""
 UNRATED_RGB = (120, 140, 210)
 """Trail colour before the first answer."""
-CAMERA_OFFSET_M = np.array([-50.0, -50.0, 42.0])
+CAMERA_OFFSET_M = np.array([-70.0, -70.0, 60.0])
 """Camera position relative to the swarm's centre until the person moves it (metres)."""
 
 

@@ -138,22 +138,15 @@ function flying(b) {
   return `${f.label}, ${b.inner.toFixed(0)} m apart, ${b.height.toFixed(0)} m up`;
 }
 
-// The share of the site the drones' cameras have seen (what the mission calls progress).
-// A mission ends when its route is flown or its time is up, whatever share that is: it
-// is told as "over" with the share searched, never "complete" beside a small number.
-const searched = (s) => `${Math.round(s.progress * 100)} %`;
-const STATE_WORDS = { mission_complete: "mission over" };
-
 function render(s) {
-  put("progress", searched(s));
+  put("progress", `${Math.round(s.progress * 100)} %`);
   put("elapsed", `${Math.round(s.sim_time_s)} s`);
   put("scene", place(s.scene));
   put("flying", flying(s.behaviour));
   put("answered", s.queries_answered);
-  put("state", STATE_WORDS[s.state] || s.state.replaceAll("_", " "));
+  put("state", s.state.replaceAll("_", " "));
   put("notice", s.pending_query_id ? "The swarm hovers until you answer the question"
-    : s.state === "mission_complete"
-      ? `Mission over, ${searched(s)} of the area searched: press Finish for your code`
+    : s.state === "mission_complete" ? "Mission complete: press Finish for your code"
       : s.state === "aborted" ? "The session stopped early: press Finish for your code"
         : s.notice || "");
 }
@@ -283,8 +276,8 @@ async function poll() {
         await syncQuestion(s);
         if (s.state === "finished" && !ended) await showDebrief();
         if (s.state === "mission_complete") {
-          showEnded("The mission is over", `The swarm searched ${searched(s)} of the area. `
-            + "Press Finish at the top to get your completion code.");
+          showEnded("The mission is complete", "Press Finish at the top to get your "
+            + "completion code.");
         }
         if (s.state === "aborted" && !ended) {
           showEnded("The session stopped early", "Your answers so far are saved. Press "

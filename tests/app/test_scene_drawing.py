@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import viser
 
-from app.viewer.meshes import QUAD_SPAN_M, drone, nose, quadcopter, yaw_wxyz
+from app.viewer.meshes import QUAD_SPAN_M, nose, quadcopter, yaw_wxyz
 from app.viewer.scene import SessionViewer
 from app.viewer.site_drawing import GRID_CELL_M, WATER_OPACITY
 from app.viewer.swarm import DRONE_RGB
@@ -56,9 +56,8 @@ def test_the_drones_are_coloured_quadcopters_with_shadows_and_drop_lines(
     viewer.draw(swarm_snapshot((2.0, 0.0, 0.0)))
     nodes = _nodes(viewer)
     drones = nodes["/swarm/drones"]
-    body_vertices, _ = drone()
+    body_vertices, _ = quadcopter()
     assert drones.vertices.shape == body_vertices.shape  # a quadcopter, not a box
-    assert len(body_vertices) == len(quadcopter()[0]) + len(nose()[0]), "with its nose"
     assert len(drones.vertices) > 8
     span = np.ptp(drones.vertices[:, :2], axis=0)
     assert np.all(span > 0.8 * QUAD_SPAN_M / np.sqrt(2)), "rotors reach out along x and y"
@@ -73,18 +72,17 @@ def test_the_drones_are_coloured_quadcopters_with_shadows_and_drop_lines(
     assert drops.shape == (NUM_DRONES, 2, 3)
     np.testing.assert_allclose(drops[:, 0], snapshot.positions_m, atol=1e-4)
     np.testing.assert_allclose(drops[:, 1], shadows, atol=1e-4)
-    links = nodes["/swarm/links"].points
-    assert links.shape == (NUM_DRONES - 1, 2, 3), "neighbours linked: a tree of the slots"
-    assert "/swarm/noses" not in nodes, "the nose is part of the drone's mesh"
+    assert len(nodes["/swarm/noses"].vertices) == len(nose()[0])
 
 
 def test_the_nose_turns_to_where_the_swarm_flies(viewer: SessionViewer) -> None:
     viewer.draw(swarm_snapshot((0.0, 3.0, 0.0)))  # north
     north = yaw_wxyz(np.full(NUM_DRONES, np.pi / 2))
     nodes = _nodes(viewer)
+    np.testing.assert_allclose(nodes["/swarm/noses"].batched_wxyzs, north, atol=1e-5)
     np.testing.assert_allclose(nodes["/swarm/drones"].batched_wxyzs, north, atol=1e-5)
     viewer.draw(swarm_snapshot((0.0, 0.0, 0.0)))  # hovering keeps the heading
-    np.testing.assert_allclose(nodes["/swarm/drones"].batched_wxyzs, north, atol=1e-5)
+    np.testing.assert_allclose(nodes["/swarm/noses"].batched_wxyzs, north, atol=1e-5)
 
 
 def test_the_site_has_water_a_flood_line_lights_and_a_10_m_grid(viewer: SessionViewer) -> None:

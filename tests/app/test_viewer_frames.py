@@ -20,12 +20,7 @@ from app.viewer import overlays
 from app.viewer.cpu_bench import frame_messages
 from app.viewer.overlays import SLOT_TOLERANCE_M
 from app.viewer.scene import PATH_TOLERANCE_M, SessionViewer
-from app.viewer.swarm import (
-    HEADING_TOLERANCE_RAD,
-    MARKS_TOLERANCE_M,
-    POSITION_TOLERANCE_M,
-    differs,
-)
+from app.viewer.swarm import HEADING_TOLERANCE_RAD, POSITION_TOLERANCE_M, differs
 from sim.records import SwarmSnapshot
 from sim.site import generate_site
 from tests.app.conftest import wait_for
@@ -126,14 +121,11 @@ def test_the_drones_move_together_beyond_their_tolerance(page: Page) -> None:
     nudged = replace(base, positions_m=base.positions_m + 0.5 * POSITION_TOLERANCE_M)
     assert page.draw(nudged) == []
     moved = replace(base, positions_m=base.positions_m + _east(2 * POSITION_TOLERANCE_M))
-    assert _updated(page.draw(moved)) == {("/swarm/drones", "batched_positions")}
-    # their shadows, drop lines and links follow once a drone is a pixel or two away
-    farther = replace(base, positions_m=base.positions_m + _east(2 * MARKS_TOLERANCE_M))
-    assert _updated(page.draw(farther)) == {
+    assert _updated(page.draw(moved)) == {
         ("/swarm/drones", "batched_positions"),
+        ("/swarm/noses", "batched_positions"),
         ("/swarm/shadows", "batched_positions"),
         ("/swarm/drop_lines", "points"),
-        ("/swarm/links", "points"),
     }
 
 
@@ -151,8 +143,8 @@ def test_a_turn_is_sent_beyond_its_tolerance_and_never_drifts(page: Page) -> Non
         if k == 1:
             assert updates == set(), "less than the tolerance from the heading drawn"
         sent |= updates
-    assert ("/swarm/drones", "batched_wxyzs") in sent
-    drawn = page.view._swarm.drones.batched_wxyzs
+    assert {("/swarm/drones", "batched_wxyzs"), ("/swarm/noses", "batched_wxyzs")} <= sent
+    drawn = page.view._swarm.noses.batched_wxyzs
     drawn_yaw = 2.0 * np.arctan2(drawn[:, 3], drawn[:, 0])
     assert np.all(np.abs(drawn_yaw - 0.6 * HEADING_TOLERANCE_RAD * 5) <= HEADING_TOLERANCE_RAD)
 
@@ -203,7 +195,7 @@ def test_the_cpu_bench_measures_a_real_view() -> None:
     result = measure(seconds=0.5, warmup_s=0.25)
     assert result["frames"] == 10
     assert result["view_cpu_ms_per_frame"] > 0 and result["mission_cpu_ms_per_frame"] > 0
-    assert result["messages_per_frame"] >= 2, "the drones move, their marks every few frames"
+    assert result["messages_per_frame"] >= 4, "the drones, noses, shadows and lines move"
     assert result["view_kib_per_frame"] > 0 and result["websocket_frames_per_frame"] >= 1
 
 

@@ -164,8 +164,7 @@ def test_the_ghost_is_drawn_for_the_open_question_only(live: dict[str, Any]) -> 
     ghost = view.ghost
     assert ghost is not None and ghost.prototype == "ring" and ghost.height_m == 30.0
     positions = ghost.positions_m
-    # 30 m over the flood's surface, where the swarm flies it (sim.mission's path height)
-    assert positions[:, 2].tolist() == [view._water_m + 30.0] * len(positions)
+    assert positions[:, 2].tolist() == [30.0] * len(positions)
     # Five drones on a ring with neighbours 12 m apart.
     gaps = np.linalg.norm(positions - np.roll(positions, 1, axis=0), axis=1)
     assert gaps == pytest.approx(np.full(len(positions), 12.0))

@@ -50,7 +50,7 @@ def test_participant_link_shows_the_moving_swarm(
         wait_for(lambda: sim_time() > start, timeout_s=60, what="the mission to advance")
         page.screenshot(path=str(artifacts / "session-view.png"))
         status = page.locator("#state").inner_text()
-        assert status in ("running", "mission over")
+        assert status in ("running", "mission complete")
         assert csp_violations(page) == [], "the Content-Security-Policy fits the pages"
     finally:
         page.close()
